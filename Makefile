@@ -1,0 +1,39 @@
+# Two commands do everything on a fresh machine: `make demo` and `make test`.
+# Both bootstrap the virtual environment through `make setup` (idempotent).
+
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.setup-complete
+PKGS := ewb_plant ewb_controller
+# Regular (non-editable) installs: an editable install of an ament_python package follows its
+# setup.cfg and hides the console scripts under .venv/lib/<pkg>/. Any source change reinstalls.
+PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
+	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
+
+.PHONY: setup demo test bench reproduce clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt constraints.txt $(PKG_FILES)
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
+		--force-reinstall $(foreach p,$(PKGS),./$(p))
+	rm -rf $(foreach p,$(PKGS),$(p)/build $(p)/*.egg-info)
+	touch $(STAMP)
+
+demo: setup
+	$(VENV)/bin/ewb-sim run --mu 0.6 --force 30000 --out out/demo
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) bench/bench_sim.py
+
+reproduce: setup
+	$(VENV)/bin/ewb-sim reproduce --out out/reproduce
+
+clean:
+	rm -rf $(VENV) out build install log
