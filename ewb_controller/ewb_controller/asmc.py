@@ -1,0 +1,194 @@
+"""Encoder-only sliding-mode control of the reduced model, adaptive (eq 45, 50, 69) or not (44).
+
+Control law (eq 69, with eq 45's q-hat)::
+
+    s = (omega - theta_d') + lambda (theta - theta_d)                      (eq 68)
+    u = [(p - lambda) omega + q_hat theta - k sat(s/phi) + theta_d'' + lambda theta_d'] / r
+    dq_hat/dt = -eps s theta                                               (eq 50, erratum 3)
+
+Departures from the paper, each a standard practice the paper leaves open:
+
+* ``sat(s/phi)`` instead of ``sgn(s)`` (section 4 suggests it) to avoid chattering;
+* the command is saturated at +-U_max and adaptation is frozen while it is (anti-windup);
+* q-hat is projected onto the interval that maps to [mu_min, mu_max], so the estimate stays sane;
+* optional normalised adaptation ``eps_eff = eps (theta_norm / theta_d)^2``: the fixed-eps rate
+  scales with theta^2, ~40x slower at 5 kN than at 30 kN; normalising keeps the 30 kN tuning at
+  every demand level (DESIGN.md section 3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from ewb_controller.base import (ControlOutput, Measurement, NEEDS_ENCODER, saturate)
+from ewb_controller.estimator import make_estimator
+from ewb_controller.reference import make_reference
+from ewb_plant.model import motor_angle_for_clamp_force, reduced_coefficients
+from ewb_plant.params import EWBParams
+
+__all__ = ['SMCConfig', 'ReducedSMC']
+
+
+@dataclasses.dataclass(frozen=True)
+class SMCConfig:
+    """Gains and options of the reduced-model SMC (defaults: DESIGN.md section 3, 1 kHz).
+
+    Parameters
+    ----------
+    lambda_per_s : float
+        Sliding-surface bandwidth lambda of eq 42, 1/s.
+    switching_gain : float or None
+        k of eq 44, rad/s^2; ``None`` means ``r * U_max``.
+    boundary_layer_ratio : float
+        phi = k / ratio, the boundary layer of sat(s/phi), rad/s.
+    adaptation_gain : float
+        eps of eq 47-50 (at ``adaptation_reference_force_N`` when normalised).
+    normalised_adaptation : bool
+        Scale eps by (theta_norm / theta_d)^2 (not in the paper).
+    adaptation_reference_force_N : float
+        Clamp force whose motor angle is theta_norm.
+    adaptation_floor_force_N : float
+        Below this demand the normalisation stops growing (avoids dividing by ~0).
+    adaptive : bool
+        False gives the fixed-q SMC of eq 44.
+    estimator : str
+        ``taylor`` (eq 62) or ``exact``.
+    reference : str
+        ``step`` or ``modified`` (section 6.3).
+    rise_time_s : float
+        Duration of the modified reference's transition.
+    pad_mu_min, pad_mu_max : float
+        Bounds the mu estimate is kept in (projection of q-hat).
+    """
+
+    lambda_per_s: float = 80.0
+    switching_gain: float | None = None
+    boundary_layer_ratio: float = 600.0
+    adaptation_gain: float = 10.0
+    normalised_adaptation: bool = True
+    adaptation_reference_force_N: float = 30000.0
+    adaptation_floor_force_N: float = 1000.0
+    adaptive: bool = True
+    estimator: str = 'taylor'
+    reference: str = 'modified'
+    rise_time_s: float = 0.2
+    pad_mu_min: float = 0.0
+    pad_mu_max: float = 1.0
+
+    def __post_init__(self) -> None:
+        positive = ('lambda_per_s', 'boundary_layer_ratio', 'adaptation_reference_force_N',
+                    'adaptation_floor_force_N', 'rise_time_s')
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name}={value!r}: must be a finite number > 0')
+        if not (math.isfinite(self.adaptation_gain) and self.adaptation_gain >= 0.0):
+            raise ValueError(f'adaptation_gain={self.adaptation_gain!r}: must be >= 0')
+        if self.switching_gain is not None and not (
+                math.isfinite(self.switching_gain) and self.switching_gain > 0.0):
+            raise ValueError(f'switching_gain={self.switching_gain!r}: must be > 0')
+        if not (0.0 <= self.pad_mu_min < self.pad_mu_max):
+            raise ValueError(f'pad_mu_min={self.pad_mu_min!r}, pad_mu_max={self.pad_mu_max!r}: '
+                             'need 0 <= pad_mu_min < pad_mu_max')
+        if self.estimator not in ('taylor', 'exact'):
+            raise ValueError(f'estimator={self.estimator!r}: expected one of taylor, exact')
+        if self.reference not in ('step', 'modified'):
+            raise ValueError(f'reference={self.reference!r}: expected one of step, modified')
+
+
+class ReducedSMC:
+    """Adaptive (default) or fixed sliding-mode controller on the reduced model.
+
+    Parameters
+    ----------
+    params : EWBParams
+        Design parameters; the controller uses ``pad_mu_nominal`` (mu_c) and
+        ``screw_efficiency`` (eta_c) as its model.
+    config : SMCConfig
+        Gains and options.
+    """
+
+    needs = frozenset({NEEDS_ENCODER})
+
+    def __init__(self, params: EWBParams, config: SMCConfig | None = None) -> None:
+        self.params = params
+        self.config = SMCConfig() if config is None else config
+        cfg = self.config
+        self.name = 'asmc' if cfg.adaptive else 'smc'
+        self._coeffs = reduced_coefficients(params, params.pad_mu_nominal)
+        self.u_max = params.supply_voltage_max_V
+        self.k = self._coeffs.r * self.u_max if cfg.switching_gain is None else cfg.switching_gain
+        self.phi = self.k / cfg.boundary_layer_ratio
+        self.estimator = make_estimator(cfg.estimator, params)
+        self.reference = make_reference(cfg.reference, cfg.rise_time_s)
+        # q decreases with mu, so mu_max gives the lower bound on q-hat.
+        self._q_min = self.estimator.q_from_mu(min(cfg.pad_mu_max, self._mu_domain_max()))
+        self._q_max = self.estimator.q_from_mu(cfg.pad_mu_min)
+        self._theta_norm = motor_angle_for_clamp_force(
+            params, self.estimator.k_drive_origin, cfg.adaptation_reference_force_N)
+        self._theta_floor = motor_angle_for_clamp_force(
+            params, self.estimator.k_drive_origin, cfg.adaptation_floor_force_N)
+        self.reset()
+
+    def _mu_domain_max(self) -> float:
+        # Largest mu with K_D + K_A > 0 (eq 35), less a margin.
+        p = self.params
+        t = p.tan_alpha
+        return t + 0.99 * p.axial_stiffness_N_m / (p.caliper_stiffness_N_m * t)
+
+    def reset(self) -> None:
+        """Back to the design point: q-hat = q(mu_0), reference at zero."""
+        self.q_hat = self.estimator.q_origin
+        self.reference.reset()
+        self._t_prev: float | None = None
+        self._adapt_rate_prev = 0.0
+
+    @property
+    def pad_mu_hat(self) -> float:
+        return self.estimator.mu_from_q(self.q_hat)
+
+    def hold_adaptation(self) -> None:
+        """Forget the pending adaptation increment (stale data: do not integrate on it)."""
+        self._adapt_rate_prev = 0.0
+
+    def update(self, t_s: float, measurement: Measurement, demand_N: float) -> ControlOutput:
+        """One control period at time ``t_s`` (s) for a clamp-force demand in N."""
+        cfg = self.config
+        c = self._coeffs
+        theta = measurement.motor_angle_rad
+        omega = measurement.motor_rate_rad_s
+        if self._t_prev is not None and cfg.adaptive:
+            dt = t_s - self._t_prev
+            if dt > 0.0:
+                # Explicit Euler of eq 50 over the period that just ended.
+                q = self.q_hat + dt * self._adapt_rate_prev
+                self.q_hat = min(max(q, self._q_min), self._q_max)
+        self._t_prev = t_s
+
+        ref = self.reference.update(t_s, demand_N)
+        kd_hat = self.estimator.k_drive_from_q(self.q_hat)
+        gain = motor_angle_for_clamp_force(self.params, kd_hat, 1.0)  # eq 41 per newton
+        theta_d, theta_d_rate, theta_d_accel = gain * ref.value, gain * ref.rate, gain * ref.accel
+
+        s = (omega - theta_d_rate) + cfg.lambda_per_s * (theta - theta_d)        # eq 68
+        switching = saturate(s / self.phi, 1.0)
+        u_raw = ((c.p - cfg.lambda_per_s) * omega + self.q_hat * theta - self.k * switching
+                 + theta_d_accel + cfg.lambda_per_s * theta_d_rate) / c.r          # eq 69
+        u = saturate(u_raw, self.u_max)
+        saturated = abs(u_raw) > self.u_max
+
+        if cfg.adaptive and not saturated:
+            eps = cfg.adaptation_gain
+            if cfg.normalised_adaptation:
+                eps *= (self._theta_norm / max(abs(theta_d), self._theta_floor)) ** 2
+            self._adapt_rate_prev = -eps * s * theta                             # eq 50
+        else:
+            self._adapt_rate_prev = 0.0
+
+        mu_hat = self.estimator.mu_from_q(self.q_hat)
+        force_hat = self.estimator.clamp_force_estimate(self.q_hat, theta)
+        return ControlOutput(
+            voltage_V=u, voltage_unsaturated_V=u_raw, saturated=saturated, pad_mu_hat=mu_hat,
+            clamp_force_hat_N=force_hat, brake_force_hat_N=mu_hat * force_hat,
+            reference_N=ref.value, motor_angle_ref_rad=theta_d, sliding_variable=s)

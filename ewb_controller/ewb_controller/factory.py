@@ -1,0 +1,32 @@
+"""Build any of the suite's control laws by name (used by ``ewb-sim`` and the controller node)."""
+
+from __future__ import annotations
+
+from ewb_controller.asmc import ReducedSMC, SMCConfig
+from ewb_controller.base import Controller
+from ewb_controller.full_smc import FullModelSMC, FullSMCConfig
+from ewb_controller.pi_baseline import PIConfig, PIStateFeedback
+from ewb_plant.params import EWBParams
+
+__all__ = ['CONTROLLERS', 'make_controller']
+
+#: Law names: adaptive SMC (default, eq 45/50/69), fixed SMC (eq 44), full-model SMC (eq 22),
+#: PI state-feedback baseline (Fox et al. 2007).
+CONTROLLERS = ('asmc', 'smc', 'full-smc', 'pi')
+
+
+def make_controller(name: str, params: EWBParams, *, estimator: str = 'taylor',
+                    reference: str = 'modified', smc: SMCConfig | None = None,
+                    full_smc: FullSMCConfig | None = None, pi: PIConfig | None = None
+                    ) -> Controller:
+    """A fresh law. ``estimator`` and ``reference`` apply to asmc and smc only."""
+    if name in ('asmc', 'smc'):
+        base = SMCConfig() if smc is None else smc
+        cfg = SMCConfig(**{**base.__dict__, 'adaptive': name == 'asmc',
+                           'estimator': estimator, 'reference': reference})
+        return ReducedSMC(params, cfg)
+    if name == 'full-smc':
+        return FullModelSMC(params, full_smc)
+    if name == 'pi':
+        return PIStateFeedback(params, pi)
+    raise ValueError(f'controller={name!r}: expected one of {", ".join(CONTROLLERS)}')

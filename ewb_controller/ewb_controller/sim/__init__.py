@@ -1,0 +1,1 @@
+"""Offline scenario runner (``ewb-sim``): plant and control law in one process, no ROS."""

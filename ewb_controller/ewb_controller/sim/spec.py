@@ -1,0 +1,218 @@
+"""A scenario as one typed, validated value, shared by ``ewb-sim run`` and ``ewb-bringup``."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ewb_controller.base import Controller
+from ewb_controller.factory import CONTROLLERS, make_controller
+from ewb_controller.sim.metrics import Trace
+from ewb_controller.sim.runner import Scenario, constant_demand, simulate, simulate_open_loop
+from ewb_plant.friction import FrictionProfile, parse_mu_profile
+from ewb_plant.params import EWBParams, ParameterError, check_pad_mu, load_params
+from ewb_plant.simulator import EWBSimulator
+
+__all__ = ['RunSpec', 'SpecError', 'add_run_arguments', 'spec_from_args', 'run_spec',
+           'load_voltage_profile', 'MAX_CLAMP_FORCE_N']
+
+#: Largest clamp-force demand accepted (twice the paper's severe-braking 30 kN).
+MAX_CLAMP_FORCE_N = 60000.0
+
+
+class SpecError(ValueError):
+    """A scenario option is invalid; the message names the option and the value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    controller: str = 'asmc'
+    reference: str = 'modified'
+    force_N: float = 30000.0
+    mu_profile: str = '0.35'
+    eta: float = 0.65
+    estimator: str = 'taylor'
+    duration_s: float = 1.0
+    rate_hz: float = 1000.0
+    params_path: str | None = None
+    supply_limit_V: float | None = None
+    voltage_profile: str | None = None
+
+    def params(self) -> EWBParams:
+        params = load_params(self.params_path)
+        if self.supply_limit_V is not None:
+            params = params.replace(supply_voltage_max_V=self.supply_limit_V)
+        return params
+
+    def friction(self) -> FrictionProfile:
+        return parse_mu_profile(self.mu_profile)
+
+    def scenario(self) -> Scenario:
+        return Scenario(self.duration_s, self.rate_hz)
+
+    def make_plant(self, params: EWBParams | None = None) -> EWBSimulator:
+        return EWBSimulator(self.params() if params is None else params, self.friction(),
+                            self.eta)
+
+    def make_controller(self, params: EWBParams | None = None) -> Controller:
+        return make_controller(self.controller, self.params() if params is None else params,
+                               estimator=self.estimator, reference=self.reference)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise SpecError(f'{name}={value!r}: must be a finite number > 0')
+
+
+def validate(spec: RunSpec) -> RunSpec:
+    """Check every field; raise :class:`SpecError` naming the first bad one."""
+    if spec.controller not in CONTROLLERS:
+        raise SpecError(f'--controller={spec.controller!r}: expected one of {CONTROLLERS}')
+    if spec.reference not in ('step', 'modified'):
+        raise SpecError(f'--reference={spec.reference!r}: expected step or modified')
+    if spec.estimator not in ('taylor', 'exact'):
+        raise SpecError(f'--estimator={spec.estimator!r}: expected taylor or exact')
+    _check_positive('--force', spec.force_N)
+    if spec.force_N > MAX_CLAMP_FORCE_N:
+        raise SpecError(f'--force={spec.force_N!r}: above the maximum {MAX_CLAMP_FORCE_N} N')
+    if not (math.isfinite(spec.eta) and 0 < spec.eta <= 1):
+        raise SpecError(f'--eta={spec.eta!r}: must lie in (0, 1]')
+    _check_positive('--duration', spec.duration_s)
+    _check_positive('--rate', spec.rate_hz)
+    if spec.duration_s * spec.rate_hz < 1:
+        raise SpecError(f'--duration={spec.duration_s!r}: shorter than one period')
+    if spec.supply_limit_V is not None:
+        _check_positive('--supply-limit', spec.supply_limit_V)
+    try:
+        params = spec.params()
+    except ParameterError as exc:
+        where = spec.params_path or 'nominal parameters'
+        raise SpecError(f'--params {where}: {exc}') from None
+    except OSError as exc:
+        raise SpecError(f'--params={spec.params_path!r}: cannot read: {exc.strerror}') from None
+    try:
+        profile = spec.friction()
+    except (ValueError, OSError) as exc:
+        raise SpecError(f'--mu/--mu-profile: {exc}') from None
+    for t in np.linspace(0.0, spec.duration_s, 201):
+        try:
+            check_pad_mu(params, profile(float(t)), 'pad_mu')
+        except ParameterError as exc:
+            raise SpecError(f'--mu/--mu-profile={spec.mu_profile!r} at t={t:.3g} s: {exc}') from None
+    if spec.voltage_profile is not None:
+        load_voltage_profile(spec.voltage_profile)
+    return spec
+
+
+def load_voltage_profile(path: str) -> Callable[[float], float]:
+    """Piecewise-constant voltage from a CSV with columns ``t,voltage_V`` (held from each row)."""
+    try:
+        with open(path, newline='') as fh:
+            reader = csv.DictReader(fh)
+            if reader.fieldnames is None or not {'t', 'voltage_V'} <= set(reader.fieldnames):
+                raise SpecError(f'--voltage-profile={path!r}: needs columns t,voltage_V')
+            rows = []
+            for lineno, row in enumerate(reader, start=2):
+                try:
+                    rows.append((float(row['t']), float(row['voltage_V'])))
+                except (TypeError, ValueError):
+                    raise SpecError(f'--voltage-profile={path!r} line {lineno}: '
+                                    f'not a number: {row}') from None
+    except OSError as exc:
+        raise SpecError(f'--voltage-profile={path!r}: cannot read: {exc.strerror}') from None
+    if not rows:
+        raise SpecError(f'--voltage-profile={path!r}: no rows')
+    t = np.array([r[0] for r in rows])
+    u = np.array([r[1] for r in rows])
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
+        bad = int(np.flatnonzero(~(np.isfinite(t) & np.isfinite(u)))[0]) + 2
+        raise SpecError(f'--voltage-profile={path!r} line {bad}: t and voltage_V must be finite')
+    if np.any(np.diff(t) <= 0):
+        raise SpecError(f'--voltage-profile={path!r}: t must be strictly increasing')
+
+    def voltage(t_s: float) -> float:
+        i = int(np.searchsorted(t, t_s + 1e-12, side='right')) - 1
+        return float(u[max(i, 0)]) if t_s >= t[0] else 0.0
+    return voltage
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The scenario options of ``ewb-sim run`` (also used by ``ewb-bringup``)."""
+    d = RunSpec()
+    parser.add_argument('--controller', choices=CONTROLLERS, default=d.controller,
+                        help='control law: adaptive SMC (eq 45/50/69), fixed SMC (eq 44), '
+                        'full-model SMC (eq 22, needs the full state and ~50 kHz), '
+                        'PI state-feedback baseline (needs a force sensor) [%(default)s]')
+    parser.add_argument('--reference', choices=('step', 'modified'), default=d.reference,
+                        help='step demand, or the 0.2 s modified reference of section 6.3 '
+                        '(asmc/smc) [%(default)s]')
+    parser.add_argument('--force', type=float, default=d.force_N, metavar='N',
+                        help=f'clamp-force demand in N, applied at t=0, at most '
+                        f'{MAX_CLAMP_FORCE_N:g} [%(default)s]')
+    mu = parser.add_mutually_exclusive_group()
+    mu.add_argument('--mu', type=float, default=None, metavar='X',
+                    help='constant plant pad friction mu_p [0.35]')
+    mu.add_argument('--mu-profile', default=None, metavar='SPEC',
+                    help='time-varying mu_p: sine:MEAN,AMP,HZ | step:BEFORE,AFTER,T_S | '
+                    'csv:PATH (columns t,pad_mu)')
+    parser.add_argument('--eta', type=float, default=d.eta, metavar='X',
+                        help='plant screw efficiency eta_p; the controller keeps the design '
+                        'value of the parameter file [%(default)s]')
+    parser.add_argument('--estimator', choices=('taylor', 'exact'), default=d.estimator,
+                        help='mu estimator: first-order Taylor (eq 62) or exact inversion of '
+                        'eq 52-53 [%(default)s]')
+    parser.add_argument('--duration', type=float, default=d.duration_s, metavar='S',
+                        help='simulated time in s [%(default)s]')
+    parser.add_argument('--rate', type=float, default=d.rate_hz, metavar='HZ',
+                        help='control rate in Hz; the plant is integrated exactly between '
+                        'samples [%(default)s]')
+    parser.add_argument('--params', default=None, metavar='FILE.yaml',
+                        help='parameter file overriding the shipped nominal set')
+    parser.add_argument('--supply-limit', type=float, default=None, metavar='V',
+                        help='override the supply limit U_max of the parameter file')
+
+
+def spec_from_args(args: argparse.Namespace) -> RunSpec:
+    if args.mu_profile is not None:
+        mu = args.mu_profile
+    elif args.mu is not None:
+        mu = repr(args.mu)
+    else:
+        mu = RunSpec.mu_profile
+    spec = RunSpec(controller=args.controller, reference=args.reference, force_N=args.force,
+                   mu_profile=mu, eta=args.eta, estimator=args.estimator,
+                   duration_s=args.duration, rate_hz=args.rate, params_path=args.params,
+                   supply_limit_V=args.supply_limit,
+                   voltage_profile=getattr(args, 'voltage_profile', None))
+    return validate(spec)
+
+
+def run_spec(spec: RunSpec) -> Trace:
+    """Simulate the scenario offline (closed loop, or open loop with a voltage profile)."""
+    params = spec.params()
+    plant = spec.make_plant(params)
+    if spec.voltage_profile is not None:
+        return simulate_open_loop(plant, load_voltage_profile(spec.voltage_profile),
+                                  spec.scenario())
+    return simulate(plant, spec.make_controller(params), constant_demand(spec.force_N),
+                    spec.scenario())
+
+
+def out_dir_ok(path: str) -> Path:
+    """The output directory, refused before anything is simulated if it cannot be written."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise SpecError(f'--out={path!r}: exists and is not a directory')
+    parent = p if p.exists() else p.parent
+    while not parent.exists():
+        parent = parent.parent
+    import os
+    if not os.access(parent, os.W_OK):
+        raise SpecError(f'--out={path!r}: {parent} is not writable')
+    return p

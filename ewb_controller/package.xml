@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ewb_controller</name>
+  <version>0.1.0</version>
+  <description>Encoder-only adaptive sliding-mode control of the electronic wedge brake with pad friction estimation, the paper's reference laws, and the offline scenario runner ewb-sim.</description>
+  <maintainer email="ewb-corner-module@example.com">EWB corner module team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ewb_plant</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
