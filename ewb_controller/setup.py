@@ -17,7 +17,14 @@ setup(
     maintainer_email='ewb-corner-module@example.com',
     description='EWB adaptive sliding-mode controller, mu estimator and offline runner',
     license='Apache-2.0',
+    # Nodes twice: `ewb-controller` for a venv, `controller` for `ros2 run ewb_controller ...`.
     entry_points={'console_scripts': [
         'ewb-sim = ewb_controller.sim.cli:main',
+        'ewb-controller = ewb_controller.controller_node:main',
+        'controller = ewb_controller.controller_node:main',
+        'ewb-demand = ewb_controller.demand_node:main',
+        'demand = ewb_controller.demand_node:main',
+        'ewb-bringup = ewb_controller.bringup:main',
+        'bringup = ewb_controller.bringup:main',
     ]},
 )

@@ -7,6 +7,11 @@
   <maintainer email="ewb-corner-module@example.com">EWB corner module team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ewb_msgs_py</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -20,5 +20,9 @@ setup(
     maintainer_email='ewb-corner-module@example.com',
     description='EWB plant: full 5th-order model, exact simulator, plant node',
     license='Apache-2.0',
-    entry_points={'console_scripts': []},
+    # Each node twice: `ewb-plant` for a venv, `plant` for `ros2 run ewb_plant plant`.
+    entry_points={'console_scripts': [
+        'ewb-plant = ewb_plant.plant_node:main',
+        'plant = ewb_plant.plant_node:main',
+    ]},
 )

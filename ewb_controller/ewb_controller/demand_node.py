@@ -1,0 +1,106 @@
+"""Demand player (``ewb-demand``; ``ros2 run ewb_controller demand``).
+
+Publishes a clamp-force demand profile so a scenario needs no hand-typed messages. In lockstep
+mode it answers every ``/clock`` tick with the demand at that time, stamped with it (the
+controller waits for it, which makes the run deterministic); in realtime mode it publishes at
+``rate_hz`` stamped with the current time.
+"""
+
+from __future__ import annotations
+
+import time
+
+import rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from ewb_controller.demand_profiles import parse_demand_profile
+from ewb_msgs_py import interface as ifc
+from ewb_msgs_py.runtime import (OK, ParamSpec, TakeLoop, declare_parameters,
+                                 diagnostic_array, spin_nodes)
+
+PARAMS = (
+    ParamSpec('profile', 'step:30000', 'step:F[,T_S] | modified:F[,RISE_S] | sine:MEAN,AMP,HZ '
+              '| csv:PATH (columns t,clamp_force_N); changeable at runtime.', number_or_string=True),
+    ParamSpec('mode', 'lockstep', 'lockstep (follows /clock) or realtime.', read_only=True,
+              choices=('lockstep', 'realtime')),
+    ParamSpec('rate_hz', 100.0, 'Publishing rate in realtime mode, Hz.', read_only=True,
+              range=(0.1, 10000.0)),
+)
+
+
+class DemandNode(Node):
+    def __init__(self) -> None:
+        super().__init__('ewb_demand')
+        self.values = declare_parameters(self, PARAMS, self._validate, self._apply)
+        self.profile = parse_demand_profile(self.values['profile'])
+        self.mode = self.values['mode']
+        self.published = 0
+        self.io = rclpy.create_node('ewb_demand_io', context=self.context,
+                                    start_parameter_services=False)
+        self.pub = self.io.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
+                                            ifc.LATCHED_QOS)
+        self.sub_clock = self.io.create_subscription(Clock, ifc.CLOCK, lambda _: None,
+                                                     ifc.CONTROL_QOS)
+        self.loop = TakeLoop(self.io, [self.sub_clock])
+        self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
+                                              ifc.DIAGNOSTICS_QOS)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.get_logger().info(f'EWB demand: {self.values["profile"]}, {self.mode}')
+
+    def _validate(self, v: dict) -> None:
+        parse_demand_profile(v['profile'])
+
+    def _apply(self, values: dict, changed: dict) -> None:
+        if 'profile' in changed:
+            self.profile = parse_demand_profile(changed['profile'])
+        self.values.update(changed)
+
+    def publish_diagnostics(self) -> None:
+        self.pub_diag.publish(diagnostic_array(
+            self.get_clock().now().to_msg(), 'ewb_demand', 'ewb_corner_module', OK, 'publishing',
+            {'profile': self.values['profile'], 'published': self.published}))
+
+    def publish(self, t_ns: int, t_s: float) -> None:
+        self.pub.publish(ifc.wrench_msg(t_ns, self.profile(t_s)))
+        self.published += 1
+
+    def run(self) -> None:
+        if self.mode == 'lockstep':
+            while rclpy.ok():
+                try:
+                    taken = self.loop.take(0.1)
+                except Exception:  # noqa: BLE001 - context shut down while waiting
+                    if rclpy.ok():
+                        raise
+                    return
+                for _, msg in taken:
+                    t_ns = ifc.stamp_to_ns(msg.clock)
+                    self.publish(t_ns, t_ns * 1e-9)
+            return
+        period = 1.0 / self.values['rate_hz']
+        t0 = time.monotonic()
+        k = 0
+        while rclpy.ok():
+            self.publish(self.get_clock().now().nanoseconds, time.monotonic() - t0)
+            k += 1
+            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = DemandNode()
+        spin_nodes(node, node.run)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.io.destroy_node()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
