@@ -23,14 +23,17 @@ $(STAMP): requirements.txt constraints.txt $(PKG_FILES)
 	rm -rf $(foreach p,$(PKGS),$(p)/build $(p)/*.egg-info)
 	touch $(STAMP)
 
+# Severe braking at mu_p 0.6 through the ROS 2 nodes (separate processes, lockstep over DDS).
 demo: setup
-	$(VENV)/bin/ewb-sim run --mu 0.6 --force 30000 --out out/demo
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/ewb-bringup --mode lockstep --mu 0.6 \
+		--force 30000 --out out/demo
 
 test: setup
 	$(PY) -m pytest
 
 bench: setup
 	$(PY) bench/bench_sim.py
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_ros.py
 
 reproduce: setup
 	$(VENV)/bin/ewb-sim reproduce --out out/reproduce

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -21,3 +22,39 @@ def params() -> EWBParams:
 def bin_dir() -> Path:
     """Directory of the venv's console scripts (ewb-sim, ewb-plant, ...)."""
     return BIN
+
+
+def pytest_configure(config):
+    """Isolate DDS: one domain per test session, discovery on this host only (DESIGN.md 6).
+
+    Set before anything imports rclpy, so the test process and every node it spawns share it.
+    """
+    if 'ROS_DOMAIN_ID' not in os.environ or os.environ.get('EWB_TEST_KEEP_DOMAIN') != '1':
+        os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 90)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    config.ewb_reports = []
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """Measured figures the tests report (e.g. late periods in realtime mode)."""
+    reports = getattr(config, 'ewb_reports', [])
+    if reports:
+        terminalreporter.section('EWB measurements')
+        for line in reports:
+            terminalreporter.write_line(line)
+
+
+@pytest.fixture
+def report(request):
+    """Append a line to the end-of-session 'EWB measurements' section."""
+    return request.config.ewb_reports.append
+
+
+@pytest.fixture(scope='session')
+def ros():
+    """rclpy initialised once in the test process (the probe's side of the DDS domain)."""
+    import rclpy
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()

@@ -299,7 +299,7 @@ def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float) -> int:
                 print(f'  {key:<22} {value:.6g}' if isinstance(value, float)
                       else f'  {key:<22} {value}')
             print(f'  {"missing_periods":<22} {late["missing_commands"]}')
-            if 'late_share' in late:
+            if mode == 'realtime' and 'late_share' in late:
                 print(f'  {"late_share":<22} {late["late_share"]:.4f}')
             print(f'metrics: {out / "metrics.json"}')
         else:

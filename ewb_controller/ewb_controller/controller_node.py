@@ -26,6 +26,7 @@ import math
 import time
 
 import rclpy
+from rclpy.clock import Clock as NodeClock, ClockType
 from rclpy.node import Node
 
 from ewb_controller.asmc import ReducedSMC, SMCConfig
@@ -33,7 +34,8 @@ from ewb_controller.base import Measurement, saturate
 from ewb_controller.factory import make_controller
 from ewb_msgs_py import interface as ifc
 from ewb_msgs_py.runtime import (ERROR, OK, WARN, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, request_realtime_priority, spin_nodes)
+                                 diagnostic_array, request_realtime_priority,
+                                 run_node_process, running)
 from ewb_plant.params import load_params
 
 NODE_CONTROLLERS = ('asmc', 'smc', 'pi')
@@ -113,7 +115,9 @@ class ControllerNode(Node):
         self.loop = TakeLoop(self.io, subs)
         self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
                                               ifc.DIAGNOSTICS_QOS)
-        self.create_timer(1.0, self.publish_diagnostics)
+        # Wall-clock (steady) timer: diagnostics must flow even while sim time stands still.
+        self.create_timer(1.0, self.publish_diagnostics,
+                          clock=NodeClock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'EWB controller: {self.law.name}, {self.mode}, '
                                f'estimator={v["estimator"]}, reference={v["reference"]}')
 
@@ -261,13 +265,13 @@ class ControllerNode(Node):
             request_realtime_priority(self, self.values['realtime_priority'])
         pending = []            # encoder samples waiting for their demand (lockstep)
         last_encoder = time.monotonic()
-        while rclpy.ok():
+        while running():
             timeout = self.values['encoder_timeout_s']
             wait = max(0.0, last_encoder + timeout - time.monotonic())
             try:
                 taken = self.loop.take(min(wait, 0.1) if not self.silent else 0.1)
             except Exception:  # noqa: BLE001 - context shut down while waiting
-                if rclpy.ok():
+                if running():
                     raise
                 return
             for index, msg in taken:
@@ -302,18 +306,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ControllerNode()
-        spin_nodes(node, node.run)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.io.destroy_node()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node_process(ControllerNode, args)
 
 
 if __name__ == '__main__':

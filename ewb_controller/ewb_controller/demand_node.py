@@ -11,13 +11,14 @@ from __future__ import annotations
 import time
 
 import rclpy
+from rclpy.clock import Clock as NodeClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from ewb_controller.demand_profiles import parse_demand_profile
 from ewb_msgs_py import interface as ifc
 from ewb_msgs_py.runtime import (OK, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, spin_nodes)
+                                 diagnostic_array, run_node_process, running)
 
 PARAMS = (
     ParamSpec('profile', 'step:30000', 'step:F[,T_S] | modified:F[,RISE_S] | sine:MEAN,AMP,HZ '
@@ -45,7 +46,9 @@ class DemandNode(Node):
         self.loop = TakeLoop(self.io, [self.sub_clock])
         self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
                                               ifc.DIAGNOSTICS_QOS)
-        self.create_timer(1.0, self.publish_diagnostics)
+        # Wall-clock (steady) timer: diagnostics must flow even while sim time stands still.
+        self.create_timer(1.0, self.publish_diagnostics,
+                          clock=NodeClock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'EWB demand: {self.values["profile"]}, {self.mode}')
 
     def _validate(self, v: dict) -> None:
@@ -67,11 +70,11 @@ class DemandNode(Node):
 
     def run(self) -> None:
         if self.mode == 'lockstep':
-            while rclpy.ok():
+            while running():
                 try:
                     taken = self.loop.take(0.1)
                 except Exception:  # noqa: BLE001 - context shut down while waiting
-                    if rclpy.ok():
+                    if running():
                         raise
                     return
                 for _, msg in taken:
@@ -81,25 +84,14 @@ class DemandNode(Node):
         period = 1.0 / self.values['rate_hz']
         t0 = time.monotonic()
         k = 0
-        while rclpy.ok():
+        while running():
             self.publish(self.get_clock().now().nanoseconds, time.monotonic() - t0)
             k += 1
             time.sleep(max(0.0, t0 + k * period - time.monotonic()))
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = DemandNode()
-        spin_nodes(node, node.run)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.io.destroy_node()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node_process(DemandNode, args)
 
 
 if __name__ == '__main__':

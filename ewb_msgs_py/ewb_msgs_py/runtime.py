@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import signal
+import threading
 from typing import Any, Callable, Iterable, Sequence
 
 import rclpy
@@ -24,7 +26,10 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 __all__ = ['TakeLoop', 'diagnostic_array', 'ParamSpec', 'declare_parameters', 'spin_nodes',
-           'OK', 'WARN', 'ERROR']
+           'OK', 'WARN', 'ERROR', 'running', 'run_node_process', 'request_realtime_priority']
+
+#: Set by SIGINT/SIGTERM in a node process; every loop checks it through :func:`running`.
+STOP = threading.Event()
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -174,9 +179,38 @@ def _refuse(node: Node, reason: str) -> SetParametersResult:
     return SetParametersResult(successful=False, reason=reason)
 
 
+def running() -> bool:
+    return not STOP.is_set() and rclpy.ok()
+
+
+def run_node_process(make_node: Callable[[], Node], args=None) -> None:
+    """``main()`` of a node process: init, spin, and an orderly stop on SIGINT/SIGTERM.
+
+    rclpy's own signal handler shuts the context down at once, under a loop thread that may be
+    inside a take or a publish (seen here as a segfault at exit). Here the signal only sets
+    :data:`STOP`; the loops return, then the executor, the nodes and the context go in order.
+    """
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: STOP.set())
+    node = None
+    try:
+        node = make_node()
+        spin_nodes(node, getattr(node, 'run', None))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            io = getattr(node, 'io', None)
+            if io is not None:
+                io.destroy_node()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def spin_nodes(main_node: Node, io_loop: Callable[[], None] | None = None) -> None:
     """Spin ``main_node`` on an executor while ``io_loop`` runs in this thread (Jazzy form)."""
-    import threading
     executor = SingleThreadedExecutor()
     executor.add_node(main_node)
     spinner = threading.Thread(target=_spin_quietly, args=(executor,), daemon=True)
@@ -184,8 +218,8 @@ def spin_nodes(main_node: Node, io_loop: Callable[[], None] | None = None) -> No
     try:
         if io_loop is not None:
             io_loop()
-        else:
-            spinner.join()
+        while running():
+            STOP.wait(0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

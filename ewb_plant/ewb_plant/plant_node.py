@@ -23,13 +23,15 @@ import time
 
 import numpy as np
 import rclpy
+from rclpy.clock import Clock as NodeClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from ewb_msgs_py import interface as ifc
 from ewb_msgs_py.runtime import (ERROR, OK, WARN, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, request_realtime_priority, spin_nodes)
+                                 diagnostic_array, request_realtime_priority,
+                                 run_node_process, running)
 from ewb_plant.friction import parse_mu_profile
 from ewb_plant.params import ParameterError, check_pad_mu, load_params
 from ewb_plant.simulator import EWBSimulator
@@ -91,7 +93,9 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
                                               ifc.DIAGNOSTICS_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
-        self.create_timer(1.0, self.publish_diagnostics)
+        # Wall-clock (steady) timer: diagnostics must flow even while sim time stands still.
+        self.create_timer(1.0, self.publish_diagnostics,
+                          clock=NodeClock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'EWB plant: {self.mode}, {self.values["rate_hz"]:g} Hz, mu_p={self.values["pad_mu"]}, '
             f'eta_p={self.values["screw_efficiency"]}')
@@ -181,7 +185,7 @@ class PlantNode(Node):
         return float(u)
 
     def wait_for_start(self) -> bool:
-        while rclpy.ok():
+        while running():
             if self.started.wait(0.05):
                 return True
             if self.values['autostart'] and self._peers_ready():
@@ -197,7 +201,7 @@ class PlantNode(Node):
         outputs = [self.pub_encoder, self.pub_force, self.pub_mu, self.pub_motor]
         deadline = time.monotonic() + 2.0
         while (any(p.get_subscription_count() == 0 for p in outputs)
-               and time.monotonic() < deadline and rclpy.ok()):
+               and time.monotonic() < deadline and running()):
             time.sleep(0.01)
         self.get_logger().info('simulation started')
         if self.mode == 'lockstep':
@@ -211,15 +215,13 @@ class PlantNode(Node):
     def finish(self) -> None:
         self.finished = True
         self.get_logger().info(f'finished after {self.step_index} steps')
+        # The process stays up (services, diagnostics) until stopped: tools can read the end.
         self.publish_diagnostics()
-        # Stay up (services, diagnostics) until stopped, so tools can still read the end state.
-        while rclpy.ok():
-            time.sleep(0.05)
 
     def run_lockstep(self) -> None:
         t_ns = 0
         self.publish_sample(t_ns, math.nan, 0.0, 0.0)
-        while rclpy.ok():
+        while running():
             for _, msg in self.loop.take(0.1):
                 u = self.valid_voltage(msg)
                 if u is None:
@@ -248,7 +250,7 @@ class PlantNode(Node):
         t_start = time.monotonic()
         last_stamp = clock.now().nanoseconds
         self.publish_sample(last_stamp, math.nan, 0.0, 0.0)
-        while rclpy.ok() and not self.finished:
+        while running() and not self.finished:
             deadline = t_start + (self.step_index + 1) * self.dt
             while True:
                 remaining = deadline - time.monotonic()
@@ -261,7 +263,7 @@ class PlantNode(Node):
                     u = v
                     if ifc.stamp_to_ns(msg.header.stamp) == last_stamp:
                         answered = True
-                if not rclpy.ok():
+                if not running():
                     return
             # The schedule slipped by whole periods: the plant still lives them (held voltage).
             behind = int((time.monotonic() - deadline) / self.dt)
@@ -282,18 +284,7 @@ class PlantNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlantNode()
-        spin_nodes(node, node.run)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.io.destroy_node()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node_process(PlantNode, args)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,213 @@
+"""Test support for the ROS tests: node processes, and a probe that sees every topic.
+
+The probe collects serialized messages on its own thread through the same take loop the nodes
+use (an executor would fall behind a 1 kHz loop), and decodes them on demand.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+BIN = Path(sys.executable).parent
+
+
+def ros_processes_of_this_session() -> list[int]:
+    """PIDs of live processes carrying this test session's ROS_DOMAIN_ID (orphan check)."""
+    mine = f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}'.encode()
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            env = (entry / 'environ').read_bytes().split(b'\0')
+            state = (entry / 'stat').read_text().split(')')[-1].split()[0]
+        except OSError:
+            continue
+        if mine in env and state != 'Z':
+            found.append(int(entry.name))
+    return found
+
+
+class NodeProcess:
+    """A node in its own process; ``stop()`` sends SIGINT and returns the exit code."""
+
+    def __init__(self, name: str, executable: str, params: dict[str, Any],
+                 log_dir: Path, extra_env: dict[str, str] | None = None,
+                 argv0: str | None = None) -> None:
+        self.name = name
+        args = [argv0 or str(BIN / executable), '--ros-args', '--log-level', 'info']
+        for key, value in params.items():
+            if isinstance(value, bool):
+                value = 'true' if value else 'false'
+            elif isinstance(value, str):
+                value = f'"{value}"' if value and value[0].isdigit() else value
+            args += ['-p', f'{key}:={value}']
+        self.log_path = log_dir / f'{name}.log'
+        env = dict(os.environ, **(extra_env or {}))
+        self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL,
+                                     stdout=open(self.log_path, 'w'), stderr=subprocess.STDOUT,
+                                     env=env, start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        return self.proc.returncode
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors='replace')
+
+
+class Probe:
+    """Subscribes to topics (by name) and records (receive time, message) in the background."""
+
+    def __init__(self, topics: Iterable[str]) -> None:
+        import rclpy
+        from ewb_msgs_py import interface as ifc
+        from ewb_msgs_py.runtime import TakeLoop
+        self.ifc = ifc
+        self.node = rclpy.create_node(f'ewb_test_probe_{os.getpid()}')
+        types = {ifc.ENCODER: ifc.JointState, ifc.CLAMP_FORCE: ifc.WrenchStamped,
+                 ifc.PAD_MU: ifc.Vector3Stamped, ifc.PLANT_MOTOR: ifc.Vector3Stamped,
+                 ifc.MOTOR_VOLTAGE: ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE: ifc.Vector3Stamped,
+                 ifc.CLAMP_FORCE_ESTIMATE: ifc.WrenchStamped,
+                 ifc.CLAMP_FORCE_DEMAND: ifc.WrenchStamped, ifc.DIAGNOSTICS: ifc.DiagnosticArray}
+        from rosgraph_msgs.msg import Clock
+        types[ifc.CLOCK] = Clock
+        self.topics = list(topics)
+        self.types = {t: types[t] for t in self.topics}
+        qos = {ifc.DIAGNOSTICS: ifc.DIAGNOSTICS_QOS, ifc.CLAMP_FORCE_DEMAND: ifc.LATCHED_QOS}
+        self.subs = [self.node.create_subscription(self.types[t], t, lambda _: None,
+                                                   qos.get(t, ifc.CONTROL_QOS))
+                     for t in self.topics]
+        self.loop = TakeLoop(self.node, self.subs, raw=True)
+        self.raw: dict[str, list[tuple[float, bytes]]] = {t: [] for t in self.topics}
+        self._decoded: dict[str, list] = {t: [] for t in self.topics}
+        self._lock = threading.Lock()
+        self._stop = False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self._stop:
+            try:
+                taken = self.loop.take(0.05)
+            except Exception:  # noqa: BLE001 - context shut down
+                return
+            now = time.monotonic()
+            with self._lock:
+                for index, data in taken:
+                    self.raw[self.topics[index]].append((now, data))
+
+    def messages(self, topic: str) -> list[tuple[float, Any]]:
+        from rclpy.serialization import deserialize_message
+        with self._lock:
+            raw = list(self.raw[topic])
+        done = self._decoded[topic]
+        done.extend((t, deserialize_message(b, self.types[topic])) for t, b in raw[len(done):])
+        return list(done)
+
+    def count(self, topic: str) -> int:
+        with self._lock:
+            return len(self.raw[topic])
+
+    def wait_for(self, predicate, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+
+    def statuses(self, name: str) -> list[tuple[float, Any]]:
+        out = []
+        for t, arr in self.messages(self.ifc.DIAGNOSTICS):
+            for st in arr.status:
+                if st.name == name:
+                    out.append((t, st))
+        return out
+
+    def last_stamp_s(self, topic: str) -> float:
+        msgs = self.messages(topic)
+        return self.ifc.stamp_to_s(msgs[-1][1].header.stamp) if msgs else -1.0
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(2.0)
+        self.node.destroy_node()
+
+
+def floats_of(msg) -> list[float]:
+    """Every float carried by one of the suite's messages (for the no-NaN checks)."""
+    name = type(msg).__name__
+    if name == 'JointState':
+        return [*msg.position, *msg.velocity, *msg.effort]
+    if name == 'WrenchStamped':
+        f, t = msg.wrench.force, msg.wrench.torque
+        return [f.x, f.y, f.z, t.x, t.y, t.z]
+    if name == 'Vector3Stamped':
+        return [msg.vector.x, msg.vector.y, msg.vector.z]
+    return []
+
+
+#: frame_id of the bad messages a test injects itself; the no-NaN checks skip exactly these.
+INJECTED = 'ewb_test_injected'
+
+
+def all_finite(probe: Probe, topics: Iterable[str]) -> tuple[bool, str]:
+    for topic in topics:
+        for _, msg in probe.messages(topic):
+            if getattr(getattr(msg, 'header', None), 'frame_id', '') == INJECTED:
+                continue
+            if not all(math.isfinite(v) for v in floats_of(msg)):
+                return False, f'{topic}: {msg}'
+    return True, ''
+
+
+def set_parameters(node_name: str, values: dict[str, Any], timeout: float = 10.0):
+    """Set parameters on another node through its service; returns the SetParametersResult list."""
+    import rclpy
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter
+    node = rclpy.create_node(f'ewb_test_params_{os.getpid()}_{int(time.monotonic() * 1e6)}')
+    try:
+        client = node.create_client(SetParameters, f'/{node_name}/set_parameters')
+        assert client.wait_for_service(timeout_sec=timeout), f'{node_name} has no parameters'
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        future = client.call_async(req)
+        rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+        assert future.done(), 'set_parameters did not answer'
+        return future.result().results
+    finally:
+        node.destroy_node()
+
+
+def get_parameters(node_name: str, names: list[str], timeout: float = 10.0) -> dict[str, Any]:
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    node = rclpy.create_node(f'ewb_test_getp_{os.getpid()}_{int(time.monotonic() * 1e6)}')
+    try:
+        client = node.create_client(GetParameters, f'/{node_name}/get_parameters')
+        assert client.wait_for_service(timeout_sec=timeout)
+        future = client.call_async(GetParameters.Request(names=names))
+        rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+        return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values)}
+    finally:
+        node.destroy_node()

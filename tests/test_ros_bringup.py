@@ -1,0 +1,110 @@
+"""ewb-bringup over real DDS, nodes in separate processes (issue 3, acceptance 1, 2, 7)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from ewb_controller.sim.io import read_trace_csv
+from ewb_controller.sim.metrics import TRACE_COLUMNS
+from ros_support import BIN, ros_processes_of_this_session
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def bringup(out, *args, timeout=240):
+    return subprocess.run([str(BIN / 'ewb-bringup'), *args, '--out', str(out)],
+                          capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL)
+
+
+def test_lockstep_closed_loop_equals_the_offline_run_at_every_step(tmp_path):
+    r = bringup(tmp_path / 'ros', '--mu', '0.6', '--force', '30000', '--mode', 'lockstep')
+    assert r.returncode == 0, r.stdout + r.stderr
+    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', '--mu', '0.6', '--force', '30000',
+                          '--out', str(tmp_path / 'sim'), '--no-plot'], capture_output=True,
+                         timeout=120)
+    assert sim.returncode == 0
+    ros = read_trace_csv(tmp_path / 'ros' / 'trace.csv')
+    off = read_trace_csv(tmp_path / 'sim' / 'trace.csv')
+    assert ros.shape == off.shape == (1000, len(TRACE_COLUMNS))      # no period missing
+    assert not np.isnan(ros).any()
+    for name in ('clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad', 'mu_true'):
+        i = TRACE_COLUMNS.index(name)
+        scale = np.maximum(np.abs(off[:, i]), 1e-6 * np.max(np.abs(off[:, i])))
+        assert np.max(np.abs(ros[:, i] - off[:, i]) / scale) <= 1e-9, name
+    timing = json.loads((tmp_path / 'ros' / 'timing.json').read_text())
+    assert timing['missing_commands'] == 0
+    m_ros = json.loads((tmp_path / 'ros' / 'metrics.json').read_text())
+    m_off = json.loads((tmp_path / 'sim' / 'metrics.json').read_text())
+    assert m_ros['settling_time_s'] == pytest.approx(m_off['settling_time_s'], abs=1e-12)
+    assert m_ros['mu_error_final'] == pytest.approx(m_off['mu_error_final'], rel=1e-9)
+    assert m_ros['input_energy_J'] == pytest.approx(m_off['input_energy_J'], rel=1e-9)
+    assert ros_processes_of_this_session() == []
+
+
+@pytest.mark.parametrize('mu', (0.2, 0.35, 0.6))
+def test_realtime_1khz_settles_within_0_3_s(tmp_path, mu, report):
+    r = bringup(tmp_path, '--mu', str(mu), '--mode', 'realtime', '--duration', '1.0')
+    timing = json.loads((tmp_path / 'timing.json').read_text())
+    metrics = json.loads((tmp_path / 'metrics.json').read_text())
+    report(f'realtime 1 kHz, mu_p={mu}: settling {metrics["settling_time_s"]} s, '
+           f'late periods {timing.get("late")}/{timing.get("steps")} '
+           f'({100 * timing.get("late_share", float("nan")):.1f} %), '
+           f'overrun steps {timing.get("overrun_steps")}')
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert metrics['settling_time_s'] is not None and metrics['settling_time_s'] <= 0.3
+    assert metrics['max_abs_voltage_V'] <= 12.0
+    assert timing['steps'] >= 1000
+    assert ros_processes_of_this_session() == []
+
+
+def _children(pid: int) -> dict[str, int]:
+    out = subprocess.run(['ps', '-o', 'pid=,args=', '--ppid', str(pid)], capture_output=True,
+                         text=True).stdout
+    found = {}
+    for line in out.splitlines():
+        child, _, args = line.strip().partition(' ')
+        for name in ('plant', 'controller', 'demand'):
+            if f'ewb-{name}' in args:
+                found[name] = int(child)
+    return found
+
+
+def test_a_node_crash_is_reported_and_leaves_no_process_behind(tmp_path):
+    proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mu', '0.35', '--mode', 'realtime',
+                             '--duration', '60', '--out', str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        children = {}
+        while time.monotonic() < deadline and len(children) < 3:
+            children = _children(proc.pid)
+            time.sleep(0.2)
+        assert len(children) == 3, children
+        time.sleep(3.0)                                   # mid-run
+        os.kill(children['plant'], signal.SIGKILL)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    assert 'node plant exited with code -9' in err
+    time.sleep(0.5)
+    assert ros_processes_of_this_session() == []
+
+
+def test_bringup_refuses_bad_options_before_starting_anything(tmp_path):
+    r = bringup(tmp_path / 'x', '--mu', 'nan', '--mode', 'lockstep')
+    assert r.returncode == 2 and '--mu' in r.stderr
+    r = bringup(tmp_path / 'x', '--controller', 'full-smc')
+    assert r.returncode == 2 and 'full-smc' in r.stderr
+    assert not (tmp_path / 'x').exists()
+    assert ros_processes_of_this_session() == []
