@@ -88,7 +88,9 @@ def node_commands(spec: RunSpec, mode: str, bin_dir: Path) -> dict[str, list[str
                   '-p', f'controller:={spec.controller}', '-p', f'estimator:={spec.estimator}',
                   '-p', f'reference:={spec.reference}', '-p', f'mode:={mode}']
     demand = [str(bin_dir / 'ewb-demand'), *common, *sim_time,
-              '-p', f'profile:=step:{float(spec.force_N)!r}', '-p', f'mode:={mode}']
+              '-p', f'profile:=step:{float(spec.force_N)!r}', '-p', f'mode:={mode}',
+              # Lockstep: the control-rate grid; realtime: a step needs no 1 kHz stream.
+              '-p', f'rate_hz:={float(spec.rate_hz) if mode == "lockstep" else 50.0!r}']
     return {'plant': plant, 'controller': controller, 'demand': demand}
 
 
@@ -283,13 +285,16 @@ def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float) -> int:
             write_metrics_json(out / 'metrics.json', metrics)
             write_trace_csv(out / 'trace.csv', trace)
             end = time.monotonic() + 1.5   # the plant's next 1 Hz diagnostics
-            while time.monotonic() < end and 'late' not in collector.last_status('ewb_plant'):
+            while (time.monotonic() < end
+                   and 'run_wall_s' not in collector.last_status('ewb_plant')):
                 collector.poll(0.05)
             late = _late_share(volt, stamps, steps)
             plant = collector.last_status('ewb_plant')
             late.update({k: int(plant[k]) for k in ('late', 'steps', 'overrun_steps',
                                                    'refused_voltage', 'stale_voltage')
                          if k in plant})
+            late.update({k: float(plant[k]) for k in ('run_wall_s', 'rtt_p50_us',
+                                                     'rtt_p99_us', 'rtt_max_us') if k in plant})
             if late.get('steps'):
                 late['late_share'] = late.get('late', 0) / late['steps']
             (out / 'timing.json').write_text(json.dumps(late, indent=2) + '\n')

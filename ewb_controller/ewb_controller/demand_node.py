@@ -1,8 +1,10 @@
 """Demand player (``ewb-demand``; ``ros2 run ewb_controller demand``).
 
 Publishes a clamp-force demand profile so a scenario needs no hand-typed messages. In lockstep
-mode it answers every ``/clock`` tick with the demand at that time, stamped with it (the
-controller waits for it, which makes the run deterministic); in realtime mode it publishes at
+mode it publishes the profile on a grid of ``rate_hz`` (set it to the control rate), each sample
+stamped with its time, staying ``lookahead_s`` ahead of ``/clock``: the controller answers a
+sample once it holds the demand for that time, which makes the run deterministic, and the
+lookahead keeps the player off the loop's critical path. In realtime mode it publishes at
 ``rate_hz`` stamped with the current time.
 """
 
@@ -25,8 +27,10 @@ PARAMS = (
               '| csv:PATH (columns t,clamp_force_N); changeable at runtime.', number_or_string=True),
     ParamSpec('mode', 'lockstep', 'lockstep (follows /clock) or realtime.', read_only=True,
               choices=('lockstep', 'realtime')),
-    ParamSpec('rate_hz', 100.0, 'Publishing rate in realtime mode, Hz.', read_only=True,
-              range=(0.1, 10000.0)),
+    ParamSpec('rate_hz', 1000.0, 'Sample rate of the published profile, Hz (lockstep: the '
+              'control rate).', read_only=True, range=(0.1, 100000.0)),
+    ParamSpec('lookahead_s', 0.02, 'Lockstep: how far ahead of /clock samples are published.',
+              read_only=True, range=(0.0, 10.0)),
 )
 
 
@@ -70,6 +74,9 @@ class DemandNode(Node):
 
     def run(self) -> None:
         if self.mode == 'lockstep':
+            period_ns = int(round(1e9 / self.values['rate_hz']))
+            ahead_ns = int(round(self.values['lookahead_s'] * 1e9))
+            j = 0
             while running():
                 try:
                     taken = self.loop.take(0.1)
@@ -77,9 +84,12 @@ class DemandNode(Node):
                     if running():
                         raise
                     return
-                for _, msg in taken:
-                    t_ns = ifc.stamp_to_ns(msg.clock)
-                    self.publish(t_ns, t_ns * 1e-9)
+                if not taken:
+                    continue
+                now_ns = max(ifc.stamp_to_ns(msg.clock) for _, msg in taken)
+                while j * period_ns <= now_ns + ahead_ns:
+                    self.publish(j * period_ns, j * period_ns * 1e-9)
+                    j += 1
             return
         period = 1.0 / self.values['rate_hz']
         t0 = time.monotonic()

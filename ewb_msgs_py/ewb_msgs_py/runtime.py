@@ -1,9 +1,10 @@
 """Node plumbing shared by the EWB nodes: a low-overhead take loop, diagnostics, parameters.
 
-Why a take loop: rclpy's default executor rebuilds its wait set for every callback; measured here
-a two-process ping-pong reaches ~730 round trips/s with p99 7.7 ms, too slow for a 1 kHz loop,
-while waiting on just the hot subscriptions and taking directly reaches ~5900/s with p99 0.3 ms.
-(rclpy.experimental.EventsExecutor delivered no messages in the same test.) The hot
+Why a take loop: rclpy's default executor rebuilds its wait set for every callback. Measured
+here, a two-process ping-pong with executors on both sides reached ~2000 round trips/s (p50
+0.49 ms, p99 0.90 ms); waiting on just the hot subscriptions and taking directly reached ~7600/s
+(p50 0.09 ms, p99 0.53 ms) - the difference between a 1 kHz loop with headroom and one without.
+(rclpy.experimental.EventsExecutor delivered no messages in the same test and spun a core.) The hot
 subscriptions therefore live on a second, executor-free node driven by one thread; parameters,
 services and timers stay on the main node under an ordinary executor.
 """

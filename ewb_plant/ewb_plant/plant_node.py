@@ -50,6 +50,9 @@ PARAMS = (
               read_only=True, choices=('lockstep', 'realtime')),
     ParamSpec('duration_s', 0.0, 'Stop stepping after this much simulated time; 0 runs on.',
               read_only=True, range=(0.0, 1.0e6)),
+    ParamSpec('clock_period_s', 0.005, 'Lockstep: /clock is published every this much simulated '
+              'time (each tick wakes every sim-time node; nothing needs it every period).',
+              read_only=True, range=(0.0, 1.0)),
     ParamSpec('autostart', True, 'Start once a controller is connected; otherwise wait for '
               'the ~/start service.', read_only=True),
     ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the loop thread in realtime mode '
@@ -76,6 +79,9 @@ class PlantNode(Node):
                        'overrun_steps': 0}
         self.started = threading.Event()
         self.finished = False
+        self.t_run_start = 0.0
+        self.next_clock_ns = 0
+        self.round_trips_s: list[float] = []     # realtime: encoder published -> command in
         self.last_problem = ''
         # The hot path lives on an executor-free node (see ewb_msgs_py.runtime).
         self.io = rclpy.create_node('ewb_plant_io', context=self.context,
@@ -169,12 +175,14 @@ class PlantNode(Node):
         if not np.all(np.isfinite(x)):
             raise FloatingPointError('plant state became non-finite')
         mu_now = pad_mu if math.isfinite(pad_mu) else self.sim.pad_mu_profile(self.sim.t_s)
+        # The encoder first: it is what the controller waits for.
+        self.pub_encoder.publish(ifc.encoder_msg(t_ns, float(x[2]), float(x[3])))
         self.pub_force.publish(ifc.wrench_msg(t_ns, force, mu_now * force))
         self.pub_mu.publish(ifc.scalar_msg(t_ns, mu_now))
         self.pub_motor.publish(ifc.scalar_msg(t_ns, float(x[4]), voltage, energy))
-        if self.pub_clock is not None:
+        if self.pub_clock is not None and (t_ns == 0 or t_ns >= self.next_clock_ns):
             self.pub_clock.publish(Clock(clock=ifc.ns_to_stamp(t_ns)))
-        self.pub_encoder.publish(ifc.encoder_msg(t_ns, float(x[2]), float(x[3])))
+            self.next_clock_ns = t_ns + int(round(self.values['clock_period_s'] * 1e9))
 
     def valid_voltage(self, msg) -> float | None:
         u = msg.vector.x
@@ -204,6 +212,7 @@ class PlantNode(Node):
                and time.monotonic() < deadline and running()):
             time.sleep(0.01)
         self.get_logger().info('simulation started')
+        self.t_run_start = time.monotonic()
         if self.mode == 'lockstep':
             self.run_lockstep()
         else:
@@ -214,6 +223,13 @@ class PlantNode(Node):
 
     def finish(self) -> None:
         self.finished = True
+        with self._lock:
+            self.counts['run_wall_s'] = round(time.monotonic() - self.t_run_start, 6)
+            if self.round_trips_s:
+                rtt = np.sort(np.array(self.round_trips_s)) * 1e6
+                self.counts.update(rtt_p50_us=round(float(np.percentile(rtt, 50)), 1),
+                                   rtt_p99_us=round(float(np.percentile(rtt, 99)), 1),
+                                   rtt_max_us=round(float(rtt[-1]), 1))
         self.get_logger().info(f'finished after {self.step_index} steps')
         # The process stays up (services, diagnostics) until stopped: tools can read the end.
         self.publish_diagnostics()
@@ -250,6 +266,7 @@ class PlantNode(Node):
         t_start = time.monotonic()
         last_stamp = clock.now().nanoseconds
         self.publish_sample(last_stamp, math.nan, 0.0, 0.0)
+        published_at = time.monotonic()
         while running() and not self.finished:
             deadline = t_start + (self.step_index + 1) * self.dt
             while True:
@@ -261,8 +278,9 @@ class PlantNode(Node):
                     if v is None:
                         continue
                     u = v
-                    if ifc.stamp_to_ns(msg.header.stamp) == last_stamp:
+                    if ifc.stamp_to_ns(msg.header.stamp) == last_stamp and not answered:
                         answered = True
+                        self.round_trips_s.append(time.monotonic() - published_at)
                 if not running():
                     return
             # The schedule slipped by whole periods: the plant still lives them (held voltage).
@@ -279,6 +297,7 @@ class PlantNode(Node):
             answered = False
             self.publish_sample(last_stamp, sample.pad_mu, sample.voltage_applied_V,
                                 sample.step_energy_J)
+            published_at = time.monotonic()
             if self.done():
                 self.finish()
 
