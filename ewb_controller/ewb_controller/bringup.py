@@ -170,40 +170,58 @@ class Collector:
             raise RuntimeError('the plant did not start')
 
     def trace(self, steps: int):
-        """Rows k = 0..steps-1 in the offline runner's layout (see ewb_controller.sim.metrics)."""
-        from ewb_controller.sim.metrics import Trace
-        ifc = self.ifc
-
-        def by_stamp(name, get):
-            return {ifc.stamp_to_ns(m.header.stamp): get(m) for m in self.data[name]}
-        enc = [(ifc.stamp_to_ns(m.header.stamp), m.position[0], m.velocity[0])
-               for m in self.data[ifc.ENCODER]]
-        enc.sort()
-        force = by_stamp(ifc.CLAMP_FORCE, lambda m: m.wrench.force.z)
-        mu = by_stamp(ifc.PAD_MU, lambda m: m.vector.x)
-        motor = by_stamp(ifc.PLANT_MOTOR, lambda m: (m.vector.x, m.vector.y, m.vector.z))
-        volt = by_stamp(ifc.MOTOR_VOLTAGE, lambda m: m.vector.x)
-        mu_hat = by_stamp(ifc.PAD_MU_ESTIMATE, lambda m: m.vector.x)
-        demands = sorted((ifc.stamp_to_ns(m.header.stamp), m.wrench.force.z)
-                         for m in self.data[ifc.CLAMP_FORCE_DEMAND])
-        rows, energy = [], []
-        stamps = [e[0] for e in enc]
-        t0 = stamps[0] if stamps else 0
-        for k in range(min(steps, len(enc) - 1)):
-            t_ns, theta, omega = enc[k]
-            nxt = stamps[k + 1]
-            d = [v for s, v in demands if s <= t_ns]
-            current, _, _ = motor.get(t_ns, (math.nan, math.nan, math.nan))
-            _, applied, step_energy = motor.get(nxt, (math.nan, math.nan, math.nan))
-            rows.append(((t_ns - t0) * 1e-9, d[-1] if d else math.nan, force.get(t_ns, math.nan),
-                         applied if math.isfinite(applied) else volt.get(t_ns, math.nan),
-                         theta, omega, current, mu.get(nxt, math.nan),
-                         mu_hat.get(t_ns, math.nan)))
-            energy.append(step_energy)
-        return Trace.from_rows(rows, energy, diverged=False), volt, stamps
+        return trace_from_topics(self.data, steps)
 
     def close(self) -> None:
         self.node.destroy_node()
+
+
+def trace_from_topics(data: dict[str, list], steps: int | None = None):
+    """The run's trace from per-topic message lists, in the offline runner's row layout.
+
+    Row k pairs the encoder sample at t_k with the command answering it and with the plant's
+    report of the step that followed (applied voltage, its energy, the mu it used), exactly as
+    :func:`ewb_controller.sim.runner.simulate` records it. Works on rclpy messages and on
+    mcap-ros2 decoded ones alike (same field names). Returns (trace, voltages by stamp, stamps).
+    """
+    from ewb_controller.sim.metrics import Trace
+    from ewb_msgs_py.interface import (CLAMP_FORCE, CLAMP_FORCE_DEMAND, ENCODER, MOTOR_VOLTAGE,
+                                       PAD_MU, PAD_MU_ESTIMATE, PLANT_MOTOR)
+
+    def ns(stamp) -> int:
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+    def by_stamp(name, get):
+        return {ns(m.header.stamp): get(m) for m in data.get(name, [])}
+    enc = sorted((ns(m.header.stamp), m.position[0], m.velocity[0])
+                 for m in data.get(ENCODER, []))
+    force = by_stamp(CLAMP_FORCE, lambda m: m.wrench.force.z)
+    mu = by_stamp(PAD_MU, lambda m: m.vector.x)
+    motor = by_stamp(PLANT_MOTOR, lambda m: (m.vector.x, m.vector.y, m.vector.z))
+    volt = by_stamp(MOTOR_VOLTAGE, lambda m: m.vector.x)
+    mu_hat = by_stamp(PAD_MU_ESTIMATE, lambda m: m.vector.x)
+    demands = sorted((ns(m.header.stamp), m.wrench.force.z)
+                     for m in data.get(CLAMP_FORCE_DEMAND, []))
+    stamps = [e[0] for e in enc]
+    if steps is None:
+        steps = max(0, len(enc) - 1)
+    t0 = stamps[0] if stamps else 0
+    rows, energy = [], []
+    di, current_demand = 0, math.nan
+    nan3 = (math.nan, math.nan, math.nan)
+    for k in range(min(steps, len(enc) - 1)):
+        t_ns, theta, omega = enc[k]
+        nxt = stamps[k + 1]
+        while di < len(demands) and demands[di][0] <= t_ns:
+            current_demand = demands[di][1]
+            di += 1
+        current, _, _ = motor.get(t_ns, nan3)
+        _, applied, step_energy = motor.get(nxt, nan3)
+        rows.append(((t_ns - t0) * 1e-9, current_demand, force.get(t_ns, math.nan),
+                     applied if math.isfinite(applied) else volt.get(t_ns, math.nan),
+                     theta, omega, current, mu.get(nxt, math.nan), mu_hat.get(t_ns, math.nan)))
+        energy.append(step_energy)
+    return Trace.from_rows(rows, energy, diverged=False), volt, stamps
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -215,12 +233,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help='lockstep: deterministic, /clock from the plant; realtime: '
                         'wall-clock schedule [%(default)s]')
     parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.add_argument('--record', default=None, metavar='DIR',
+                        help='also record every EWB topic into this bag directory '
+                        '(rosbag2 layout, MCAP; must not exist)')
     parser.add_argument('--timeout', type=float, default=600.0, metavar='S',
                         help='give up (exit 1) after this much wall time [%(default)s]')
     return parser
 
 
-def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float) -> int:
+def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float,
+                record: str | None = None) -> int:
     import rclpy
     from ewb_controller.sim.io import write_metrics_json, write_trace_csv
     from ewb_controller.sim.metrics import compute_metrics
@@ -233,10 +255,19 @@ def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float) -> int:
     status = 0
     try:
         collector = Collector()
-        for name, argv in node_commands(spec, mode, bin_dir).items():
+        commands = node_commands(spec, mode, bin_dir)
+        if record is not None:
+            commands['recorder'] = [str(bin_dir / 'ewb-recorder'), '--ros-args', '--log-level',
+                                    'warn', '-p', f'output:={record}']
+        for name, argv in commands.items():
             procs.start(name, argv, out)
         deadline = time.monotonic() + timeout_s
-        while not collector.connected():
+        from ewb_msgs_py import interface as ifc
+        # The recorder's subscription on the encoder makes three subscribers with ours and the
+        # controller's: the run starts only once it listens.
+        wanted = 3 if record is not None else 2
+        while (not collector.connected()
+               or collector.node.count_subscribers(ifc.ENCODER) < wanted):
             collector.poll(0.05)
             crashed = procs.crashed()
             if crashed:
@@ -340,7 +371,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                             'offline only (ewb-sim run)')
     except SpecError as exc:
         parser.error(str(exc))
-    return run_bringup(spec, args.mode, out, args.timeout)
+    if args.record is not None and Path(args.record).exists():
+        parser.error(f'--record={args.record!r}: exists already (a bag is never overwritten)')
+    return run_bringup(spec, args.mode, out, args.timeout, args.record)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,1 @@
+"""Recorder and bag tools of the EWB suite: rosbag2-layout MCAP bags."""

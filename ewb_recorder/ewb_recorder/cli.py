@@ -1,0 +1,166 @@
+"""``ewb-bag``: inspect EWB bags (info, metrics, plot, export) and repair a killed recording.
+
+Exit codes: 0 success, 1 the bag cannot be read or repaired, 2 invalid arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any, Sequence
+
+__all__ = ['main']
+
+
+def _load(bag: Path) -> dict[str, list[tuple[int, int, Any]]]:
+    from ewb_recorder.bag import read_messages
+    out: dict[str, list] = defaultdict(list)
+    for topic, log_ns, pub_ns, msg in read_messages(bag):
+        out[topic].append((log_ns, pub_ns, msg))
+    return out
+
+
+def cmd_info(bag: Path) -> int:
+    import yaml
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    start = meta['starting_time']['nanoseconds_since_epoch']
+    dur = meta['duration']['nanoseconds']
+    print(f'bag:       {bag}')
+    print(f'storage:   {meta["storage_identifier"]}, files {meta["relative_file_paths"]}')
+    print(f'messages:  {meta["message_count"]}')
+    print(f'duration:  {dur * 1e-9:.3f} s')
+    print(f'start:     {start * 1e-9:.6f} s since epoch')
+    print(f'end:       {(start + dur) * 1e-9:.6f} s since epoch')
+    print('topics:')
+    width = max((len(t['topic_metadata']['name']) for t in meta['topics_with_message_count']),
+                default=10)
+    for t in meta['topics_with_message_count']:
+        md = t['topic_metadata']
+        rate = t['message_count'] / (dur * 1e-9) if dur else 0.0
+        print(f'  {md["name"]:<{width}}  {md["type"]:<36} {t["message_count"]:>8} msgs '
+              f'{rate:9.1f} Hz')
+    return 0
+
+
+def _trace(bag: Path):
+    from ewb_controller.bringup import trace_from_topics
+    data = {topic: [m for _, _, m in msgs] for topic, msgs in _load(bag).items()}
+    trace, _, _ = trace_from_topics(data)
+    if len(trace.t) == 0:
+        raise ValueError(f'{bag}: no complete control period (encoder samples) in the bag')
+    return trace
+
+
+def cmd_metrics(bag: Path, as_json: bool) -> int:
+    from ewb_controller.sim.metrics import compute_metrics
+    metrics = compute_metrics(_trace(bag))
+    if as_json:
+        print(json.dumps(metrics, indent=2))
+    else:
+        for k, v in metrics.items():
+            print(f'  {k:<22} {v:.6g}' if isinstance(v, float) else f'  {k:<22} {v}')
+    return 0
+
+
+def cmd_plot(bag: Path, out: Path) -> int:
+    from ewb_controller.sim.plots import plot_run
+    plot_run(_trace(bag), out, f'{bag.name}')
+    print(f'plot: {out}')
+    return 0
+
+
+def _flatten(msg: Any, prefix: str = '') -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    fields = getattr(msg, '__slots__', None) or [k for k in vars(msg) if not k.startswith('_')]
+    for name in fields:
+        name = name.lstrip('_')
+        value = getattr(msg, name)
+        key = f'{prefix}{name}'
+        if hasattr(value, '__slots__') or hasattr(value, '__dict__') and not isinstance(
+                value, (int, float, str, bytes)):
+            out.update(_flatten(value, key + '.'))
+        elif isinstance(value, (list, tuple)):
+            if value and (hasattr(value[0], '__slots__') or hasattr(value[0], '__dict__')):
+                for i, item in enumerate(value):
+                    out.update(_flatten(item, f'{key}[{i}].'))
+            else:
+                for i, item in enumerate(value):
+                    out[f'{key}[{i}]'] = item
+        else:
+            out[key] = value
+    return out
+
+
+def cmd_export(bag: Path, out_dir: Path) -> int:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for topic, msgs in sorted(_load(bag).items()):
+        rows = [{'log_time_ns': log, 'publish_time_ns': pub, **_flatten(m)}
+                for log, pub, m in msgs]
+        columns = list(dict.fromkeys(k for r in rows for k in r))
+        path = out_dir / (topic.strip('/').replace('/', '__') + '.csv')
+        with open(path, 'w', newline='') as fh:
+            w = csv.DictWriter(fh, fieldnames=columns)
+            w.writeheader()
+            w.writerows(rows)
+        print(f'{topic}: {len(rows)} rows -> {path}')
+    return 0
+
+
+def cmd_repair(bag: Path) -> int:
+    from ewb_recorder.bag import repair
+    n = repair(bag)
+    print(f'ewb-bag repair: {bag}: recovered {n} messages; summary and metadata.yaml rebuilt')
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='ewb-bag', description='Inspect and repair EWB bags '
+                                '(rosbag2 layout, MCAP storage).')
+    sub = p.add_subparsers(dest='command', required=True)
+    for name, text in (('info', 'topics, types, counts, rates, duration, start and end'),
+                       ('metrics', 'the same metrics as ewb-sim run'),
+                       ('plot', 'clamp force, voltage, mu estimate against time'),
+                       ('export', 'one CSV per topic, flattened fields'),
+                       ('repair', 'rebuild summary and metadata.yaml after a crash')):
+        sp = sub.add_parser(name, help=text)
+        sp.add_argument('bag', type=Path, help='bag directory')
+        if name == 'metrics':
+            sp.add_argument('--json', action='store_true', help='keys as in metrics.json')
+        if name == 'plot':
+            sp.add_argument('-o', '--output', type=Path, required=True, metavar='FILE.png')
+        if name == 'export':
+            sp.add_argument('--csv', type=Path, required=True, metavar='DIR')
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    bag: Path = args.bag
+    if not bag.is_dir():
+        parser.error(f'bag={str(bag)!r}: not a bag directory')
+    if args.command != 'repair' and not (bag / 'metadata.yaml').is_file():
+        print(f'ewb-bag: {bag}: no metadata.yaml (an interrupted recording? run '
+              f'`ewb-bag repair {bag}`)', file=sys.stderr)
+        return 1
+    try:
+        if args.command == 'info':
+            return cmd_info(bag)
+        if args.command == 'metrics':
+            return cmd_metrics(bag, args.json)
+        if args.command == 'plot':
+            return cmd_plot(bag, args.output)
+        if args.command == 'export':
+            return cmd_export(bag, args.csv)
+        return cmd_repair(bag)
+    except (OSError, ValueError, RuntimeError) as exc:
+        print(f'ewb-bag: {exc}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
