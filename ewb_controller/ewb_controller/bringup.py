@@ -321,7 +321,7 @@ def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float,
                 collector.poll(0.05)
             late = _late_share(volt, stamps, steps)
             plant = collector.last_status('ewb_plant')
-            late.update({k: int(plant[k]) for k in ('late', 'steps', 'overrun_steps',
+            late.update({k: int(plant[k]) for k in ('late', 'steps', 'published', 'overrun_steps',
                                                    'refused_voltage', 'stale_voltage')
                          if k in plant})
             late.update({k: float(plant[k]) for k in ('run_wall_s', 'rtt_p50_us',

@@ -75,8 +75,8 @@ class PlantNode(Node):
         self.dt_ns = int(round(self.dt * 1e9))
         self.steps_total = int(round(self.values['duration_s'] / self.dt))
         self.step_index = 0
-        self.counts = {'steps': 0, 'refused_voltage': 0, 'stale_voltage': 0, 'late': 0,
-                       'overrun_steps': 0}
+        self.counts = {'steps': 0, 'published': 0, 'refused_voltage': 0, 'stale_voltage': 0,
+                       'late': 0, 'overrun_steps': 0}
         self.started = threading.Event()
         self.finished = False
         self.t_run_start = 0.0
@@ -180,6 +180,8 @@ class PlantNode(Node):
         self.pub_force.publish(ifc.wrench_msg(t_ns, force, mu_now * force))
         self.pub_mu.publish(ifc.scalar_msg(t_ns, mu_now))
         self.pub_motor.publish(ifc.scalar_msg(t_ns, float(x[4]), voltage, energy))
+        with self._lock:
+            self.counts['published'] += 1       # samples on each of the four plant topics
         if self.pub_clock is not None and (t_ns == 0 or t_ns >= self.next_clock_ns):
             self.pub_clock.publish(Clock(clock=ifc.ns_to_stamp(t_ns)))
             self.next_clock_ns = t_ns + int(round(self.values['clock_period_s'] * 1e9))

@@ -1,0 +1,191 @@
+"""Recorder and bag tools (issue 4): independent readers, completeness, crashes, bad paths."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ewb_msgs_py import interface as ifc
+from ros_support import BIN, NodeProcess, Probe, ros_processes_of_this_session
+
+pytestmark = pytest.mark.timeout(300)
+SHARE = Path(sys.prefix) / 'share'
+
+
+def msg_text(type_name: str) -> str:
+    pkg, _, name = type_name.split('/')
+    return (SHARE / pkg / 'msg' / f'{name}.msg').read_text()
+
+
+def start_recorder(tmp_path, bag, **params):
+    return NodeProcess('recorder', 'ewb-recorder', {'output': str(bag), **params}, tmp_path)
+
+
+def publish_known_messages(probe_node, n_encoder=400, n_wrench=250):
+    """Publish distinct messages on two topics; returns the serialized bytes sent, per topic."""
+    from rclpy.serialization import serialize_message
+    pub_e = probe_node.create_publisher(ifc.JointState, ifc.ENCODER, ifc.CONTROL_QOS)
+    pub_w = probe_node.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE, ifc.CONTROL_QOS)
+    deadline = time.monotonic() + 30
+    while (pub_e.get_subscription_count() == 0 or pub_w.get_subscription_count() == 0) \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    sent = {ifc.ENCODER: [], ifc.CLAMP_FORCE: []}
+    for k in range(max(n_encoder, n_wrench)):
+        if k < n_encoder:
+            m = ifc.encoder_msg(1_000_000 * k + 7, 0.5 * k, -k / 3.0)
+            pub_e.publish(m)
+            sent[ifc.ENCODER].append(serialize_message(m))
+        if k < n_wrench:
+            m = ifc.wrench_msg(2_000_000 * k + 11, 100.0 * k, 0.35 * k)
+            pub_w.publish(m)
+            sent[ifc.CLAMP_FORCE].append(serialize_message(m))
+        if k % 50 == 0:
+            time.sleep(0.005)
+    return sent
+
+
+def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from ewb_msgs_py.runtime import TakeLoop  # noqa: F401 - same process as the nodes use
+    import rclpy
+    bag = tmp_path / 'bag'
+    rec = start_recorder(tmp_path, bag)
+    # An independent subscriber taking the same wire bytes: what the bag must hold exactly
+    # (the wire carries alignment padding that serialize_message does not reproduce).
+    probe = Probe((ifc.ENCODER, ifc.CLAMP_FORCE))
+    node = rclpy.create_node('ewb_test_publisher')
+    try:
+        sent = publish_known_messages(node)
+        time.sleep(1.0)
+    finally:
+        code = rec.stop()
+        node.destroy_node()
+        wire = {t: [b for _, b in probe.raw[t]] for t in sent}
+        probe.close()
+    assert code == 0, rec.log()[-2000:]
+    # rosbags: an independent rosbag2 reader, through metadata.yaml.
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        raw = {t: [] for t in sent}
+        for conn, _, data in reader.messages():
+            raw[conn.topic].append(bytes(data))
+            if conn.topic == ifc.CLAMP_FORCE and len(raw[conn.topic]) == 3:
+                assert reader.deserialize(data, conn.msgtype).wrench.force.z == 200.0
+    assert counts == {t: len(v) for t, v in sent.items()}
+    assert raw == wire                                            # byte-identical payloads
+    # mcap + mcap-ros2-support: schemas, encodings, decoding.
+    with open(bag / 'ewb_0.mcap', 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        summary = reader.get_summary()
+        assert header.profile == 'ros2'
+        for schema in summary.schemas.values():
+            assert schema.encoding == 'ros2msg'
+            text = schema.data.decode()
+            assert text.startswith(msg_text(schema.name))
+            assert f'MSG: std_msgs/Header\n{msg_text("std_msgs/msg/Header")}' in text
+            assert f'MSG: builtin_interfaces/Time\n{msg_text("builtin_interfaces/msg/Time")}' \
+                in text
+        for channel in summary.channels.values():
+            assert channel.message_encoding == 'cdr'
+            qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
+            # Discovery carries reliability and durability, not the history depth.
+            assert qos[0]['reliability'] == 'reliable'
+            assert qos[0]['durability'] == 'transient_local'
+            assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
+        decoded = [(c.topic, m.publish_time, d) for _, c, m, d in reader.iter_decoded_messages()]
+    enc = [d for topic, _, d in decoded if topic == ifc.ENCODER]
+    assert [e.position[0] for e in enc] == [0.5 * k for k in range(len(sent[ifc.ENCODER]))]
+    # publish time is the header stamp
+    assert [p for t, p, _ in decoded if t == ifc.ENCODER][:3] == [7, 1_000_007, 2_000_007]
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'mcap' and meta['message_count'] == 650
+    assert ros_processes_of_this_session() == []
+
+
+def test_sigkill_leaves_the_completed_chunks_and_repair_recovers_them(ros, tmp_path, report):
+    import rclpy
+    from rosbags.highlevel import AnyReader
+    bag = tmp_path / 'bag'
+    chunk = 16 * 1024
+    rec = start_recorder(tmp_path, bag, chunk_size_bytes=chunk)
+    node = rclpy.create_node('ewb_test_publisher_kill')
+    try:
+        sent = publish_known_messages(node, n_encoder=3000, n_wrench=3000)
+        time.sleep(1.0)
+        os.killpg(rec.proc.pid, signal.SIGKILL)
+        rec.proc.wait(10)
+    finally:
+        node.destroy_node()
+    n_sent = sum(len(v) for v in sent.values())
+    assert not (bag / 'metadata.yaml').exists()
+    r = subprocess.run([str(BIN / 'ewb-bag'), 'info', str(bag)], capture_output=True, text=True)
+    assert r.returncode == 1 and 'repair' in r.stderr
+    r = subprocess.run([str(BIN / 'ewb-bag'), 'repair', str(bag)], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    recovered = int(r.stdout.split('recovered ')[1].split()[0])
+    per_chunk = chunk // 60 + 1                  # a record is at least ~60 bytes here
+    report(f'SIGKILL during recording: {recovered} of {n_sent} messages recovered '
+           f'(chunk {chunk} B, at most ~{per_chunk} messages per chunk)')
+    assert n_sent - per_chunk <= recovered <= n_sent
+    with AnyReader([bag]) as reader:
+        assert sum(c.msgcount for c in reader.connections) == recovered
+        got = [reader.deserialize(d, c.msgtype).position[0] for c, _, d in reader.messages()
+               if c.topic == ifc.ENCODER]
+    assert got == [0.5 * k for k in range(len(got))]      # a prefix, nothing corrupted
+    assert ros_processes_of_this_session() == []
+
+
+def test_unwritable_or_existing_output_is_a_clear_error(tmp_path):
+    for path in ('/proc/ewb_cannot_write_here', str(tmp_path)):
+        r = subprocess.run([str(BIN / 'ewb-recorder'), '--ros-args', '-p', f'output:={path}'],
+                           capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+        assert r.returncode != 0
+        assert path in r.stderr + r.stdout
+
+
+def test_recorded_run_gives_the_live_metrics_and_loses_nothing(tmp_path):
+    """Acceptance 2 and 3: a 10 s realtime run at 1 kHz, recorded and measured live."""
+    bag = tmp_path / 'bag'
+    r = subprocess.run([str(BIN / 'ewb-bringup'), '--mode', 'realtime', '--duration', '10',
+                        '--mu', '0.35', '--out', str(tmp_path / 'run'), '--record', str(bag)],
+                       capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stdout + r.stderr
+    live = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    timing = json.loads((tmp_path / 'run' / 'timing.json').read_text())
+    m = subprocess.run([str(BIN / 'ewb-bag'), 'metrics', str(bag), '--json'],
+                       capture_output=True, text=True, timeout=120)
+    assert m.returncode == 0, m.stderr
+    assert json.loads(m.stdout) == live
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    for topic in (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PAD_MU, ifc.PLANT_MOTOR):
+        assert counts[topic] == timing['published'], topic           # nothing lost
+    assert timing['published'] >= 9000
+    info = subprocess.run([str(BIN / 'ewb-bag'), 'info', str(bag)], capture_output=True,
+                          text=True)
+    assert info.returncode == 0 and ifc.ENCODER in info.stdout
+    out = tmp_path / 'csv'
+    ex = subprocess.run([str(BIN / 'ewb-bag'), 'export', str(bag), '--csv', str(out)],
+                        capture_output=True, text=True, timeout=120)
+    assert ex.returncode == 0, ex.stderr
+    rows = (out / 'ewb__encoder.csv').read_text().splitlines()
+    assert len(rows) == counts[ifc.ENCODER] + 1 and 'position[0]' in rows[0]
+    p = subprocess.run([str(BIN / 'ewb-bag'), 'plot', str(bag), '-o', str(tmp_path / 'p.png')],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and (tmp_path / 'p.png').stat().st_size > 10_000
+    assert ros_processes_of_this_session() == []
