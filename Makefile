@@ -11,7 +11,7 @@ PKGS := ewb_msgs_py ewb_plant ewb_controller ewb_recorder
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
 	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
 
-.PHONY: setup demo test bench reproduce clean
+.PHONY: setup demo test bench reproduce bags clean
 
 setup: $(STAMP)
 
@@ -37,6 +37,10 @@ bench: setup
 
 reproduce: setup
 	$(VENV)/bin/ewb-sim reproduce --out out/reproduce
+
+# Re-record the reference bags in bags/ through the ROS closed loop.
+bags: setup
+	bags/record.sh
 
 clean:
 	rm -rf $(VENV) out build install log
