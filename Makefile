@@ -34,6 +34,7 @@ test: setup
 bench: setup
 	$(PY) bench/bench_sim.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_ros.py
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_recorder.py
 
 reproduce: setup
 	$(VENV)/bin/ewb-sim reproduce --out out/reproduce

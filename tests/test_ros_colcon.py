@@ -22,7 +22,9 @@ pytestmark = pytest.mark.timeout(300)
 REPO = Path(__file__).resolve().parents[1]
 EXECUTABLES = {'ewb_plant': ('plant', 'ewb-plant'),
                'ewb_controller': ('controller', 'demand', 'bringup', 'ewb-controller',
-                                  'ewb-demand', 'ewb-bringup', 'ewb-sim')}
+                                  'ewb-demand', 'ewb-bringup', 'ewb-sim'),
+               'ewb_recorder': ('recorder', 'bag', 'ewb-recorder', 'ewb-bag')}
+PACKAGES = ('ewb_msgs_py', 'ewb_plant', 'ewb_controller', 'ewb_recorder')
 
 
 @pytest.fixture(scope='module')
@@ -32,14 +34,14 @@ def colcon_install(tmp_path_factory):
                            check=True).stdout.decode().split('\0')
     src = work / 'src'
     for f in filter(None, files):
-        if f.split('/')[0] in ('ewb_plant', 'ewb_controller', 'ewb_msgs_py'):
+        if f.split('/')[0] in PACKAGES:
             (src / f).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO / f, src / f)
     env = dict(os.environ, PATH=f'{BIN}:{os.environ["PATH"]}')
     r = subprocess.run([str(BIN / 'colcon'), 'build', '--base-paths', str(src)], cwd=work,
                        capture_output=True, text=True, env=env, timeout=240)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert '3 packages finished' in r.stdout
+    assert f'{len(PACKAGES)} packages finished' in r.stdout
     return work / 'install'
 
 
@@ -64,11 +66,12 @@ def test_every_executable_is_where_ros2_run_looks(colcon_install):
             path = ros2_run_path(colcon_install, package, exe)
             assert path.is_file() and os.access(path, os.X_OK), path
             assert path.is_relative_to(colcon_install)
-    for package in ('ewb_plant', 'ewb_controller', 'ewb_msgs_py'):
+    for package in PACKAGES:
         assert (colcon_install / package / 'share' / package / 'package.xml').is_file()
     assert (colcon_install / 'ewb_plant' / 'share' / 'ewb_plant' / 'config' /
             'ewb_nominal.yaml').is_file()
-    code = 'import ewb_plant, ewb_controller, ewb_msgs_py; print(ewb_plant.__file__)'
+    code = ('import ewb_plant, ewb_controller, ewb_msgs_py, ewb_recorder; '
+            'print(ewb_plant.__file__, ewb_recorder.__file__)')
     where = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                            env=dict(os.environ, **ros_env(colcon_install)), check=True)
     assert str(colcon_install) in where.stdout
