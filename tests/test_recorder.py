@@ -189,3 +189,31 @@ def test_recorded_run_gives_the_live_metrics_and_loses_nothing(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0 and (tmp_path / 'p.png').stat().st_size > 10_000
     assert ros_processes_of_this_session() == []
+
+
+def test_split_by_size_gives_complete_files_read_as_one_bag(ros, tmp_path):
+    import rclpy
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+    bag = tmp_path / 'bag'
+    rec = start_recorder(tmp_path, bag, chunk_size_bytes=4096, split_size_bytes=20000)
+    node = rclpy.create_node('ewb_test_publisher_split')
+    try:
+        sent = publish_known_messages(node, n_encoder=1500, n_wrench=1500)
+        time.sleep(1.0)
+    finally:
+        code = rec.stop()
+        node.destroy_node()
+    assert code == 0, rec.log()[-2000:]
+    files = sorted(bag.glob('ewb_*.mcap'))
+    assert len(files) >= 3
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert sorted(meta['relative_file_paths']) == sorted(f.name for f in files)
+    assert sum(f['message_count'] for f in meta['files']) == 3000
+    for f in files:
+        with open(f, 'rb') as fh:
+            assert make_reader(fh).get_summary() is not None        # each file is complete
+    with AnyReader([bag]) as reader:
+        values = [reader.deserialize(d, c.msgtype).position[0]
+                  for c, _, d in reader.messages() if c.topic == ifc.ENCODER]
+    assert values == [0.5 * k for k in range(len(sent[ifc.ENCODER]))]

@@ -124,7 +124,10 @@ class Collector:
         self.raw: dict[str, list[bytes]] = {name: [] for name in self.names}
         self._decoded: dict[str, list] = {}
         from std_srvs.srv import Trigger
-        self.start_client = self.node.create_client(Trigger, ifc.PLANT_START_SERVICE)
+        # Its own node: spinning the collector's node for the service answer would let the
+        # executor take (and drop) samples arriving meanwhile - the run's first sample among them.
+        self.client_node = rclpy.create_node('ewb_bringup_client')
+        self.start_client = self.client_node.create_client(Trigger, ifc.PLANT_START_SERVICE)
 
     def connected(self) -> bool:
         return all(s.get_publisher_count() > 0 for s in self.subs)
@@ -165,7 +168,7 @@ class Collector:
         if not self.start_client.wait_for_service(timeout_sec=timeout_s):
             raise RuntimeError(f'{self.ifc.PLANT_START_SERVICE} did not appear')
         future = self.start_client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout_s)
+        rclpy.spin_until_future_complete(self.client_node, future, timeout_sec=timeout_s)
         if not future.done() or not future.result().success:
             raise RuntimeError('the plant did not start')
 
@@ -173,6 +176,7 @@ class Collector:
         return trace_from_topics(self.data, steps)
 
     def close(self) -> None:
+        self.client_node.destroy_node()
         self.node.destroy_node()
 
 
@@ -259,6 +263,9 @@ def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float,
         if record is not None:
             commands['recorder'] = [str(bin_dir / 'ewb-recorder'), '--ros-args', '--log-level',
                                     'warn', '-p', f'output:={record}']
+            if mode == 'realtime':
+                # Below the loop threads: the loop first, then the bag.
+                commands['recorder'] += ['-p', f'realtime_priority:={REALTIME_PRIORITY - 10}']
         for name, argv in commands.items():
             procs.start(name, argv, out)
         deadline = time.monotonic() + timeout_s

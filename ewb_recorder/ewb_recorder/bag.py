@@ -26,10 +26,20 @@ import yaml
 from mcap.writer import CompressionType, Writer
 
 __all__ = ['BagWriter', 'BagError', 'message_definition', 'repair', 'read_messages',
-           'stamp_of_cdr', 'qos_to_dict', 'MCAP_NAME']
+           'stamp_of_cdr', 'qos_to_dict', 'MCAP_NAME', 'mcap_files']
 
 DELIMITER = '=' * 80
 MCAP_NAME = 'ewb_0.mcap'
+
+
+def mcap_name(index: int) -> str:
+    return f'ewb_{index}.mcap'
+
+
+def mcap_files(path: Path) -> list[Path]:
+    """The bag's MCAP files in recording order."""
+    files = [p for p in Path(path).glob('ewb_*.mcap') if p.stem.split('_')[-1].isdigit()]
+    return sorted(files, key=lambda p: int(p.stem.split('_')[-1]))
 
 
 class BagError(RuntimeError):
@@ -129,54 +139,102 @@ class _Topic:
 
 
 class BagWriter:
-    """Write one bag directory. Refuses an existing path; :meth:`close` writes the metadata."""
+    """Write one bag directory. Refuses an existing path; :meth:`close` writes the metadata.
+
+    ``split_size_bytes`` / ``split_duration_s`` (0: never) start a new ``ewb_N.mcap`` once the
+    current file has grown past the size or spans the duration, as rosbag2's splitting does;
+    every file is a complete MCAP with its own schemas and channels.
+    """
 
     def __init__(self, path: str | Path, compression: str = 'zstd',
-                 chunk_size: int = 256 * 1024) -> None:
+                 chunk_size: int = 256 * 1024, split_size_bytes: int = 0,
+                 split_duration_s: float = 0.0) -> None:
         self.path = Path(path)
+        self.split_size_bytes = int(split_size_bytes)
+        self.split_duration_ns = int(split_duration_s * 1e9)
         if self.path.exists():
             raise BagError(f'{self.path}: exists already (a bag is never overwritten)')
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}.get(compression)
         if comp is None:
             raise BagError(f'compression={compression!r}: expected zstd, lz4 or none')
+        self._compression = comp
+        self._chunk_size = chunk_size
         try:
             self.path.mkdir(parents=True)
-            # A completed chunk reaches the kernel at once (survives SIGKILL).
-            self._file = _FlushedFile(self.path / MCAP_NAME)
         except OSError as exc:
             raise BagError(f'{self.path}: cannot create the bag: {exc.strerror}') from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
-        self._writer.start(profile='ros2', library='ewb_recorder 0.1.0')
         self._topics: dict[str, _Topic] = {}
-        self._schemas: dict[str, int] = {}
+        self._definitions: dict[str, tuple[str, str]] = {}
+        self.files: list[dict[str, Any]] = []
         self.start_ns: int | None = None
         self.end_ns = 0
         self.closed = False
+        self._open_file()
 
-    def add_topic(self, name: str, type_name: str, offered_qos: list[dict[str, Any]]) -> None:
-        if name in self._topics:
-            return
-        text, type_hash = message_definition(type_name)
+    def _open_file(self) -> None:
+        name = mcap_name(len(self.files))
+        try:
+            # A completed chunk reaches the kernel at once (survives SIGKILL).
+            self._file = _FlushedFile(self.path / name)
+        except OSError as exc:
+            raise BagError(f'{self.path / name}: cannot create: {exc.strerror}') from None
+        self._writer = Writer(self._file, chunk_size=self._chunk_size,
+                              compression=self._compression)
+        self._writer.start(profile='ros2', library='ewb_recorder 0.1.0')
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.files.append({'path': name, 'start': None, 'end': 0, 'count': 0})
+        for t in self._topics.values():
+            self._register(t.name, t.type_name, t.qos)
+
+    def _register(self, name: str, type_name: str, qos: list[dict[str, Any]]) -> None:
+        text, type_hash = self._definitions[type_name]
         schema_id = self._schemas.get(type_name)
         if schema_id is None:
             schema_id = self._writer.register_schema(type_name, 'ros2msg', text.encode())
             self._schemas[type_name] = schema_id
-        channel_id = self._writer.register_channel(
+        self._channels[name] = self._writer.register_channel(
             name, 'cdr', schema_id,
-            {'offered_qos_profiles': yaml.safe_dump(offered_qos, sort_keys=False),
+            {'offered_qos_profiles': yaml.safe_dump(qos, sort_keys=False),
              'topic_type_hash': type_hash})
-        self._topics[name] = _Topic(name, type_name, channel_id, offered_qos, type_hash)
+
+    def _close_file(self) -> None:
+        self._writer.finish()
+        self._file.close()
+
+    def _maybe_split(self, log_ns: int) -> None:
+        f = self.files[-1]
+        if f['count'] == 0:
+            return
+        if ((self.split_size_bytes and self._file.tell() >= self.split_size_bytes)
+                or (self.split_duration_ns and log_ns - f['start'] >= self.split_duration_ns)):
+            self._close_file()
+            self._open_file()
+
+    def add_topic(self, name: str, type_name: str, offered_qos: list[dict[str, Any]]) -> None:
+        if name in self._topics:
+            return
+        if type_name not in self._definitions:
+            self._definitions[type_name] = message_definition(type_name)
+        self._register(name, type_name, offered_qos)
+        self._topics[name] = _Topic(name, type_name, 0, offered_qos,
+                                    self._definitions[type_name][1])
 
     def has_topic(self, name: str) -> bool:
         return name in self._topics
 
     def write(self, topic: str, data: bytes, log_ns: int, publish_ns: int | None = None) -> None:
+        self._maybe_split(log_ns)
         t = self._topics[topic]
-        self._writer.add_message(t.channel_id, log_time=log_ns, data=data,
+        self._writer.add_message(self._channels[topic], log_time=log_ns, data=data,
                                  publish_time=publish_ns if publish_ns is not None else log_ns,
                                  sequence=t.count)
         t.count += 1
+        f = self.files[-1]
+        f['count'] += 1
+        f['start'] = log_ns if f['start'] is None else f['start']
+        f['end'] = max(f['end'], log_ns)
         if self.start_ns is None:
             self.start_ns = log_ns
         self.end_ns = max(self.end_ns, log_ns)
@@ -185,11 +243,11 @@ class BagWriter:
         if self.closed:
             return
         self.closed = True
-        self._writer.finish()
-        self._file.close()
+        self._close_file()
         write_metadata(self.path, [(t.name, t.type_name, t.qos, t.type_hash, t.count)
                                    for t in self._topics.values()],
-                       self.start_ns or 0, self.end_ns)
+                       self.start_ns or 0, self.end_ns,
+                       [(f['path'], f['start'] or 0, f['end'], f['count']) for f in self.files])
 
     def __enter__(self) -> 'BagWriter':
         return self
@@ -199,9 +257,11 @@ class BagWriter:
 
 
 def write_metadata(path: Path, topics: list[tuple[str, str, list, str, int]], start_ns: int,
-                   end_ns: int) -> None:
+                   end_ns: int, files: list[tuple[str, int, int, int]] | None = None) -> None:
     total = sum(t[4] for t in topics)
     duration = max(0, end_ns - start_ns)
+    if files is None:
+        files = [(MCAP_NAME, start_ns, end_ns, total)]
     info = {
         'version': 9,
         'storage_identifier': 'mcap',
@@ -214,9 +274,10 @@ def write_metadata(path: Path, topics: list[tuple[str, str, list, str, int]], st
              'message_count': c} for n, ty, qos, h, c in topics],
         'compression_format': '',
         'compression_mode': '',
-        'relative_file_paths': [MCAP_NAME],
-        'files': [{'path': MCAP_NAME, 'starting_time': {'nanoseconds_since_epoch': start_ns},
-                   'duration': {'nanoseconds': duration}, 'message_count': total}],
+        'relative_file_paths': [f[0] for f in files],
+        'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': fs},
+                   'duration': {'nanoseconds': max(0, fe - fs)}, 'message_count': fc}
+                  for name, fs, fe, fc in files],
         'custom_data': {},
         'ros_distro': 'jazzy',
     }
@@ -245,16 +306,32 @@ def _salvage(mcap_path: Path) -> tuple[dict, dict, list]:
 
 
 def repair(path: str | Path) -> int:
-    """Rebuild a bag whose recorder died: a complete MCAP (summary, indexes) and metadata.yaml.
-
-    Returns the number of messages recovered. The damaged file is kept as ``*.mcap.damaged``.
+    """Rebuild a bag whose recorder died: complete MCAP files (summary, indexes) and
+    metadata.yaml. Returns the number of messages recovered. Files that were closed properly
+    are read as they are; a damaged one is kept as ``*.mcap.damaged``.
     """
     path = Path(path)
-    mcap_path = path / MCAP_NAME
-    if not mcap_path.is_file():
-        raise BagError(f'{path}: no {MCAP_NAME}')
+    files = mcap_files(path)
+    if not files:
+        raise BagError(f'{path}: no ewb_N.mcap file')
+    per_file, topics_all, total = [], {}, 0
+    for f in files:
+        n, topics, first, last = _repair_file(f)
+        per_file.append((f.name, first, last, n))
+        total += n
+        for name, type_name, qos, type_hash, count in topics:
+            entry = topics_all.setdefault(name, [name, type_name, qos, type_hash, 0])
+            entry[4] += count
+    starts = [f[1] for f in per_file if f[3]]
+    ends = [f[2] for f in per_file if f[3]]
+    write_metadata(path, [tuple(t) for t in topics_all.values()], min(starts, default=0),
+                   max(ends, default=0), per_file)
+    return total
+
+
+def _repair_file(mcap_path: Path) -> tuple[int, list, int, int]:
     schemas, channels, messages = _salvage(mcap_path)
-    fixed = path / (MCAP_NAME + '.repaired')
+    fixed = mcap_path.with_name(mcap_path.name + '.repaired')
     with open(fixed, 'wb') as fh:
         w = Writer(fh)
         w.start(profile='ros2', library='ewb_recorder 0.1.0 (repair)')
@@ -270,7 +347,7 @@ def repair(path: str | Path) -> int:
                               publish_time=m.publish_time, sequence=m.sequence)
                 counts[m.channel_id] += 1
         w.finish()
-    mcap_path.replace(path / (MCAP_NAME + '.damaged'))
+    mcap_path.replace(mcap_path.with_name(mcap_path.name + '.damaged'))
     fixed.replace(mcap_path)
     times = [m.log_time for m in messages]
     topics = []
@@ -280,8 +357,7 @@ def repair(path: str | Path) -> int:
         qos = yaml.safe_load(c.metadata.get('offered_qos_profiles', '[]')) or []
         topics.append((c.topic, schemas[c.schema_id].name, qos,
                        c.metadata.get('topic_type_hash', ''), counts[cid]))
-    write_metadata(path, topics, min(times) if times else 0, max(times) if times else 0)
-    return sum(counts.values())
+    return sum(counts.values()), topics, min(times, default=0), max(times, default=0)
 
 
 def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, Any]]:
@@ -289,8 +365,9 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, Any]]:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     path = Path(path)
-    mcap_path = path / MCAP_NAME if path.is_dir() else path
-    with open(mcap_path, 'rb') as fh:
-        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
-            yield channel.topic, message.log_time, message.publish_time, decoded
+    for mcap_path in (mcap_files(path) if path.is_dir() else [path]):
+        with open(mcap_path, 'rb') as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                    log_time_order=True):
+                yield channel.topic, message.log_time, message.publish_time, decoded

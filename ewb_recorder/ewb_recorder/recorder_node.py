@@ -17,8 +17,9 @@ import rclpy
 from rclpy.node import Node
 
 from ewb_msgs_py import interface as ifc
-from ewb_msgs_py.runtime import (ERROR, OK, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, run_node_process, running)
+from ewb_msgs_py.runtime import (ERROR, ParamSpec, TakeLoop, declare_parameters,
+                                 diagnostic_array, request_realtime_priority,
+                                 run_node_process, running)
 from ewb_recorder.bag import BagError, BagWriter, qos_to_dict, stamp_of_cdr
 
 PARAMS = (
@@ -29,6 +30,13 @@ PARAMS = (
               choices=('zstd', 'lz4', 'none')),
     ParamSpec('chunk_size_bytes', 262144, 'MCAP chunk size; at most this much is lost when the '
               'recorder is killed.', read_only=True, range=(1024, 64 * 1024 * 1024)),
+    ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the writing thread (0: normal '
+              'scheduling); keeps a 1 kHz recording lossless on a loaded machine.',
+              read_only=True, range=(0, 99)),
+    ParamSpec('split_size_bytes', 0, 'Start a new file past this size (0: never).',
+              read_only=True, range=(0, 2 ** 40)),
+    ParamSpec('split_duration_s', 0.0, 'Start a new file after this much time (0: never).',
+              read_only=True, range=(0.0, 1.0e6)),
 )
 
 
@@ -38,7 +46,9 @@ class RecorderNode(Node):
         self.values = declare_parameters(self, PARAMS, self._validate)
         self.topics = [t.strip() for t in self.values['topics'].split(',') if t.strip()]
         self.writer = BagWriter(self.values['output'], self.values['compression'],
-                                self.values['chunk_size_bytes'])
+                                self.values['chunk_size_bytes'],
+                                self.values['split_size_bytes'],
+                                self.values['split_duration_s'])
         self.failed = False
         self.io = rclpy.create_node('ewb_recorder_io', context=self.context,
                                     start_parameter_services=False)
@@ -71,6 +81,7 @@ class RecorderNode(Node):
                 for info in self.io.get_publishers_info_by_topic(topic)]
 
     def run(self) -> None:
+        request_realtime_priority(self, self.values['realtime_priority'])
         try:
             while running():
                 taken = self.loop.take(0.1)
