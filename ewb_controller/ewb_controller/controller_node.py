@@ -267,9 +267,14 @@ class ControllerNode(Node):
         last_encoder = time.monotonic()
         while running():
             timeout = self.values['encoder_timeout_s']
-            wait = max(0.0, last_encoder + timeout - time.monotonic())
+            if self.silent or self.counts['answered'] == 0:
+                # Nothing to time out on: never a zero wait, which at SCHED_FIFO would be a
+                # busy spin starving this process's own DDS threads (seen: 0.65 s stalls).
+                wait = 0.1
+            else:
+                wait = min(0.1, max(0.0, last_encoder + timeout - time.monotonic()))
             try:
-                taken = self.loop.take(min(wait, 0.1) if not self.silent else 0.1)
+                taken = self.loop.take(wait)
             except Exception:  # noqa: BLE001 - context shut down while waiting
                 if running():
                     raise
