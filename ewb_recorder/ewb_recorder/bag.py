@@ -7,8 +7,8 @@ after a line of 80 ``=`` and ``MSG: pkg/Type``), message encoding ``cdr``, chann
 message's own header stamp.
 
 Crash safety: the MCAP writer hands its output a whole chunk at a time, and every such write is
-flushed at once (:class:`_FlushedFile`), so every completed chunk is in the kernel when the
-recorder is killed; :func:`repair` rebuilds summary and metadata from whatever complete records
+flushed and fsynced at once (:class:`_FlushedFile`), so every completed chunk is on disk when the
+recorder is killed or the power goes; :func:`repair` rebuilds summary and metadata from whatever complete records
 the file holds.
 """
 
@@ -47,7 +47,11 @@ class BagError(RuntimeError):
 
 
 class _FlushedFile:
-    """A buffered file flushed after every write (an unbuffered one may write partially)."""
+    """A buffered file made durable after every write (an unbuffered one may write partially).
+
+    The MCAP writer writes a whole chunk at a time, so this is one flush and one fsync per chunk
+    (a few per second at 1 kHz): a completed chunk survives SIGKILL and power loss.
+    """
 
     def __init__(self, path: Path) -> None:
         self._f = open(path, 'wb')
@@ -55,6 +59,7 @@ class _FlushedFile:
     def write(self, data: bytes) -> int:
         n = self._f.write(data)
         self._f.flush()
+        os.fsync(self._f.fileno())
         return n
 
     def tell(self) -> int:
