@@ -12,7 +12,6 @@ largest clamp-force difference over the replayed segments.
 from __future__ import annotations
 
 import json
-import statistics
 import sys
 import time
 

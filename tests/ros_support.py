@@ -82,18 +82,10 @@ class Probe:
         from ewb_msgs_py.runtime import TakeLoop
         self.ifc = ifc
         self.node = rclpy.create_node(f'ewb_test_probe_{os.getpid()}')
-        types = {ifc.ENCODER: ifc.JointState, ifc.CLAMP_FORCE: ifc.WrenchStamped,
-                 ifc.PAD_MU: ifc.Vector3Stamped, ifc.PLANT_MOTOR: ifc.Vector3Stamped,
-                 ifc.MOTOR_VOLTAGE: ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE: ifc.Vector3Stamped,
-                 ifc.CLAMP_FORCE_ESTIMATE: ifc.WrenchStamped,
-                 ifc.CLAMP_FORCE_DEMAND: ifc.WrenchStamped, ifc.DIAGNOSTICS: ifc.DiagnosticArray}
-        from rosgraph_msgs.msg import Clock
-        types[ifc.CLOCK] = Clock
         self.topics = list(topics)
-        self.types = {t: types[t] for t in self.topics}
-        qos = {ifc.DIAGNOSTICS: ifc.DIAGNOSTICS_QOS, ifc.CLAMP_FORCE_DEMAND: ifc.LATCHED_QOS}
+        self.types = {t: ifc.message_class(t) for t in self.topics}
         self.subs = [self.node.create_subscription(self.types[t], t, lambda _: None,
-                                                   qos.get(t, ifc.CONTROL_QOS))
+                                                   ifc.qos_for(t))
                      for t in self.topics]
         self.loop = TakeLoop(self.node, self.subs, raw=True)
         self.raw: dict[str, list[tuple[float, bytes]]] = {t: [] for t in self.topics}
@@ -182,7 +174,7 @@ def all_finite(probe: Probe, topics: Iterable[str]) -> tuple[bool, str]:
 def set_parameters(node_name: str, values: dict[str, Any], timeout: float = 10.0):
     """Set parameters on another node through its service; returns the SetParametersResult list."""
     import rclpy
-    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     node = rclpy.create_node(f'ewb_test_params_{os.getpid()}_{int(time.monotonic() * 1e6)}')
     try:

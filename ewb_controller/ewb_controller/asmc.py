@@ -148,6 +148,21 @@ class ReducedSMC:
     def pad_mu_hat(self) -> float:
         return self.estimator.mu_from_q(self.q_hat)
 
+    def reconfigure(self, config: SMCConfig) -> 'ReducedSMC':
+        """A law with new gains that carries on from this one: same q-hat (re-projected onto
+        the new bounds), same reference motion, same time base. ``adaptive`` is kept."""
+        new = ReducedSMC(self.params, dataclasses.replace(config, adaptive=self.config.adaptive))
+        new.q_hat = min(max(self.q_hat, new._q_min), new._q_max)
+        new.reference = self.reference
+        new._t_prev = self._t_prev
+        return new
+
+    def hold_voltage(self, motor_angle_rad: float) -> float:
+        """Equilibrium voltage ``q_hat theta / r`` (saturated) that holds ``motor_angle_rad``
+        under the current model (eq 39 at rest); holds the adaptation as well."""
+        self.hold_adaptation()
+        return saturate(self.q_hat * motor_angle_rad / self._coeffs.r, self.u_max)
+
     def hold_adaptation(self) -> None:
         """Forget the pending adaptation increment (stale data: do not integrate on it)."""
         self._adapt_rate_prev = 0.0

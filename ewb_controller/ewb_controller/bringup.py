@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
 
 from ewb_controller.sim.spec import (SpecError, add_run_arguments, out_dir_ok, spec_from_args,
                                      RunSpec)
@@ -103,20 +102,13 @@ class Collector:
         from ewb_msgs_py.runtime import TakeLoop
         self.ifc = ifc
         self.node = rclpy.create_node('ewb_bringup')
-        q = ifc.CONTROL_QOS
-        topics = [(ifc.ENCODER, ifc.JointState, q), (ifc.CLAMP_FORCE, ifc.WrenchStamped, q),
-                  (ifc.PAD_MU, ifc.Vector3Stamped, q), (ifc.PLANT_MOTOR, ifc.Vector3Stamped, q),
-                  (ifc.MOTOR_VOLTAGE, ifc.Vector3Stamped, q),
-                  (ifc.PAD_MU_ESTIMATE, ifc.Vector3Stamped, q),
-                  (ifc.CLAMP_FORCE_ESTIMATE, ifc.WrenchStamped, q),
-                  (ifc.CLAMP_FORCE_DEMAND, ifc.WrenchStamped, ifc.LATCHED_QOS)]
-        self.names = [t[0] for t in topics]
-        self.subs = [self.node.create_subscription(t, name, lambda _: None, qos)
-                     for name, t, qos in topics]
-        # Diagnostics last: the plant's own counters (late periods) end up in timing.json.
+        # Every EWB topic but /clock, diagnostics last: the plant's own counters (late periods)
+        # end up in timing.json.
+        self.names = [t for t in ifc.EWB_TOPICS if t not in (ifc.CLOCK, ifc.DIAGNOSTICS)]
         self.names.append(ifc.DIAGNOSTICS)
-        self.subs.append(self.node.create_subscription(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
-                                                       lambda _: None, ifc.DIAGNOSTICS_QOS))
+        self.subs = [self.node.create_subscription(ifc.message_class(name), name,
+                                                   lambda _: None, ifc.qos_for(name))
+                     for name in self.names]
         # Raw CDR bytes: deserialising 8 topics at 1 kHz in Python would load the machine the
         # loop runs on; it is done once, after the run.
         self.loop = TakeLoop(self.node, self.subs, raw=True)

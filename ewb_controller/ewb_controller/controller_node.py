@@ -30,7 +30,7 @@ from rclpy.clock import Clock as NodeClock, ClockType
 from rclpy.node import Node
 
 from ewb_controller.asmc import ReducedSMC, SMCConfig
-from ewb_controller.base import Measurement, saturate
+from ewb_controller.base import Measurement
 from ewb_controller.factory import make_controller
 from ewb_msgs_py import interface as ifc
 from ewb_msgs_py.runtime import (ERROR, OK, WARN, ParamSpec, TakeLoop, declare_parameters,
@@ -145,13 +145,7 @@ class ControllerNode(Node):
 
     def _swap_config(self) -> None:
         cfg, self.pending_config = self.pending_config, None
-        old = self.law
-        new = ReducedSMC(self.params, SMCConfig(**{**cfg.__dict__,
-                                                   'adaptive': old.config.adaptive}))
-        new.q_hat = min(max(old.q_hat, new._q_min), new._q_max)
-        new.reference = old.reference
-        new._t_prev = old._t_prev
-        self.law = new
+        self.law = self.law.reconfigure(cfg)
 
     # -- diagnostics --------------------------------------------------------------------------
     def publish_diagnostics(self, level: int | None = None, message: str = '') -> None:
@@ -253,11 +247,8 @@ class ControllerNode(Node):
         self.pub_force.publish(ifc.wrench_msg(t_ns, out.clamp_force_hat_N, out.brake_force_hat_N))
 
     def hold_command(self) -> float:
-        law = self.law
-        if isinstance(law, ReducedSMC):
-            u = law.q_hat * self.last_theta / law._coeffs.r
-            law.hold_adaptation()
-            return saturate(u, law.u_max)
+        if isinstance(self.law, ReducedSMC):
+            return self.law.hold_voltage(self.last_theta)
         return self.last_output.voltage_V if self.last_output else 0.0
 
     def run(self) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from ewb_controller.asmc import ReducedSMC, SMCConfig
 from ewb_controller.base import Controller
 from ewb_controller.full_smc import FullModelSMC, FullSMCConfig
@@ -22,8 +24,8 @@ def make_controller(name: str, params: EWBParams, *, estimator: str = 'taylor',
     """A fresh law. ``estimator`` and ``reference`` apply to asmc and smc only."""
     if name in ('asmc', 'smc'):
         base = SMCConfig() if smc is None else smc
-        cfg = SMCConfig(**{**base.__dict__, 'adaptive': name == 'asmc',
-                           'estimator': estimator, 'reference': reference})
+        cfg = dataclasses.replace(base, adaptive=name == 'asmc', estimator=estimator,
+                                  reference=reference)
         return ReducedSMC(params, cfg)
     if name == 'full-smc':
         return FullModelSMC(params, full_smc)

@@ -42,7 +42,7 @@ __all__ = [
     'CONTROL_QOS', 'LATCHED_QOS', 'DIAGNOSTICS_QOS', 'MOTOR_JOINT', 'PAD_FRAME',
     'stamp_to_ns', 'ns_to_stamp', 'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg',
     'all_finite', 'PLANT_START_SERVICE', 'DiagnosticArray', 'JointState', 'Vector3Stamped',
-    'WrenchStamped',
+    'WrenchStamped', 'message_class', 'qos_for',
 ]
 
 ENCODER = '/ewb/encoder'
@@ -92,6 +92,22 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+
+
+def message_class(topic: str):
+    """The message class of an EWB topic (from :data:`EWB_TOPICS`)."""
+    import importlib
+    pkg, _, name = EWB_TOPICS[topic].split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def qos_for(topic: str) -> QoSProfile:
+    """The QoS every node uses on an EWB topic."""
+    if topic == DIAGNOSTICS:
+        return DIAGNOSTICS_QOS
+    if topic == CLAMP_FORCE_DEMAND:
+        return LATCHED_QOS
+    return CONTROL_QOS
 
 
 def ns_to_stamp(t_ns: int) -> Time:

@@ -29,7 +29,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from ewb_msgs_py import interface as ifc
-from ewb_msgs_py.runtime import (ERROR, OK, WARN, ParamSpec, TakeLoop, declare_parameters,
+from ewb_msgs_py.runtime import (OK, WARN, ParamSpec, TakeLoop, declare_parameters,
                                  diagnostic_array, request_realtime_priority,
                                  run_node_process, running)
 from ewb_plant.friction import parse_mu_profile

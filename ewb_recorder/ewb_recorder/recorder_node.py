@@ -52,17 +52,9 @@ class RecorderNode(Node):
         self.failed = False
         self.io = rclpy.create_node('ewb_recorder_io', context=self.context,
                                     start_parameter_services=False)
-        types = {ifc.ENCODER: ifc.JointState, ifc.DIAGNOSTICS: ifc.DiagnosticArray}
-        from rosgraph_msgs.msg import Clock
-        types[ifc.CLOCK] = Clock
-        qos = {ifc.DIAGNOSTICS: ifc.DIAGNOSTICS_QOS, ifc.CLAMP_FORCE_DEMAND: ifc.LATCHED_QOS}
-        subs = []
-        for topic in self.topics:
-            type_name = ifc.EWB_TOPICS[topic]
-            msg_type = types.get(topic) or (ifc.WrenchStamped if 'Wrench' in type_name
-                                            else ifc.Vector3Stamped)
-            subs.append(self.io.create_subscription(msg_type, topic, lambda _: None,
-                                                    qos.get(topic, ifc.CONTROL_QOS)))
+        subs = [self.io.create_subscription(ifc.message_class(topic), topic, lambda _: None,
+                                            ifc.qos_for(topic))
+                for topic in self.topics]
         self.loop = TakeLoop(self.io, subs, raw=True)
         self.counts = {t: 0 for t in self.topics}
         self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,

@@ -6,9 +6,7 @@ Exit codes: 0 success, 2 invalid option or parameter file (nothing is written), 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Sequence
 
 from ewb_controller.sim.spec import (SpecError, add_run_arguments, out_dir_ok, run_spec,

@@ -61,7 +61,7 @@ def reproduce(progress: Callable[[str], None] | None = None,
                                     duration_s=duration_s))
             row[f'{ref}_{est}'] = abs(m['mu_error_final'])
             if est == 'taylor':
-                traces.setdefault(f'fig11' if ref == 'step' else 'fig15', []).append(
+                traces.setdefault('fig11' if ref == 'step' else 'fig15', []).append(
                     (f'mu_p = {mu}', trace))
                 if ref == 'step':
                     traces.setdefault('fig7', []).append((f'mu_p = {mu}', trace))

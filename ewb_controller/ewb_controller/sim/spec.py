@@ -6,6 +6,7 @@ import argparse
 import csv
 import dataclasses
 import math
+import os
 from pathlib import Path
 from typing import Callable
 
@@ -212,7 +213,6 @@ def out_dir_ok(path: str) -> Path:
     parent = p if p.exists() else p.parent
     while not parent.exists():
         parent = parent.parent
-    import os
     if not os.access(parent, os.W_OK):
         raise SpecError(f'--out={path!r}: {parent} is not writable')
     return p
