@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -11,6 +12,22 @@ import pytest
 from ewb_plant.params import EWBParams, nominal_params
 
 BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(autouse=True)
+def reap_leftover_nodes():
+    """After each test, kill what it left on this session's domain.
+
+    The test that leaked has already failed on its own orphan check; without this its nodes
+    would keep publishing and fail every later test on the same domain as well.
+    """
+    yield
+    from ros_support import ros_processes_of_this_session
+    for pid in ros_processes_of_this_session():
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 @pytest.fixture(scope='session')

@@ -36,6 +36,32 @@ def ros_processes_of_this_session() -> list[int]:
     return found
 
 
+def node_children(pid: int) -> dict[str, int]:
+    """The EWB node processes whose parent is ``pid``, by node name (plant, controller, ...).
+
+    Read from /proc, not ``ps``: ``ps`` cuts its ``args`` column to $COLUMNS when that is set,
+    and a long checkout path then hides the script name.
+    """
+    found = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
+            argv = (entry / 'cmdline').read_bytes().split(b'\0')
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid != pid:
+            continue
+        for arg in argv:
+            name = Path(arg.decode(errors='replace')).name
+            # A child between fork and exec still shows the launcher's own command line.
+            if name.startswith('ewb-') and name != 'ewb-bringup':
+                found[name[len('ewb-'):]] = int(entry.name)
+                break
+    return found
+
+
 class NodeProcess:
     """A node in its own process; ``stop()`` sends SIGINT and returns the exit code."""
 

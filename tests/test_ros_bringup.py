@@ -13,7 +13,7 @@ import pytest
 
 from ewb_controller.sim.io import read_trace_csv
 from ewb_controller.sim.metrics import TRACE_COLUMNS
-from ros_support import BIN, ros_processes_of_this_session
+from ros_support import BIN, node_children, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -65,40 +65,64 @@ def test_realtime_1khz_settles_within_0_3_s(tmp_path, mu, report):
     assert ros_processes_of_this_session() == []
 
 
-def _children(pid: int) -> dict[str, int]:
-    out = subprocess.run(['ps', '-o', 'pid=,args=', '--ppid', str(pid)], capture_output=True,
-                         text=True).stdout
-    found = {}
-    for line in out.splitlines():
-        child, _, args = line.strip().partition(' ')
-        for name in ('plant', 'controller', 'demand'):
-            if f'ewb-{name}' in args:
-                found[name] = int(child)
-    return found
+def _start_realtime_bringup(tmp_path, duration_s=60):
+    proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mu', '0.35', '--mode', 'realtime',
+                             '--duration', str(duration_s), '--out', str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    children = {}
+    while (time.monotonic() < deadline and proc.poll() is None
+           and set(children) != {'plant', 'controller', 'demand'}):
+        children = node_children(proc.pid)
+        time.sleep(0.2)
+    return proc, children
+
+
+def _stop_bringup(proc):
+    """Cleanup on a failed assertion: SIGINT lets ewb-bringup stop its nodes itself."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
 
 
 def test_a_node_crash_is_reported_and_leaves_no_process_behind(tmp_path):
-    proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mu', '0.35', '--mode', 'realtime',
-                             '--duration', '60', '--out', str(tmp_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            stdin=subprocess.DEVNULL)
+    proc, children = _start_realtime_bringup(tmp_path)
     try:
-        deadline = time.monotonic() + 60
-        children = {}
-        while time.monotonic() < deadline and len(children) < 3:
-            children = _children(proc.pid)
-            time.sleep(0.2)
-        assert len(children) == 3, children
+        assert set(children) == {'plant', 'controller', 'demand'}, children
         time.sleep(3.0)                                   # mid-run
         os.kill(children['plant'], signal.SIGKILL)
         out, err = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        _stop_bringup(proc)
     assert proc.returncode == 1
     assert 'node plant exited with code -9' in err
     time.sleep(0.5)
     assert ros_processes_of_this_session() == []
+
+
+def test_killing_bringup_stops_its_nodes(tmp_path):
+    """SIGKILL leaves ewb-bringup no chance to clean up: the nodes must notice and stop."""
+    proc, children = _start_realtime_bringup(tmp_path)
+    try:
+        assert set(children) == {'plant', 'controller', 'demand'}, children
+        time.sleep(3.0)
+        proc.kill()
+        proc.communicate(timeout=10)
+    finally:
+        _stop_bringup(proc)
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and ros_processes_of_this_session():
+        time.sleep(0.2)
+    assert ros_processes_of_this_session() == []
+    # They stopped through their SIGTERM handler (an orderly shutdown), not by dying mid-write.
+    for name in children:
+        log = (tmp_path / f'{name}.log').read_text(errors='replace')
+        assert 'Traceback' not in log and 'Segmentation' not in log, (name, log[-2000:])
 
 
 def test_bringup_refuses_bad_options_before_starting_anything(tmp_path):

@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-
 from ewb_controller.sim.spec import (SpecError, add_run_arguments, out_dir_ok, spec_from_args,
                                      RunSpec)
 
@@ -39,10 +38,14 @@ class NodeProcesses:
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, argv: list[str], log_dir: Path | None) -> None:
+        from ewb_msgs_py.runtime import PARENT_PID_ENV
         out = open(log_dir / f'{name}.log', 'w') if log_dir else subprocess.DEVNULL
         # Own process group: a Ctrl-C at the terminal reaches us, and we stop them in order.
+        # ...and the node stops itself if we die without stopping it (runtime.stop_with_parent).
+        env = dict(os.environ, **{PARENT_PID_ENV: str(os.getpid())})
         self.procs[name] = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out,
-                                            stderr=subprocess.STDOUT, start_new_session=True)
+                                            stderr=subprocess.STDOUT, start_new_session=True,
+                                            env=env)
 
     def crashed(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
