@@ -132,12 +132,13 @@ def test_encoder_silence_is_an_error_within_the_timeout_and_recovers(ros, tmp_pa
         time.sleep(0.5)
 
         def stream(seconds, t0_ns):
-            k, start = 0, time.monotonic()
+            k, start, last = 0, time.monotonic(), None
             while time.monotonic() - start < seconds:
                 pub.publish(ifc.encoder_msg(t0_ns + k * 1_000_000, 10.0, 0.0))
+                last = time.monotonic()
                 k += 1
                 time.sleep(max(0.0, start + k * period - time.monotonic()))
-            return time.monotonic(), k
+            return last, k
         last_sent, k = stream(0.3, 0)
         probe.wait_for(lambda: any(st.message.startswith('encoder silent')
                                    for _, st in probe.statuses('ewb_controller')), 5,
@@ -146,9 +147,13 @@ def test_encoder_silence_is_an_error_within_the_timeout_and_recovers(ros, tmp_pa
                              if st.message.startswith('encoder silent'))
         assert st_err.level == b'\x02'                                  # ERROR
         latency = t_err - last_sent
-        report(f'encoder silence: ERROR seen {1e3 * latency:.1f} ms after the last sample '
-               f'(timeout {1e3 * timeout:.0f} ms, period {1e3 * period:.0f} ms)')
-        # Timeout plus one period, plus what delivery to this probe can add on a busy machine.
+        silent_for = float(next(kv.value for kv in st_err.values if kv.key == 'silent_for_s'))
+        report(f'encoder silence: the controller declared ERROR {1e3 * silent_for:.2f} ms after '
+               f'the last sample arrived, the probe saw it {1e3 * latency:.1f} ms after the last '
+               f'publish (timeout {1e3 * timeout:.0f} ms, period {1e3 * period:.0f} ms)')
+        # The node's own decision: strictly within the timeout plus one period.
+        assert timeout < silent_for <= timeout + period
+        # Seen from outside: the same, plus what DDS delivery to this probe can add when busy.
         assert timeout <= latency <= timeout + period + 0.010
         # One hold command, finite, after the answers.
         volts = probe.messages(ifc.MOTOR_VOLTAGE)

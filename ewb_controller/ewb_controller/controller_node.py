@@ -24,6 +24,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
+from typing import Any
 
 import rclpy
 from rclpy.clock import Clock as NodeClock, ClockType
@@ -148,7 +149,8 @@ class ControllerNode(Node):
         self.law = self.law.reconfigure(cfg)
 
     # -- diagnostics --------------------------------------------------------------------------
-    def publish_diagnostics(self, level: int | None = None, message: str = '') -> None:
+    def publish_diagnostics(self, level: int | None = None, message: str = '',
+                            **extra: Any) -> None:
         if level is None:
             if self.silent:
                 level, message = ERROR, 'encoder silent: holding equilibrium voltage'
@@ -160,7 +162,7 @@ class ControllerNode(Node):
         values = dict(self.counts)
         values.update(controller=self.law.name, mode=self.mode, demand_N=self.demand_N,
                       pad_mu_hat=out.pad_mu_hat if out else math.nan,
-                      voltage_V=out.voltage_V if out else 0.0)
+                      voltage_V=out.voltage_V if out else 0.0, **extra)
         self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(),
                                                'ewb_controller', 'ewb_corner_module', level,
                                                message, values))
@@ -288,8 +290,8 @@ class ControllerNode(Node):
                 del pending[:-1]
             while pending and self.ready(ifc.stamp_to_ns(pending[0].header.stamp)):
                 self.answer(pending.pop(0))
-            if (not self.silent and self.counts['answered'] > 0
-                    and time.monotonic() - last_encoder > timeout):
+            silent_for_s = time.monotonic() - last_encoder
+            if not self.silent and self.counts['answered'] > 0 and silent_for_s > timeout:
                 self.silent = True
                 self.counts['timeouts'] += 1
                 u = self.hold_command()
@@ -297,8 +299,9 @@ class ControllerNode(Node):
                 self.pub_voltage.publish(ifc.scalar_msg(stamp, u))
                 msg = (f'encoder silent for more than {timeout:g} s: adaptation held, '
                        f'holding {u:.3f} V')
+                # Diagnostics first: the log line costs time the monitor should not wait for.
+                self.publish_diagnostics(ERROR, msg, silent_for_s=silent_for_s)
                 self.get_logger().error(msg)
-                self.publish_diagnostics(ERROR, msg)
 
 
 def main(args=None) -> None:
