@@ -27,6 +27,8 @@ __all__ = ['main', 'Collector', 'NodeProcesses']
 
 STOP_TIMEOUT_S = 5.0
 STALL_S = 3.0
+#: The collector wakes at most this often during a run (messages wait in the QoS history).
+COLLECT_BATCH_S = 0.01
 #: SCHED_FIFO priority asked for the plant's and controller's loops in realtime mode.
 REALTIME_PRIORITY = 50
 
@@ -118,6 +120,7 @@ class Collector:
         self.types = {name: sub.msg_type for name, sub in zip(self.names, self.subs)}
         self.raw: dict[str, list[bytes]] = {name: [] for name in self.names}
         self._decoded: dict[str, list] = {}
+        self._diagnostics_seen, self._finished = 0, False
         from std_srvs.srv import Trigger
         # Its own node: spinning the collector's node for the service answer would let the
         # executor take (and drop) samples arriving meanwhile - the run's first sample among them.
@@ -150,12 +153,15 @@ class Collector:
         return self._decoded
 
     def plant_finished(self) -> bool:
+        """Whether the plant said 'finished' on /diagnostics (looks at new messages only)."""
         from rclpy.serialization import deserialize_message
-        for blob in self.raw[self.ifc.DIAGNOSTICS][-3:]:
-            arr = deserialize_message(blob, self.types[self.ifc.DIAGNOSTICS])
-            if any(st.name == 'ewb_plant' and st.message == 'finished' for st in arr.status):
-                return True
-        return False
+        blobs = self.raw[self.ifc.DIAGNOSTICS]
+        while self._diagnostics_seen < len(blobs) and not self._finished:
+            arr = deserialize_message(blobs[self._diagnostics_seen], self.types[self.ifc.DIAGNOSTICS])
+            self._diagnostics_seen += 1
+            self._finished = any(st.name == 'ewb_plant' and st.message == 'finished'
+                                 for st in arr.status)
+        return self._finished
 
     def start_plant(self, timeout_s: float = 30.0) -> None:
         import rclpy
@@ -289,6 +295,9 @@ def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float,
         # A realtime plant that fell behind lived several periods per sample: it says when done.
         while collector.count(ifc.ENCODER) < steps + 1 and not collector.plant_finished():
             collector.poll(0.05)
+            # Take in batches: a wake-up per message on 8 topics at 1 kHz cost this process
+            # ~2/3 of a core, taken from the loop it watches. The history depth holds a batch.
+            time.sleep(COLLECT_BATCH_S)
             count = collector.count(ifc.ENCODER)
             if count != last_count:
                 last_count, last_change = count, time.monotonic()
