@@ -217,3 +217,161 @@ def test_split_by_size_gives_complete_files_read_as_one_bag(ros, tmp_path):
         values = [reader.deserialize(d, c.msgtype).position[0]
                   for c, _, d in reader.messages() if c.topic == ifc.ENCODER]
     assert values == [0.5 * k for k in range(len(sent[ifc.ENCODER]))]
+
+
+def test_topic_regex_records_any_matching_topic_that_appears_later(ros, tmp_path):
+    """topic_regex: topics of any installed type, discovered after the recorder started."""
+    import rclpy
+    from rosbags.highlevel import AnyReader
+    from sensor_msgs.msg import Temperature
+    from std_msgs.msg import String
+    bag = tmp_path / 'bag'
+    rec = start_recorder(tmp_path, bag, topic_regex='^/(bench/|ewb/clamp_force$)',
+                         discovery_period_s=0.2)
+    node = rclpy.create_node('ewb_test_publisher_regex')
+    try:
+        time.sleep(2.0)                       # the recorder is up and has found nothing yet
+        pubs = {'/bench/pad_temperature': node.create_publisher(Temperature,
+                                                                '/bench/pad_temperature', 10),
+                '/bench/note': node.create_publisher(String, '/bench/note', 10),
+                ifc.CLAMP_FORCE: node.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE,
+                                                       ifc.CONTROL_QOS),
+                ifc.ENCODER: node.create_publisher(ifc.JointState, ifc.ENCODER,
+                                                   ifc.CONTROL_QOS)}      # does not match
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(
+                p.get_subscription_count() > 0 for t, p in pubs.items() if t != ifc.ENCODER):
+            time.sleep(0.05)
+        assert pubs[ifc.ENCODER].get_subscription_count() == 0
+        time.sleep(0.5)
+        for k in range(100):
+            msgs = {'/bench/pad_temperature': Temperature(temperature=20.0 + k),
+                    '/bench/note': String(data=f'note {k}'),
+                    ifc.CLAMP_FORCE: ifc.wrench_msg(1_000_000 * k + 5, 10.0 * k, 0.0),
+                    ifc.ENCODER: ifc.encoder_msg(1_000_000 * k, 0.1, 0.0)}
+            msgs['/bench/pad_temperature'].header.stamp.sec = 1000 + k
+            for t, m in msgs.items():
+                pubs[t].publish(m)
+            time.sleep(0.002)
+        time.sleep(1.0)
+    finally:
+        code = rec.stop()
+        node.destroy_node()
+    assert code == 0, rec.log()[-2000:]
+    got: dict[str, list] = {}
+    with AnyReader([bag]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for c, log_ns, data in reader.messages():
+            got.setdefault(c.topic, []).append((log_ns, bytes(data)))
+    assert types == {'/bench/pad_temperature': 'sensor_msgs/msg/Temperature',
+                     '/bench/note': 'std_msgs/msg/String',
+                     ifc.CLAMP_FORCE: 'geometry_msgs/msg/WrenchStamped'}
+    assert [len(got[t]) for t in types] == [100, 100, 100]
+    from rclpy.serialization import deserialize_message
+    # Content, not bytes: the wire pads differently from serialize_message (bytes: see above).
+    assert [deserialize_message(d, String).data for _, d in got['/bench/note']] == [
+        f'note {k}' for k in range(100)]
+    assert [deserialize_message(d, Temperature).temperature
+            for _, d in got['/bench/pad_temperature']] == [20.0 + k for k in range(100)]
+    assert [deserialize_message(d, ifc.WrenchStamped).wrench.force.z
+            for _, d in got[ifc.CLAMP_FORCE]] == [10.0 * k for k in range(100)]
+    from mcap.reader import make_reader
+    from ewb_recorder.bag import mcap_files
+    with open(mcap_files(bag)[0], 'rb') as f:
+        times = {}
+        for _, channel, message in make_reader(f).iter_messages():
+            times.setdefault(channel.topic, []).append((message.log_time, message.publish_time))
+    # Publish time: the header stamp where the type has one, the receive time where it has not.
+    assert [p for _, p in times['/bench/pad_temperature']] == [
+        (1000 + k) * 1_000_000_000 for k in range(100)]
+    assert all(p == log for log, p in times['/bench/note'])
+    assert ros_processes_of_this_session() == []
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 256 KiB tmpfs: a disk that fills up within seconds (root and mount(2) needed)."""
+    mnt = tmp_path / 'small_disk'
+    mnt.mkdir()
+    r = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=256k', 'tmpfs', str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {r.stderr.strip()}')
+    try:
+        yield mnt
+    finally:
+        subprocess.run(['umount', '-l', str(mnt)], check=False)
+
+
+def test_a_full_disk_is_an_error_naming_the_bag_and_what_was_written_is_kept(
+        ros, tmp_path, small_disk, report):
+    import shutil
+    import rclpy
+    from rosbags.highlevel import AnyReader
+    from rclpy.serialization import serialize_message
+    bag = small_disk / 'bag'
+    chunk = 16 * 1024
+    probe = Probe((ifc.DIAGNOSTICS,))
+    rec = start_recorder(tmp_path, bag, chunk_size_bytes=chunk, compression='none',
+                         min_free_bytes=4 * chunk, warn_free_bytes=1 << 20,
+                         topics=ifc.ENCODER)
+    node = rclpy.create_node('ewb_test_publisher_full')
+    pub = node.create_publisher(ifc.JointState, ifc.ENCODER, ifc.CONTROL_QOS)
+    payload = None
+    try:
+        deadline = time.monotonic() + 30
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        # 256 KiB free is below warn_free_bytes: a WARN comes before anything is written.
+        probe.wait_for(lambda: any(st.level == b'\x01' for _, st in probe.statuses('ewb_recorder')),
+                       10, 'the low-space WARN')
+        k = 0
+        # 256 KiB hold ~2000 of these; publish until the recorder gives up.
+        while rec.alive() and k < 20000:
+            m = ifc.encoder_msg(1_000_000 * k, 0.5 * k, 0.0)
+            pub.publish(m)
+            payload = payload or len(serialize_message(m))
+            k += 1
+            if k % 20 == 0:
+                time.sleep(0.002)
+        rec.proc.wait(30)
+        probe.wait_for(lambda: any(st.level == b'\x02' for _, st in probe.statuses('ewb_recorder')),
+                       10, 'the ERROR on /diagnostics')
+    finally:
+        node.destroy_node()
+        probe.close()
+    assert rec.proc.returncode == 1
+    log = rec.log()
+    assert str(bag) in log and 'No space left on device' in log and 'ewb-bag repair' in log
+    levels = [st.level for _, st in probe.statuses('ewb_recorder')]
+    assert b'\x01' in levels and levels.index(b'\x01') < levels.index(b'\x02')   # WARN first
+    error = next(st for _, st in probe.statuses('ewb_recorder') if st.level == b'\x02')
+    assert str(bag) in error.message and 'No space left' in error.message
+    # Everything on the full disk up to the last completed chunk comes back.
+    on_disk = sum(f.stat().st_size for f in bag.iterdir())
+    copy = tmp_path / 'rescued'
+    shutil.copytree(bag, copy)
+    r = subprocess.run([str(BIN / 'ewb-bag'), 'repair', str(copy)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    recovered = int(r.stdout.split('recovered ')[1].split()[0])
+    # On disk per message: its Message record (31 bytes + payload) and its MessageIndex entry
+    # after the chunk (16 bytes); compression is off, so this is exact.
+    record = payload + 31 + 16
+    report(f'full disk (256 KiB tmpfs): exit 1 after {k} messages sent, {on_disk} bytes on '
+           f'disk, {recovered} messages recovered by repair ({recovered * record} bytes)')
+    # Lost: the chunk being written when the disk filled (header and schema records: < 4 KiB).
+    assert recovered * record >= on_disk - 1.25 * chunk - 4096
+    with AnyReader([copy]) as reader:
+        got = [reader.deserialize(d, c.msgtype).position[0] for c, _, d in reader.messages()]
+    assert got == [0.5 * i for i in range(recovered)]        # a prefix, in order, intact
+    assert ros_processes_of_this_session() == []
+
+
+def test_too_little_free_space_is_refused_at_start(tmp_path, small_disk):
+    r = subprocess.run([str(BIN / 'ewb-recorder'), '--ros-args', '-p',
+                        f'output:={small_disk / "bag"}', '-p', 'min_free_bytes:=1048576'],
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 1
+    assert str(small_disk / 'bag') in r.stderr and '1048576 needed' in r.stderr
+    assert not (small_disk / 'bag').exists()

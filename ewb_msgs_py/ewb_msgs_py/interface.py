@@ -42,7 +42,7 @@ __all__ = [
     'CONTROL_QOS', 'LATCHED_QOS', 'DIAGNOSTICS_QOS', 'MOTOR_JOINT', 'PAD_FRAME',
     'stamp_to_ns', 'ns_to_stamp', 'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg',
     'all_finite', 'PLANT_START_SERVICE', 'DiagnosticArray', 'JointState', 'Vector3Stamped',
-    'WrenchStamped', 'message_class', 'qos_for',
+    'WrenchStamped', 'message_class', 'message_class_of_type', 'qos_for',
 ]
 
 ENCODER = '/ewb/encoder'
@@ -96,9 +96,19 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 
 def message_class(topic: str):
     """The message class of an EWB topic (from :data:`EWB_TOPICS`)."""
+    return message_class_of_type(EWB_TOPICS[topic])
+
+
+def message_class_of_type(type_name: str):
+    """The Python class of ``pkg/msg/Type``; ValueError naming the type if not installed."""
     import importlib
-    pkg, _, name = EWB_TOPICS[topic].split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    try:
+        pkg, kind, name = type_name.split('/')
+        if kind != 'msg':
+            raise ValueError
+        return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    except (ValueError, ImportError, AttributeError):
+        raise ValueError(f'{type_name!r} is not an installed message type') from None
 
 
 def qos_for(topic: str) -> QoSProfile:

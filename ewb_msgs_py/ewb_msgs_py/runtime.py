@@ -16,6 +16,7 @@ import math
 import os
 import signal
 import threading
+import time
 from typing import Any, Callable, Iterable, Sequence
 
 import rclpy
@@ -52,10 +53,20 @@ class TakeLoop:
                  raw: bool = False) -> None:
         self._subs = list(subscriptions)
         self._raw = raw      # serialized CDR bytes instead of messages (recorders)
-        self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
+        self._context = node.context
+        self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, self._context.handle)
+
+    def add(self, subscription: Subscription) -> int:
+        """Wait on one more subscription from the next :meth:`take` on; returns its index."""
+        self._subs.append(subscription)
+        self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, self._context.handle)
+        return len(self._subs) - 1
 
     def take(self, timeout_s: float) -> list[tuple[int, Any]]:
         """Messages ready within ``timeout_s``, as ``(subscription index, message)``, in order."""
+        if not self._subs:                 # rcl refuses to wait on an empty set
+            time.sleep(timeout_s)
+            return []
         ws = self._wait_set
         ws.clear_entities()
         for sub in self._subs:

@@ -26,7 +26,7 @@ import yaml
 from mcap.writer import CompressionType, Writer
 
 __all__ = ['BagWriter', 'BagError', 'message_definition', 'repair', 'read_messages',
-           'stamp_of_cdr', 'qos_to_dict', 'MCAP_NAME', 'mcap_files']
+           'stamp_of_cdr', 'qos_to_dict', 'MCAP_NAME', 'mcap_files', 'free_bytes']
 
 DELIMITER = '=' * 80
 MCAP_NAME = 'ewb_0.mcap'
@@ -44,6 +44,18 @@ def mcap_files(path: Path) -> list[Path]:
 
 class BagError(RuntimeError):
     pass
+
+
+def free_bytes(path: str | Path) -> int:
+    """Bytes an unprivileged writer may still put on the file system holding ``path``.
+
+    ``path`` need not exist yet: its nearest existing ancestor is asked.
+    """
+    p = Path(path).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    st = os.statvfs(p)
+    return st.f_bavail * st.f_frsize
 
 
 class _FlushedFile:
@@ -153,12 +165,19 @@ class BagWriter:
 
     def __init__(self, path: str | Path, compression: str = 'zstd',
                  chunk_size: int = 256 * 1024, split_size_bytes: int = 0,
-                 split_duration_s: float = 0.0) -> None:
+                 split_duration_s: float = 0.0, min_free_bytes: int = 0) -> None:
         self.path = Path(path)
         self.split_size_bytes = int(split_size_bytes)
         self.split_duration_ns = int(split_duration_s * 1e9)
         if self.path.exists():
             raise BagError(f'{self.path}: exists already (a bag is never overwritten)')
+        try:
+            free = free_bytes(self.path)
+        except OSError as exc:
+            raise BagError(f'{self.path}: cannot check the free space: {exc.strerror}') from None
+        if free < min_free_bytes:
+            raise BagError(f'{self.path}: only {free} bytes free on its file system, '
+                           f'{min_free_bytes} needed to start')
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}.get(compression)
         if comp is None:
