@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+import subprocess
 import time
 
 import numpy as np
 import pytest
 
 from ewb_msgs_py import interface as ifc
-from ros_support import (INJECTED, NodeProcess, Probe, all_finite, get_parameters,
+from ros_support import (BIN, INJECTED, NodeProcess, Probe, all_finite, get_parameters,
                          ros_processes_of_this_session, set_parameters)
 
 pytestmark = pytest.mark.timeout(240)
@@ -170,3 +171,55 @@ def test_encoder_silence_is_an_error_within_the_timeout_and_recovers(ros, tmp_pa
         code = ctrl.stop()
         probe.close()
     assert code == 0, ctrl.log()[-2000:]
+
+
+def test_demand_player_plays_a_csv_profile_on_the_clock_grid(ros, tmp_path):
+    """Lockstep: samples on the rate grid, stamped with their time, lookahead ahead of /clock."""
+    from rosgraph_msgs.msg import Clock
+    path = tmp_path / 'demand.csv'
+    path.write_text('t,clamp_force_N\n0.0,0\n0.05,10000\n0.08,10000\n0.1,2500\n')
+    probe = Probe((ifc.CLAMP_FORCE_DEMAND, ifc.DIAGNOSTICS))
+    demand = NodeProcess('demand', 'ewb-demand', {'profile': f'csv:{path}', 'mode': 'lockstep',
+                                                  'use_sim_time': True, 'rate_hz': 1000.0,
+                                                  'lookahead_s': 0.02}, tmp_path)
+    pub = probe.node.create_publisher(Clock, ifc.CLOCK, ifc.CONTROL_QOS)
+    try:
+        probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the player on /clock')
+        time.sleep(0.5)
+        for k in range(0, 121, 5):                 # the plant's /clock: every 5 ms up to 0.12 s
+            pub.publish(Clock(clock=ifc.ns_to_stamp(k * 1_000_000)))
+            time.sleep(0.005)
+        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 141, 10,
+                       'samples up to /clock + lookahead')
+        time.sleep(0.3)
+    finally:
+        code = demand.stop()
+        probe.close()
+    assert code == 0, demand.log()[-2000:]
+    t, f = series(probe, ifc.CLAMP_FORCE_DEMAND, lambda m: m.wrench.force.z)
+    assert len(t) == 141                          # 0 .. 0.14 s: /clock 0.12 s + 0.02 s ahead
+    assert np.allclose(t, np.arange(141) * 1e-3, atol=1e-12, rtol=0)
+    expected = np.interp(t, [0.0, 0.05, 0.08, 0.1], [0.0, 10000.0, 10000.0, 2500.0])
+    assert np.max(np.abs(f - expected)) <= 1e-9
+    assert ros_processes_of_this_session() == []
+
+
+def test_demand_player_refuses_a_bad_profile_at_start_and_at_runtime(ros, tmp_path):
+    bad = tmp_path / 'bad.csv'
+    bad.write_text('t,clamp_force_N\n0,0\n0.1,nan\n')
+    r = subprocess.run([str(BIN / 'ewb-demand'), '--ros-args', '-p', f'profile:=csv:{bad}'],
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    # One line naming the file and the row, exit code 2: the user's input, not a crash.
+    assert r.returncode == 2 and 'Traceback' not in r.stderr, r.stderr
+    assert 'refused to start' in r.stderr and 'line 3' in r.stderr and str(bad) in r.stderr
+    demand = NodeProcess('demand', 'ewb-demand', {'profile': 'step:1000', 'mode': 'realtime',
+                                                  'rate_hz': 50.0}, tmp_path)
+    try:
+        [res] = set_parameters('ewb_demand', {'profile': f'csv:{bad}'})
+        assert not res.successful and 'line 3' in res.reason
+        [res] = set_parameters('ewb_demand', {'profile': 'sine:1000,5000,1'})
+        assert not res.successful and '-4000 N' in res.reason
+        assert get_parameters('ewb_demand', ['profile']) == {'profile': 'step:1000'}
+    finally:
+        code = demand.stop()
+    assert code == 0, demand.log()[-2000:]

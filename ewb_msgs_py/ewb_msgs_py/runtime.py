@@ -15,6 +15,7 @@ import dataclasses
 import math
 import os
 import signal
+import sys
 import threading
 import time
 from typing import Any, Callable, Iterable, Sequence
@@ -23,6 +24,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -211,11 +213,16 @@ def run_node_process(make_node: Callable[[], Node], args=None) -> None:
     install_stop_signals()
     stop_with_parent()
     node = None
+    refused = None
     try:
         node = make_node()
         spin_nodes(node, getattr(node, 'run', None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (ValueError, ParameterException) as exc:
+        if node is not None:
+            raise               # not a start-up parameter: a bug, keep its traceback
+        refused = exc
     finally:
         if node is not None:
             io = getattr(node, 'io', None)
@@ -223,6 +230,10 @@ def run_node_process(make_node: Callable[[], Node], args=None) -> None:
                 io.destroy_node()
             node.destroy_node()
         rclpy.try_shutdown()
+    if refused is not None:
+        # A bad parameter at start is the user's input, not a crash: one line, exit code 2.
+        print(f'{os.path.basename(sys.argv[0])}: refused to start: {refused}', file=sys.stderr)
+        raise SystemExit(2)
 
 
 def install_stop_signals() -> None:
