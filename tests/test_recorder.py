@@ -78,11 +78,17 @@ def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
     # rosbags: an independent rosbag2 reader, through metadata.yaml.
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        raw = {t: [] for t in sent}
+        raw = {t: [] for t in counts}
         for conn, _, data in reader.messages():
             raw[conn.topic].append(bytes(data))
             if conn.topic == ifc.CLAMP_FORCE and len(raw[conn.topic]) == 3:
                 assert reader.deserialize(data, conn.msgtype).wrench.force.z == 200.0
+            if conn.topic == ifc.DIAGNOSTICS:
+                # The recorder's own 1 Hz status: the bag says how its recording went.
+                arr = reader.deserialize(data, conn.msgtype)
+                assert [st.name for st in arr.status] == ['ewb_recorder']
+    assert counts.pop(ifc.DIAGNOSTICS) >= 1
+    raw.pop(ifc.DIAGNOSTICS)
     assert counts == {t: len(v) for t, v in sent.items()}
     assert raw == wire                                            # byte-identical payloads
     # mcap + mcap-ros2-support: schemas, encodings, decoding.
@@ -103,7 +109,8 @@ def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
             qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
             # Discovery carries reliability and durability, not the history depth.
             assert qos[0]['reliability'] == 'reliable'
-            assert qos[0]['durability'] == 'transient_local'
+            assert qos[0]['durability'] == ('volatile' if channel.topic == ifc.DIAGNOSTICS
+                                            else 'transient_local')
             assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
         decoded = [(c.topic, m.publish_time, d) for _, c, m, d in reader.iter_decoded_messages()]
     enc = [d for topic, _, d in decoded if topic == ifc.ENCODER]
@@ -111,7 +118,8 @@ def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
     # publish time is the header stamp
     assert [p for t, p, _ in decoded if t == ifc.ENCODER][:3] == [7, 1_000_007, 2_000_007]
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    assert meta['storage_identifier'] == 'mcap' and meta['message_count'] == 650
+    assert meta['storage_identifier'] == 'mcap'
+    assert meta['message_count'] == 650 + len([t for t, _, _ in decoded if t == ifc.DIAGNOSTICS])
     assert ros_processes_of_this_session() == []
 
 
@@ -120,7 +128,9 @@ def test_sigkill_leaves_the_completed_chunks_and_repair_recovers_them(ros, tmp_p
     from rosbags.highlevel import AnyReader
     bag = tmp_path / 'bag'
     chunk = 16 * 1024
-    rec = start_recorder(tmp_path, bag, chunk_size_bytes=chunk)
+    # Just the published topics (not the recorder's own status): exact accounting.
+    rec = start_recorder(tmp_path, bag, chunk_size_bytes=chunk,
+                         topics=f'{ifc.ENCODER},{ifc.CLAMP_FORCE}')
     node = rclpy.create_node('ewb_test_publisher_kill')
     try:
         sent = publish_known_messages(node, n_encoder=3000, n_wrench=3000)
@@ -209,7 +219,10 @@ def test_split_by_size_gives_complete_files_read_as_one_bag(ros, tmp_path):
     assert len(files) >= 3
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert sorted(meta['relative_file_paths']) == sorted(f.name for f in files)
-    assert sum(f['message_count'] for f in meta['files']) == 3000
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts[ifc.ENCODER] + counts[ifc.CLAMP_FORCE] == 3000
+    assert sum(f['message_count'] for f in meta['files']) == sum(counts.values())
     for f in files:
         with open(f, 'rb') as fh:
             assert make_reader(fh).get_summary() is not None        # each file is complete
