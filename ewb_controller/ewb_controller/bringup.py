@@ -157,7 +157,8 @@ class Collector:
         from rclpy.serialization import deserialize_message
         blobs = self.raw[self.ifc.DIAGNOSTICS]
         while self._diagnostics_seen < len(blobs) and not self._finished:
-            arr = deserialize_message(blobs[self._diagnostics_seen], self.types[self.ifc.DIAGNOSTICS])
+            arr = deserialize_message(blobs[self._diagnostics_seen],
+                                      self.types[self.ifc.DIAGNOSTICS])
             self._diagnostics_seen += 1
             self._finished = any(st.name == 'ewb_plant' and st.message == 'finished'
                                  for st in arr.status)
@@ -368,7 +369,8 @@ def run_bringup(spec: RunSpec, mode: str, out: Path, timeout_s: float,
 
 def _late_share(volt: dict, stamps: list[int], steps: int) -> dict:
     answered = sum(1 for s in stamps[:steps] if s in volt)
-    return {'periods': min(steps, len(stamps)), 'missing_commands': min(steps, len(stamps)) - answered}
+    periods = min(steps, len(stamps))
+    return {'periods': periods, 'missing_commands': periods - answered}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -286,7 +286,8 @@ class ControllerNode(Node):
                     self.on_force(msg)
             if self.mode == 'realtime' and len(pending) > 1:
                 # Only the newest sample is worth answering; older ones are already stale.
-                self.counts['skipped_stale'] = self.counts.get('skipped_stale', 0) + len(pending) - 1
+                skipped = self.counts.get('skipped_stale', 0) + len(pending) - 1
+                self.counts['skipped_stale'] = skipped
                 del pending[:-1]
             while pending and self.ready(ifc.stamp_to_ns(pending[0].header.stamp)):
                 self.answer(pending.pop(0))

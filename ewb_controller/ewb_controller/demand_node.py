@@ -24,7 +24,8 @@ from ewb_msgs_py.runtime import (OK, ParamSpec, TakeLoop, declare_parameters,
 
 PARAMS = (
     ParamSpec('profile', 'step:30000', 'step:F[,T_S] | modified:F[,RISE_S] | sine:MEAN,AMP,HZ '
-              '| csv:PATH (columns t,clamp_force_N); changeable at runtime.', number_or_string=True),
+              '| csv:PATH (columns t,clamp_force_N); changeable at runtime.',
+              number_or_string=True),
     ParamSpec('mode', 'lockstep', 'lockstep (follows /clock) or realtime.', read_only=True,
               choices=('lockstep', 'realtime')),
     ParamSpec('rate_hz', 1000.0, 'Sample rate of the published profile, Hz (lockstep: the '

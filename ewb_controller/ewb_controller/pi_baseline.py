@@ -21,7 +21,8 @@ import math
 
 import numpy as np
 
-from ewb_controller.base import ControlOutput, Measurement, NEEDS_CLAMP_FORCE, NEEDS_ENCODER, saturate
+from ewb_controller.base import (ControlOutput, Measurement, NEEDS_CLAMP_FORCE, NEEDS_ENCODER,
+                                 saturate)
 from ewb_plant.model import clamp_force_for_motor_angle, reduced_coefficients
 from ewb_plant.params import EWBParams
 

@@ -77,10 +77,11 @@ PAD_FRAME = 'ewb_pad'
 
 #: The control loop: every sample matters (lockstep depends on it, bags must be complete), so
 #: reliable and 5 s deep at 1 kHz: a reliable keep-last writer overwrites what a stalled reader
-#: (a recorder starved on a loaded machine) has not acknowledged yet. Transient-local: DDS matching is one-sided, and a reader
-#: the writer has not matched yet would lose the first samples; with it a late reader still gets
-#: them. A late controller therefore sees old encoder samples: in realtime it answers only the
-#: newest, in lockstep the plant ignores answers to any sample but the current one.
+#: (a recorder starved on a loaded machine) has not acknowledged yet. Transient-local: DDS
+#: matching is one-sided, and a reader the writer has not matched yet would lose the first
+#: samples; with it a late reader still gets them. A late controller therefore sees old encoder
+#: samples: in realtime it answers only the newest, in lockstep the plant ignores answers to any
+#: sample but the current one.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)

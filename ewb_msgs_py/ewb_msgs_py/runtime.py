@@ -157,7 +157,8 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec],
     for s in specs:
         node.declare_parameter(s.name, s.default, s.descriptor())
     def value_of(spec: ParamSpec, value: Any) -> Any:
-        if spec.number_or_string and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if (spec.number_or_string and isinstance(value, (int, float))
+                and not isinstance(value, bool)):
             return repr(float(value))
         return value
 

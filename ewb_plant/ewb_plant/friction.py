@@ -99,7 +99,8 @@ def _load_table(path: str) -> TableMu:
             try:
                 rows.append((float(row['t']), float(row['pad_mu'])))
             except (TypeError, ValueError):
-                raise ValueError(f'mu profile {path!r} line {lineno}: not a number: {row}')
+                raise ValueError(f'mu profile {path!r} line {lineno}: not a number: {row}') \
+                    from None
     if not rows:
         raise ValueError(f'mu profile {path!r}: no rows')
     t = np.array([r[0] for r in rows])

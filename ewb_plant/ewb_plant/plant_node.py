@@ -108,7 +108,8 @@ class PlantNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------
     def _validate(self, v: dict) -> None:
-        params = load_params(v['params_file'] or None) if not hasattr(self, 'params') else self.params
+        params = (self.params if hasattr(self, 'params')
+                  else load_params(v['params_file'] or None))
         try:
             profile = parse_mu_profile(v['pad_mu'])
         except (ValueError, OSError) as exc:

@@ -8,8 +8,8 @@ message's own header stamp.
 
 Crash safety: the MCAP writer hands its output a whole chunk at a time, and every such write is
 flushed and fsynced at once (:class:`_FlushedFile`), so every completed chunk is on disk when the
-recorder is killed or the power goes; :func:`repair` rebuilds summary and metadata from whatever complete records
-the file holds.
+recorder is killed or the power goes; :func:`repair` rebuilds summary and metadata from
+whatever complete records the file holds.
 """
 
 from __future__ import annotations

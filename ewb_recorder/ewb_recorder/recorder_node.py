@@ -194,7 +194,7 @@ class RecorderNode(Node):
             self.get_logger().error(msg)
             self.publish_status(ERROR, msg)
             print(f'ewb-recorder: {msg}', file=sys.stderr)
-            raise SystemExit(1)
+            raise SystemExit(1) from None
         finally:
             if not self.failed:
                 self.writer.close()

@@ -105,7 +105,8 @@ def validate(spec: RunSpec) -> RunSpec:
         try:
             check_pad_mu(params, profile(float(t)), 'pad_mu')
         except ParameterError as exc:
-            raise SpecError(f'--mu/--mu-profile={spec.mu_profile!r} at t={t:.3g} s: {exc}') from None
+            raise SpecError(f'--mu/--mu-profile={spec.mu_profile!r} at t={t:.3g} s: '
+                            f'{exc}') from None
     if spec.voltage_profile is not None:
         load_voltage_profile(spec.voltage_profile)
     return spec
