@@ -186,6 +186,16 @@ def test_recorded_run_gives_the_live_metrics_and_loses_nothing(tmp_path):
     for topic in (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PAD_MU, ifc.PLANT_MOTOR):
         assert counts[topic] == timing['published'], topic           # nothing lost
     assert timing['published'] >= 9000
+    # The controller's side, against its own final counters (the bag holds its last status:
+    # ewb-bringup stops the recorder last).
+    from ewb_recorder.bag import read_messages
+    final = [{kv.key: kv.value for kv in st.values}
+             for topic, _, _, arr in read_messages(bag) if topic == ifc.DIAGNOSTICS
+             for st in arr.status if st.name == 'ewb_controller' and st.message == 'stopped']
+    assert len(final) == 1, 'the controller\'s final status is not in the bag'
+    assert counts[ifc.MOTOR_VOLTAGE] == int(final[0]['published_voltage']) >= 9000
+    assert counts[ifc.PAD_MU_ESTIMATE] == counts[ifc.CLAMP_FORCE_ESTIMATE] == int(
+        final[0]['published_estimates'])
     info = subprocess.run([str(BIN / 'ewb-bag'), 'info', str(bag)], capture_output=True,
                           text=True)
     assert info.returncode == 0 and ifc.ENCODER in info.stdout

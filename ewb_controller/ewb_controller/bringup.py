@@ -53,9 +53,22 @@ class NodeProcesses:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
 
     def stop(self) -> dict[str, int]:
+        # The recorder last, so the bag holds the nodes' final status (their publish counters).
+        self._stop([p for n, p in self.procs.items() if n != 'recorder'])
+        self._stop([p for n, p in self.procs.items() if n == 'recorder'])
+        for p in self.procs.values():
+            # Whatever the node left in its group (the ROS wheels re-exec the interpreter).
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    @staticmethod
+    def _stop(procs: list[subprocess.Popen]) -> None:
         for sig, wait in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, STOP_TIMEOUT_S),
                           (signal.SIGKILL, STOP_TIMEOUT_S)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
+            alive = [p for p in procs if p.poll() is None]
             if not alive:
                 break
             for p in alive:
@@ -69,13 +82,6 @@ class NodeProcesses:
                     p.wait(max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
-        for p in self.procs.values():
-            # Whatever the node left in its group (the ROS wheels re-exec the interpreter).
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-        return {n: p.returncode for n, p in self.procs.items()}
 
 
 def node_commands(spec: RunSpec, mode: str, bin_dir: Path) -> dict[str, list[str]]:

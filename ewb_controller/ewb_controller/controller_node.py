@@ -28,6 +28,7 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock as NodeClock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 
 from ewb_controller.asmc import ReducedSMC, SMCConfig
@@ -85,8 +86,9 @@ class ControllerNode(Node):
                                    reference=v['reference'], smc=self._smc_config(v))
         self.mode = v['mode']
         self.pending_config: SMCConfig | None = None
+        # published_*: messages sent per output topic, for loss checks against a recording.
         self.counts = {'answered': 0, 'refused_demand': 0, 'refused_encoder': 0,
-                       'timeouts': 0}
+                       'timeouts': 0, 'published_voltage': 0, 'published_estimates': 0}
         self.demand_N = 0.0
         self.demands: list[tuple[int, float]] = []        # (stamp ns, value), lockstep
         self.demand_seen_ns = -1
@@ -237,16 +239,21 @@ class ControllerNode(Node):
             # Never publish a non-finite number: answer with the hold command instead.
             self.warn('refused_encoder', 'control law produced a non-finite output')
             self.last_theta = theta
-            self.pub_voltage.publish(ifc.scalar_msg(t_ns, self.hold_command()))
+            self.publish_voltage(t_ns, self.hold_command())
             return
         self.last_theta = theta
         self.last_output = out
         self.counts['answered'] += 1
-        self.pub_voltage.publish(ifc.scalar_msg(t_ns, out.voltage_V))
+        self.publish_voltage(t_ns, out.voltage_V)
         s = out.sliding_variable if math.isfinite(out.sliding_variable) else 0.0
         q_hat = getattr(self.law, 'q_hat', 0.0)
         self.pub_mu.publish(ifc.scalar_msg(t_ns, out.pad_mu_hat, q_hat, s))
         self.pub_force.publish(ifc.wrench_msg(t_ns, out.clamp_force_hat_N, out.brake_force_hat_N))
+        self.counts['published_estimates'] += 1      # on each of the two estimate topics
+
+    def publish_voltage(self, t_ns: int, voltage_V: float) -> None:
+        self.pub_voltage.publish(ifc.scalar_msg(t_ns, voltage_V))
+        self.counts['published_voltage'] += 1
 
     def hold_command(self) -> float:
         if isinstance(self.law, ReducedSMC):
@@ -254,6 +261,14 @@ class ControllerNode(Node):
         return self.last_output.voltage_V if self.last_output else 0.0
 
     def run(self) -> None:
+        try:
+            self.serve()
+        finally:
+            # The last word: final counters for whoever checks a recording against them.
+            self.publish_diagnostics(OK, 'stopped')
+            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
+
+    def serve(self) -> None:
         if self.mode == 'realtime':
             request_realtime_priority(self, self.values['realtime_priority'])
         pending = []            # encoder samples waiting for their demand (lockstep)
@@ -296,8 +311,7 @@ class ControllerNode(Node):
                 self.silent = True
                 self.counts['timeouts'] += 1
                 u = self.hold_command()
-                stamp = self.get_clock().now().nanoseconds
-                self.pub_voltage.publish(ifc.scalar_msg(stamp, u))
+                self.publish_voltage(self.get_clock().now().nanoseconds, u)
                 msg = (f'encoder silent for more than {timeout:g} s: adaptation held, '
                        f'holding {u:.3f} V')
                 # Diagnostics first: the log line costs time the monitor should not wait for.
