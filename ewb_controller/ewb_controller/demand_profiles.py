@@ -7,13 +7,13 @@ section 6.3 from 0 to F over RISE_S, default 0.2), ``sine:MEAN,AMP,HZ``, ``csv:P
 
 from __future__ import annotations
 
-import csv
 import math
 from typing import Callable
 
 import numpy as np
 
 from ewb_controller.reference import ModifiedReference
+from ewb_plant.time_table import read_time_table
 
 __all__ = ['parse_demand_profile']
 
@@ -36,23 +36,15 @@ def parse_demand_profile(spec: str) -> Callable[[float], float]:
     kind, _, rest = spec.strip().partition(':')
     try:
         if kind == 'csv':
-            with open(rest, newline='') as fh:
-                rows = [(float(r['t']), float(r['clamp_force_N'])) for r in csv.DictReader(fh)]
-            if not rows:
-                raise ValueError('no rows')
-            for line, (t_s, force) in enumerate(rows, start=2):
-                if not (math.isfinite(t_s) and math.isfinite(force)):
-                    raise ValueError(f'line {line}: t={t_s}, clamp_force_N={force}: '
-                                     'values must be finite')
-            t = np.array([r[0] for r in rows])
-            f = np.array([r[1] for r in rows])
-            if np.any(np.diff(t) <= 0):
-                raise ValueError('t must be strictly increasing')
-            _no_pull(float(f.min()), spec)
-            return lambda ts: float(np.interp(ts, t, f))
-        values = _finite([float(v) for v in rest.split(',')], spec)
-    except (OSError, KeyError, ValueError) as exc:
+            t, f = read_time_table(rest, 'clamp_force_N')
+        else:
+            values = [float(v) for v in rest.split(',')]
+    except (OSError, ValueError) as exc:
         raise ValueError(f'demand profile {spec!r}: {exc}') from None
+    if kind == 'csv':
+        _no_pull(float(f.min()), spec)
+        return lambda ts: float(np.interp(ts, t, f))
+    _finite(values, spec)
     if kind == 'step' and len(values) in (1, 2):
         force, t0 = values[0], (values[1] if len(values) == 2 else 0.0)
         _no_pull(force, spec)
@@ -62,7 +54,7 @@ def parse_demand_profile(spec: str) -> Callable[[float], float]:
         force = values[0]
         _no_pull(force, spec)
         shaper.update(0.0, force)
-        return lambda ts: shaper._evaluate(max(ts, 0.0)).value
+        return lambda ts: shaper.sample(max(ts, 0.0)).value
     if kind == 'sine' and len(values) == 3:
         mean, amp, hz = values
         _no_pull(mean - abs(amp), spec)

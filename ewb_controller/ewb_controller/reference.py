@@ -51,7 +51,8 @@ class ModifiedReference:
         self._coeffs = (self._initial_value, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._last = ReferenceSample(self._initial_value, 0.0, 0.0)
 
-    def _evaluate(self, t_s: float) -> ReferenceSample:
+    def sample(self, t_s: float) -> ReferenceSample:
+        """The planned reference at ``t_s``; the plan stays as it is (no new demand)."""
         T = self.rise_time_s
         tau = min(max(t_s - self._t0, 0.0), T)
         c0, c1, c2, c3, c4, c5 = self._coeffs
@@ -64,9 +65,9 @@ class ModifiedReference:
 
     def update(self, t_s: float, demand: float) -> ReferenceSample:
         if self._target is None or demand != self._target:
-            start = self._evaluate(t_s) if self._target is not None else self._last
+            start = self.sample(t_s) if self._target is not None else self._last
             self._plan(t_s, start, demand)
-        self._last = self._evaluate(t_s)
+        self._last = self.sample(t_s)
         return self._last
 
     def _plan(self, t_s: float, start: ReferenceSample, target: float) -> None:

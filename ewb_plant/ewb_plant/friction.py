@@ -7,13 +7,14 @@ Profiles are parsed from short specs used on the command line and as ROS paramet
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+
+from ewb_plant.time_table import read_time_table
 
 __all__ = ['FrictionProfile', 'ConstantMu', 'SineMu', 'StepMu', 'TableMu', 'parse_mu_profile']
 
@@ -90,25 +91,7 @@ class TableMu:
 
 
 def _load_table(path: str) -> TableMu:
-    rows: list[tuple[float, float]] = []
-    with open(path, newline='') as fh:
-        reader = csv.DictReader(fh)
-        if reader.fieldnames is None or not {'t', 'pad_mu'} <= set(reader.fieldnames):
-            raise ValueError(f'mu profile {path!r}: needs columns t,pad_mu')
-        for lineno, row in enumerate(reader, start=2):
-            try:
-                rows.append((float(row['t']), float(row['pad_mu'])))
-            except (TypeError, ValueError):
-                raise ValueError(f'mu profile {path!r} line {lineno}: not a number: {row}') \
-                    from None
-    if not rows:
-        raise ValueError(f'mu profile {path!r}: no rows')
-    t = np.array([r[0] for r in rows])
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise ValueError(f'mu profile {path!r}: t must be finite and strictly increasing')
-    mu = np.array([r[1] for r in rows])
-    if not np.all(np.isfinite(mu)):
-        raise ValueError(f'mu profile {path!r}: pad_mu must be finite')
+    t, mu = read_time_table(path, 'pad_mu')
     return TableMu(tuple(t), tuple(mu), str(Path(path)))
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import math
 import os
@@ -19,6 +18,7 @@ from ewb_controller.sim.runner import Scenario, constant_demand, simulate, simul
 from ewb_plant.friction import FrictionProfile, parse_mu_profile
 from ewb_plant.params import EWBParams, ParameterError, check_pad_mu, load_params
 from ewb_plant.simulator import EWBSimulator
+from ewb_plant.time_table import read_time_table
 
 __all__ = ['RunSpec', 'SpecError', 'add_run_arguments', 'spec_from_args', 'run_spec',
            'load_voltage_profile', 'MAX_CLAMP_FORCE_N']
@@ -115,28 +115,11 @@ def validate(spec: RunSpec) -> RunSpec:
 def load_voltage_profile(path: str) -> Callable[[float], float]:
     """Piecewise-constant voltage from a CSV with columns ``t,voltage_V`` (held from each row)."""
     try:
-        with open(path, newline='') as fh:
-            reader = csv.DictReader(fh)
-            if reader.fieldnames is None or not {'t', 'voltage_V'} <= set(reader.fieldnames):
-                raise SpecError(f'--voltage-profile={path!r}: needs columns t,voltage_V')
-            rows = []
-            for lineno, row in enumerate(reader, start=2):
-                try:
-                    rows.append((float(row['t']), float(row['voltage_V'])))
-                except (TypeError, ValueError):
-                    raise SpecError(f'--voltage-profile={path!r} line {lineno}: '
-                                    f'not a number: {row}') from None
+        t, u = read_time_table(path, 'voltage_V')
     except OSError as exc:
         raise SpecError(f'--voltage-profile={path!r}: cannot read: {exc.strerror}') from None
-    if not rows:
-        raise SpecError(f'--voltage-profile={path!r}: no rows')
-    t = np.array([r[0] for r in rows])
-    u = np.array([r[1] for r in rows])
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
-        bad = int(np.flatnonzero(~(np.isfinite(t) & np.isfinite(u)))[0]) + 2
-        raise SpecError(f'--voltage-profile={path!r} line {bad}: t and voltage_V must be finite')
-    if np.any(np.diff(t) <= 0):
-        raise SpecError(f'--voltage-profile={path!r}: t must be strictly increasing')
+    except ValueError as exc:
+        raise SpecError(f'--voltage-profile={path!r}: {exc}') from None
 
     def voltage(t_s: float) -> float:
         i = int(np.searchsorted(t, t_s + 1e-12, side='right')) - 1
