@@ -19,20 +19,25 @@ from typing import Any, Iterable
 BIN = Path(sys.executable).parent
 
 
+def _processes():
+    """(pid, /proc/<pid> entry) of every process but this one."""
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            yield int(entry.name), entry
+
+
 def ros_processes_of_this_session() -> list[int]:
     """PIDs of live processes carrying this test session's ROS_DOMAIN_ID (orphan check)."""
     mine = f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}'.encode()
     found = []
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
+    for pid, entry in _processes():
         try:
             env = (entry / 'environ').read_bytes().split(b'\0')
             state = (entry / 'stat').read_text().split(')')[-1].split()[0]
         except OSError:
             continue
         if mine in env and state != 'Z':
-            found.append(int(entry.name))
+            found.append(pid)
     return found
 
 
@@ -43,9 +48,7 @@ def node_children(pid: int) -> dict[str, int]:
     and a long checkout path then hides the script name.
     """
     found = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
+    for child, entry in _processes():
         try:
             ppid = int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
             argv = (entry / 'cmdline').read_bytes().split(b'\0')
@@ -57,7 +60,7 @@ def node_children(pid: int) -> dict[str, int]:
             name = Path(arg.decode(errors='replace')).name
             # A child between fork and exec still shows the launcher's own command line.
             if name.startswith('ewb-') and name != 'ewb-bringup':
-                found[name[len('ewb-'):]] = int(entry.name)
+                found[name[len('ewb-'):]] = child
                 break
     return found
 

@@ -86,9 +86,10 @@ class ControllerNode(Node):
                                    reference=v['reference'], smc=self._smc_config(v))
         self.mode = v['mode']
         self.pending_config: SMCConfig | None = None
-        # published_*: messages sent per output topic, for loss checks against a recording.
+        # published_voltage: messages sent on /ewb/motor_voltage (answers, holds), for loss
+        # checks against a recording; every answer also sends one message on each estimate topic.
         self.counts = {'answered': 0, 'refused_demand': 0, 'refused_encoder': 0,
-                       'timeouts': 0, 'published_voltage': 0, 'published_estimates': 0}
+                       'timeouts': 0, 'published_voltage': 0}
         self.demand_N = 0.0
         self.demands: list[tuple[int, float]] = []        # (stamp ns, value), lockstep
         self.demand_seen_ns = -1
@@ -161,7 +162,7 @@ class ControllerNode(Node):
             else:
                 level, message = OK, 'tracking'
         out = self.last_output
-        values = dict(self.counts)
+        values = dict(self.counts, published_estimates=self.counts['answered'])
         values.update(controller=self.law.name, mode=self.mode, demand_N=self.demand_N,
                       pad_mu_hat=out.pad_mu_hat if out else math.nan,
                       voltage_V=out.voltage_V if out else 0.0, **extra)
@@ -249,7 +250,6 @@ class ControllerNode(Node):
         q_hat = getattr(self.law, 'q_hat', 0.0)
         self.pub_mu.publish(ifc.scalar_msg(t_ns, out.pad_mu_hat, q_hat, s))
         self.pub_force.publish(ifc.wrench_msg(t_ns, out.clamp_force_hat_N, out.brake_force_hat_N))
-        self.counts['published_estimates'] += 1      # on each of the two estimate topics
 
     def publish_voltage(self, t_ns: int, voltage_V: float) -> None:
         self.pub_voltage.publish(ifc.scalar_msg(t_ns, voltage_V))

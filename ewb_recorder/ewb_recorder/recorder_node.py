@@ -85,7 +85,7 @@ class RecorderNode(Node):
         self.types: dict[str, str] = {}
         self.stamped: dict[str, bool] = {}
         self.counts: dict[str, int] = {}
-        self._subs = []
+        self.unrecordable: set[str] = set()    # matched topic_regex, type not installed
         self.regex = re.compile(v['topic_regex']) if v['topic_regex'] else None
         if self.regex is None:
             for topic in (t.strip() for t in v['topics'].split(',') if t.strip()):
@@ -111,9 +111,7 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
         msg_type = ifc.message_class_of_type(type_name)
-        sub = self.io.create_subscription(msg_type, topic, lambda _: None, qos)
-        self._subs.append(sub)
-        self.loop.add(sub)
+        self.loop.add(self.io.create_subscription(msg_type, topic, lambda _: None, qos))
         self.topics.append(topic)
         self.types[topic] = type_name
         self.stamped[topic] = _starts_with_stamp(msg_type)
@@ -122,7 +120,8 @@ class RecorderNode(Node):
     def discover(self) -> None:
         """Subscribe to topics matching ``topic_regex`` that have appeared since the last call."""
         for topic, types in self.io.get_topic_names_and_types():
-            if topic in self.types or not self.regex.search(topic) or len(types) != 1:
+            if (topic in self.types or topic in self.unrecordable or len(types) != 1
+                    or not self.regex.search(topic)):
                 continue
             offered = [info.qos_profile for info in self.io.get_publishers_info_by_topic(topic)]
             if not offered:
@@ -140,7 +139,7 @@ class RecorderNode(Node):
                 self._subscribe(topic, types[0], qos)
             except (ValueError, BagError) as exc:
                 self.get_logger().warn(f'not recording {topic}: {exc}')
-                self.types[topic] = types[0]          # asked once, not every period
+                self.unrecordable.add(topic)
                 continue
             self.get_logger().info(f'recording {topic} ({types[0]})')
 
