@@ -5,7 +5,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-complete
-PKGS := ewb_msgs_py ewb_plant ewb_controller ewb_recorder
+PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ewb_bringup
 # Regular (non-editable) installs: an editable install of an ament_python package follows its
 # setup.cfg and hides the console scripts under .venv/lib/<pkg>/. Any source change reinstalls.
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
@@ -21,6 +21,7 @@ $(STAMP): requirements.txt constraints.txt $(PKG_FILES)
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
 		--force-reinstall $(foreach p,$(PKGS),./$(p))
 	rm -rf $(foreach p,$(PKGS),$(p)/build $(p)/*.egg-info)
+	$(PY) tools/ros2_run_layout.py $(PKGS)
 	touch $(STAMP)
 
 # Severe braking at mu_p 0.6 through the ROS 2 nodes (separate processes, lockstep over DDS).

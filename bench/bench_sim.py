@@ -18,8 +18,8 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ewb_controller.sim.runner import Scenario, constant_demand, simulate
-from ewb_controller.sim.spec import RunSpec
+from ewb_sim.runner import Scenario, constant_demand, simulate
+from ewb_sim.spec import RunSpec
 from ewb_plant.model import full_model
 from ewb_plant.simulator import EWBSimulator
 

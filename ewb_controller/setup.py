@@ -4,27 +4,27 @@ package_name = 'ewb_controller'
 
 setup(
     name=package_name,
-    version='0.1.0',
-    packages=[package_name, package_name + '.sim'],
+    version='0.2.0',
+    packages=[package_name],
     package_data={package_name: ['py.typed']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
+    # Runtime dependencies are declared in package.xml (ROS) and requirements.txt (venv); listing
+    # them here would make `setup.py develop` under colcon try to fetch them.
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='EWB corner module team',
     maintainer_email='ewb-corner-module@example.com',
-    description='EWB adaptive sliding-mode controller, mu estimator and offline runner',
+    description=('EWB adaptive sliding-mode controller, mu estimators, reference '
+                 "shaping, the paper's reference laws; controller and demand nodes"),
     license='Apache-2.0',
-    # Nodes twice: `ewb-controller` for a venv, `controller` for `ros2 run ewb_controller ...`.
+    # Each twice: `ewb-X` for a venv's bin/, `X` for `ros2 run ewb_controller X`.
     entry_points={'console_scripts': [
-        'ewb-sim = ewb_controller.sim.cli:main',
-        'ewb-controller = ewb_controller.controller_node:main',
-        'controller = ewb_controller.controller_node:main',
-        'ewb-demand = ewb_controller.demand_node:main',
-        'demand = ewb_controller.demand_node:main',
-        'ewb-bringup = ewb_controller.bringup:main',
-        'bringup = ewb_controller.bringup:main',
+        'ewb-controller = ewb_controller.entry:controller',
+        'controller = ewb_controller.entry:controller',
+        'ewb-demand = ewb_controller.entry:demand',
+        'demand = ewb_controller.entry:demand',
     ]},
 )

@@ -2,18 +2,19 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>ewb_msgs_py</name>
-  <version>0.1.0</version>
-  <description>Interface contract of the EWB suite: topic names, QoS profiles, standard message types and conversions, diagnostics and a low-overhead take loop.</description>
+  <version>0.2.0</version>
+  <description>Interface contract of the EWB suite: topic names, QoS profiles, standard message types and their conversions (serialized CDR included). Contract only: no node code.</description>
   <maintainer email="ewb-corner-module@example.com">EWB corner module team</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -2,20 +2,22 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>ewb_plant</name>
-  <version>0.1.0</version>
-  <description>Electronic wedge brake plant: the paper's full 5th-order model, exact ZOH simulator and the plant node.</description>
+  <version>0.2.0</version>
+  <description>Electronic wedge brake plant: the paper's full 5th-order model, exact ZOH simulator, the motor driver's supervision (command watchdog, fail-safe release, over-force guard) and the plant node.</description>
   <maintainer email="ewb-corner-module@example.com">EWB corner module team</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>ewb_msgs_py</exec_depend>
+  <exec_depend>ewb_runtime</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-
   <test_depend>python3-pytest</test_depend>
 
   <export>

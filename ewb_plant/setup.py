@@ -4,9 +4,9 @@ package_name = 'ewb_plant'
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     packages=[package_name],
-    package_data={package_name: ['config/*.yaml', 'py.typed']},
+    package_data={package_name: ['py.typed', 'config/*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -18,11 +18,12 @@ setup(
     zip_safe=False,
     maintainer='EWB corner module team',
     maintainer_email='ewb-corner-module@example.com',
-    description='EWB plant: full 5th-order model, exact simulator, plant node',
+    description=('EWB plant: full 5th-order model, exact simulator, motor driver '
+                 'supervision, plant node'),
     license='Apache-2.0',
-    # Each node twice: `ewb-plant` for a venv, `plant` for `ros2 run ewb_plant plant`.
+    # Each twice: `ewb-X` for a venv's bin/, `X` for `ros2 run ewb_plant X`.
     entry_points={'console_scripts': [
-        'ewb-plant = ewb_plant.plant_node:main',
-        'plant = ewb_plant.plant_node:main',
+        'ewb-plant = ewb_plant.entry:plant',
+        'plant = ewb_plant.entry:plant',
     ]},
 )

@@ -41,6 +41,10 @@ def ros_processes_of_this_session() -> list[int]:
     return found
 
 
+#: The node executables ewb-bringup starts (``ros2 run`` names).
+NODE_EXECUTABLES = ('plant', 'controller', 'demand', 'recorder', 'clock', 'live')
+
+
 def node_children(pid: int) -> dict[str, int]:
     """The EWB node processes whose parent is ``pid``, by node name (plant, controller, ...).
 
@@ -60,7 +64,11 @@ def node_children(pid: int) -> dict[str, int]:
             name = Path(arg.decode(errors='replace')).name
             # A child between fork and exec still shows the launcher's own command line.
             if name.startswith('ewb-') and name != 'ewb-bringup':
-                found[name[len('ewb-'):]] = child
+                name = name[len('ewb-'):]
+            if name in NODE_EXECUTABLES:
+                ns = next((a.decode().split('__ns:=/')[1] for a in argv
+                           if a.startswith(b'__ns:=/')), '')
+                found[f'{ns}_{name}' if ns else name] = child
                 break
     return found
 
@@ -103,37 +111,57 @@ class NodeProcess:
 
 
 class Probe:
-    """Subscribes to topics (by name) and records (receive time, message) in the background."""
+    """Subscribes to topics (by name) and records (receive time, message) in the background.
+
+    It can also inject serialized messages (:meth:`publisher`, :meth:`inject`); the no-NaN
+    checks skip exactly the bytes it injected.
+    """
 
     def __init__(self, topics: Iterable[str]) -> None:
         import rclpy
         from ewb_msgs_py import interface as ifc
-        from ewb_msgs_py.runtime import TakeLoop
+        from ewb_runtime.take_loop import TakeLoop
         self.ifc = ifc
         self.node = rclpy.create_node(f'ewb_test_probe_{os.getpid()}')
         self.topics = list(topics)
         self.types = {t: ifc.message_class(t) for t in self.topics}
-        self.subs = [self.node.create_subscription(self.types[t], t, lambda _: None,
-                                                   ifc.qos_for(t))
-                     for t in self.topics]
-        self.loop = TakeLoop(self.node, self.subs, raw=True)
+        self.loop = TakeLoop(self.node)
+        for t in self.topics:
+            self.loop.subscribe(self.types[t], t, ifc.qos_for(t),
+                                lambda data, info, t=t: self._got(t, data, info))
         self.raw: dict[str, list[tuple[float, bytes]]] = {t: [] for t in self.topics}
+        self.infos: dict[str, list[dict]] = {t: [] for t in self.topics}
         self._decoded: dict[str, list] = {t: [] for t in self.topics}
+        self.injected: set[bytes] = set()
+        self._publishers: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._stop = False
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
+    def _got(self, topic: str, data: bytes, info: dict) -> None:
+        with self._lock:
+            self.raw[topic].append((time.monotonic(), data))
+            self.infos[topic].append(info)
+
     def _run(self) -> None:
         while not self._stop:
             try:
-                taken = self.loop.take(0.05)
+                self.loop.spin_once(0.02)
             except Exception:  # noqa: BLE001 - context shut down
                 return
-            now = time.monotonic()
-            with self._lock:
-                for index, data in taken:
-                    self.raw[self.topics[index]].append((now, data))
+
+    def publisher(self, topic: str, qos=None):
+        pub = self._publishers.get(topic)
+        if pub is None:
+            pub = self._publishers[topic] = self.node.create_publisher(
+                self.ifc.message_class(topic), topic, qos or self.ifc.qos_for_writer(topic))
+        return pub
+
+    def inject(self, topic: str, data: bytes) -> None:
+        """Publish serialized ``data`` on ``topic``; the finite checks skip these bytes."""
+        self.injected.add(bytes(data))
+        self.publisher(topic).publish(bytes(data))
 
     def messages(self, topic: str) -> list[tuple[float, Any]]:
         from rclpy.serialization import deserialize_message
@@ -152,10 +180,11 @@ class Probe:
         while time.monotonic() < deadline:
             if predicate():
                 return
-            time.sleep(0.02)
+            time.sleep(0.01)
         raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
     def statuses(self, name: str) -> list[tuple[float, Any]]:
+        """Statuses of the node with fully qualified name ``name`` (``/ewb_plant``...)."""
         out = []
         for t, arr in self.messages(self.ifc.DIAGNOSTICS):
             for st in arr.status:
@@ -173,6 +202,10 @@ class Probe:
         self.node.destroy_node()
 
 
+def status_values(st) -> dict[str, str]:
+    return {kv.key: kv.value for kv in st.values}
+
+
 def floats_of(msg) -> list[float]:
     """Every float carried by one of the suite's messages (for the no-NaN checks)."""
     name = type(msg).__name__
@@ -186,15 +219,17 @@ def floats_of(msg) -> list[float]:
     return []
 
 
-#: frame_id of the bad messages a test injects itself; the no-NaN checks skip exactly these.
-INJECTED = 'ewb_test_injected'
-
-
 def all_finite(probe: Probe, topics: Iterable[str]) -> tuple[bool, str]:
+    """Whether every message the suite published on ``topics`` is finite (injected ones
+    skipped)."""
+    from rclpy.serialization import deserialize_message
     for topic in topics:
-        for _, msg in probe.messages(topic):
-            if getattr(getattr(msg, 'header', None), 'frame_id', '') == INJECTED:
+        with probe._lock:
+            raw = [b for _, b in probe.raw[topic]]
+        for data in raw:
+            if data in probe.injected:
                 continue
+            msg = deserialize_message(data, probe.types[topic])
             if not all(math.isfinite(v) for v in floats_of(msg)):
                 return False, f'{topic}: {msg}'
     return True, ''
@@ -207,7 +242,7 @@ def set_parameters(node_name: str, values: dict[str, Any], timeout: float = 10.0
     from rclpy.parameter import Parameter
     node = rclpy.create_node(f'ewb_test_params_{os.getpid()}_{int(time.monotonic() * 1e6)}')
     try:
-        client = node.create_client(SetParameters, f'/{node_name}/set_parameters')
+        client = node.create_client(SetParameters, f'/{node_name.strip("/")}/set_parameters')
         assert client.wait_for_service(timeout_sec=timeout), f'{node_name} has no parameters'
         req = SetParameters.Request()
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
@@ -225,7 +260,7 @@ def get_parameters(node_name: str, names: list[str], timeout: float = 10.0) -> d
     from rclpy.parameter import parameter_value_to_python
     node = rclpy.create_node(f'ewb_test_getp_{os.getpid()}_{int(time.monotonic() * 1e6)}')
     try:
-        client = node.create_client(GetParameters, f'/{node_name}/get_parameters')
+        client = node.create_client(GetParameters, f'/{node_name.strip("/")}/get_parameters')
         assert client.wait_for_service(timeout_sec=timeout)
         future = client.call_async(GetParameters.Request(names=names))
         rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)

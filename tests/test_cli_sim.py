@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from ewb_controller.sim.io import read_trace_csv
-from ewb_controller.sim.metrics import METRIC_KEYS, TRACE_COLUMNS
+from ewb_sim.io import read_trace_csv
+from ewb_sim.metrics import METRIC_KEYS, TRACE_COLUMNS
 from ewb_plant.model import full_model
 
 

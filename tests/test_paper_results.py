@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from ewb_controller.asmc import ReducedSMC
-from ewb_controller.sim.metrics import compute_metrics
-from ewb_controller.sim.reproduce import (ETA_MINUS_10_LOSS, ETA_PLUS_10_LOSS,
+from ewb_sim.metrics import compute_metrics
+from ewb_sim.reproduce import (ETA_MINUS_10_LOSS, ETA_PLUS_10_LOSS,
                                           FULL_SMC_RATE_HZ, PAPER_TABLE1, PAPER_TABLE2,
                                           UNLIMITED_SUPPLY_V)
-from ewb_controller.sim.runner import Scenario, constant_demand, simulate
-from ewb_controller.sim.spec import RunSpec, run_spec
+from ewb_sim.runner import Scenario, constant_demand, simulate
+from ewb_sim.spec import RunSpec, run_spec
 from ewb_plant.simulator import EWBSimulator
 
 

@@ -89,4 +89,7 @@ def test_replace_validates_and_leaves_the_original(params):
         params.replace(no_such_field=1.0)
     assert params.screw_efficiency == 0.65
     assert params.replace(screw_efficiency=0.7).screw_efficiency == 0.7
-    assert isinstance(EWBParams(), EWBParams)
+    # One source of values: the dataclass has no defaults of its own, the file has them all.
+    with pytest.raises(TypeError):
+        EWBParams()  # type: ignore[call-arg]
+    assert EWBParams(**params.as_dict()) == params

@@ -17,6 +17,13 @@ from ewb_msgs_py import interface as ifc
 from ros_support import BIN, NodeProcess, Probe, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(300)
+
+# Bags hold resolved names: with no namespace, ewb/encoder is /ewb/encoder.
+(ENCODER, CLAMP_FORCE, PAD_MU, PLANT_MOTOR, MOTOR_VOLTAGE, CLAMP_FORCE_DEMAND, PAD_MU_ESTIMATE,
+ CLAMP_FORCE_ESTIMATE) = (ifc.topic_in('', t) for t in (
+     ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PAD_MU, ifc.PLANT_MOTOR, ifc.MOTOR_VOLTAGE,
+     ifc.CLAMP_FORCE_DEMAND, ifc.PAD_MU_ESTIMATE, ifc.CLAMP_FORCE_ESTIMATE))
+DIAGNOSTICS = ifc.DIAGNOSTICS
 SHARE = Path(sys.prefix) / 'share'
 
 
@@ -32,23 +39,23 @@ def start_recorder(tmp_path, bag, **params):
 def publish_known_messages(probe_node, n_encoder=400, n_wrench=250):
     """Publish distinct messages on two topics; returns the serialized bytes sent, per topic."""
     from rclpy.serialization import serialize_message
-    pub_e = probe_node.create_publisher(ifc.JointState, ifc.ENCODER, ifc.CONTROL_QOS)
-    pub_w = probe_node.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE, ifc.CONTROL_QOS)
+    pub_e = probe_node.create_publisher(ifc.JointState, ENCODER, ifc.CONTROL_QOS)
+    pub_w = probe_node.create_publisher(ifc.WrenchStamped, CLAMP_FORCE, ifc.CONTROL_QOS)
     deadline = time.monotonic() + 30
     while (pub_e.get_subscription_count() == 0 or pub_w.get_subscription_count() == 0) \
             and time.monotonic() < deadline:
         time.sleep(0.05)
     time.sleep(0.5)
-    sent = {ifc.ENCODER: [], ifc.CLAMP_FORCE: []}
+    sent = {ENCODER: [], CLAMP_FORCE: []}
     for k in range(max(n_encoder, n_wrench)):
         if k < n_encoder:
             m = ifc.encoder_msg(1_000_000 * k + 7, 0.5 * k, -k / 3.0)
             pub_e.publish(m)
-            sent[ifc.ENCODER].append(serialize_message(m))
+            sent[ENCODER].append(serialize_message(m))
         if k < n_wrench:
             m = ifc.wrench_msg(2_000_000 * k + 11, 100.0 * k, 0.35 * k)
             pub_w.publish(m)
-            sent[ifc.CLAMP_FORCE].append(serialize_message(m))
+            sent[CLAMP_FORCE].append(serialize_message(m))
         if k % 50 == 0:
             time.sleep(0.005)
     return sent
@@ -58,13 +65,12 @@ def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     from rosbags.highlevel import AnyReader
-    from ewb_msgs_py.runtime import TakeLoop  # noqa: F401 - same process as the nodes use
     import rclpy
     bag = tmp_path / 'bag'
     rec = start_recorder(tmp_path, bag)
     # An independent subscriber taking the same wire bytes: what the bag must hold exactly
     # (the wire carries alignment padding that serialize_message does not reproduce).
-    probe = Probe((ifc.ENCODER, ifc.CLAMP_FORCE))
+    probe = Probe((ENCODER, CLAMP_FORCE))
     node = rclpy.create_node('ewb_test_publisher')
     try:
         sent = publish_known_messages(node)
@@ -81,14 +87,14 @@ def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
         raw = {t: [] for t in counts}
         for conn, _, data in reader.messages():
             raw[conn.topic].append(bytes(data))
-            if conn.topic == ifc.CLAMP_FORCE and len(raw[conn.topic]) == 3:
+            if conn.topic == CLAMP_FORCE and len(raw[conn.topic]) == 3:
                 assert reader.deserialize(data, conn.msgtype).wrench.force.z == 200.0
-            if conn.topic == ifc.DIAGNOSTICS:
+            if conn.topic == DIAGNOSTICS:
                 # The recorder's own 1 Hz status: the bag says how its recording went.
                 arr = reader.deserialize(data, conn.msgtype)
-                assert [st.name for st in arr.status] == ['ewb_recorder']
-    assert counts.pop(ifc.DIAGNOSTICS) >= 1
-    raw.pop(ifc.DIAGNOSTICS)
+                assert [st.name for st in arr.status] == ['/ewb_recorder']
+    assert counts.pop(DIAGNOSTICS) >= 1
+    raw.pop(DIAGNOSTICS)
     assert counts == {t: len(v) for t, v in sent.items()}
     assert raw == wire                                            # byte-identical payloads
     # mcap + mcap-ros2-support: schemas, encodings, decoding.
@@ -109,17 +115,17 @@ def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
             qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
             # Discovery carries reliability and durability, not the history depth.
             assert qos[0]['reliability'] == 'reliable'
-            assert qos[0]['durability'] == ('volatile' if channel.topic == ifc.DIAGNOSTICS
+            assert qos[0]['durability'] == ('volatile' if channel.topic == DIAGNOSTICS
                                             else 'transient_local')
             assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
         decoded = [(c.topic, m.publish_time, d) for _, c, m, d in reader.iter_decoded_messages()]
-    enc = [d for topic, _, d in decoded if topic == ifc.ENCODER]
-    assert [e.position[0] for e in enc] == [0.5 * k for k in range(len(sent[ifc.ENCODER]))]
+    enc = [d for topic, _, d in decoded if topic == ENCODER]
+    assert [e.position[0] for e in enc] == [0.5 * k for k in range(len(sent[ENCODER]))]
     # publish time is the header stamp
-    assert [p for t, p, _ in decoded if t == ifc.ENCODER][:3] == [7, 1_000_007, 2_000_007]
+    assert [p for t, p, _ in decoded if t == ENCODER][:3] == [7, 1_000_007, 2_000_007]
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['storage_identifier'] == 'mcap'
-    assert meta['message_count'] == 650 + len([t for t, _, _ in decoded if t == ifc.DIAGNOSTICS])
+    assert meta['message_count'] == 650 + len([t for t, _, _ in decoded if t == DIAGNOSTICS])
     assert ros_processes_of_this_session() == []
 
 
@@ -130,7 +136,7 @@ def test_sigkill_leaves_the_completed_chunks_and_repair_recovers_them(ros, tmp_p
     chunk = 16 * 1024
     # Just the published topics (not the recorder's own status): exact accounting.
     rec = start_recorder(tmp_path, bag, chunk_size_bytes=chunk,
-                         topics=f'{ifc.ENCODER},{ifc.CLAMP_FORCE}')
+                         topics=f'{ENCODER},{CLAMP_FORCE}')
     node = rclpy.create_node('ewb_test_publisher_kill')
     try:
         sent = publish_known_messages(node, n_encoder=3000, n_wrench=3000)
@@ -154,7 +160,7 @@ def test_sigkill_leaves_the_completed_chunks_and_repair_recovers_them(ros, tmp_p
     with AnyReader([bag]) as reader:
         assert sum(c.msgcount for c in reader.connections) == recovered
         got = [reader.deserialize(d, c.msgtype).position[0] for c, _, d in reader.messages()
-               if c.topic == ifc.ENCODER]
+               if c.topic == ENCODER]
     assert got == [0.5 * k for k in range(len(got))]      # a prefix, nothing corrupted
     assert ros_processes_of_this_session() == []
 
@@ -183,28 +189,30 @@ def test_recorded_run_gives_the_live_metrics_and_loses_nothing(tmp_path):
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in meta['topics_with_message_count']}
-    for topic in (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PAD_MU, ifc.PLANT_MOTOR):
-        assert counts[topic] == timing['published'], topic           # nothing lost
+    # Nothing lost (the encoder also carries the plant's end-of-run marker).
+    assert counts[ENCODER] == timing['published'] + 1
+    for topic in (CLAMP_FORCE, PAD_MU, PLANT_MOTOR):
+        assert counts[topic] == timing['published'], topic
     assert timing['published'] >= 9000
     # The controller's side, against its own final counters (the bag holds its last status:
     # ewb-bringup stops the recorder last).
     from ewb_recorder.bag import read_messages
     final = [{kv.key: kv.value for kv in st.values}
-             for topic, _, _, arr in read_messages(bag) if topic == ifc.DIAGNOSTICS
-             for st in arr.status if st.name == 'ewb_controller' and st.message == 'stopped']
+             for topic, _, _, arr in read_messages(bag) if topic == DIAGNOSTICS
+             for st in arr.status if st.name == '/ewb_controller' and st.message == 'stopped']
     assert len(final) == 1, 'the controller\'s final status is not in the bag'
-    assert counts[ifc.MOTOR_VOLTAGE] == int(final[0]['published_voltage']) >= 9000
-    assert counts[ifc.PAD_MU_ESTIMATE] == counts[ifc.CLAMP_FORCE_ESTIMATE] == int(
+    assert counts[MOTOR_VOLTAGE] == int(final[0]['published_voltage']) >= 9000
+    assert counts[PAD_MU_ESTIMATE] == counts[CLAMP_FORCE_ESTIMATE] == int(
         final[0]['published_estimates'])
     info = subprocess.run([str(BIN / 'ewb-bag'), 'info', str(bag)], capture_output=True,
                           text=True)
-    assert info.returncode == 0 and ifc.ENCODER in info.stdout
+    assert info.returncode == 0 and ENCODER in info.stdout
     out = tmp_path / 'csv'
     ex = subprocess.run([str(BIN / 'ewb-bag'), 'export', str(bag), '--csv', str(out)],
                         capture_output=True, text=True, timeout=120)
     assert ex.returncode == 0, ex.stderr
     rows = (out / 'ewb__encoder.csv').read_text().splitlines()
-    assert len(rows) == counts[ifc.ENCODER] + 1 and 'position[0]' in rows[0]
+    assert len(rows) == counts[ENCODER] + 1 and 'position[0]' in rows[0]
     p = subprocess.run([str(BIN / 'ewb-bag'), 'plot', str(bag), '-o', str(tmp_path / 'p.png')],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0 and (tmp_path / 'p.png').stat().st_size > 10_000
@@ -231,15 +239,15 @@ def test_split_by_size_gives_complete_files_read_as_one_bag(ros, tmp_path):
     assert sorted(meta['relative_file_paths']) == sorted(f.name for f in files)
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in meta['topics_with_message_count']}
-    assert counts[ifc.ENCODER] + counts[ifc.CLAMP_FORCE] == 3000
+    assert counts[ENCODER] + counts[CLAMP_FORCE] == 3000
     assert sum(f['message_count'] for f in meta['files']) == sum(counts.values())
     for f in files:
         with open(f, 'rb') as fh:
             assert make_reader(fh).get_summary() is not None        # each file is complete
     with AnyReader([bag]) as reader:
         values = [reader.deserialize(d, c.msgtype).position[0]
-                  for c, _, d in reader.messages() if c.topic == ifc.ENCODER]
-    assert values == [0.5 * k for k in range(len(sent[ifc.ENCODER]))]
+                  for c, _, d in reader.messages() if c.topic == ENCODER]
+    assert values == [0.5 * k for k in range(len(sent[ENCODER]))]
 
 
 def test_topic_regex_records_any_matching_topic_that_appears_later(ros, tmp_path):
@@ -257,21 +265,21 @@ def test_topic_regex_records_any_matching_topic_that_appears_later(ros, tmp_path
         pubs = {'/bench/pad_temperature': node.create_publisher(Temperature,
                                                                 '/bench/pad_temperature', 10),
                 '/bench/note': node.create_publisher(String, '/bench/note', 10),
-                ifc.CLAMP_FORCE: node.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE,
+                CLAMP_FORCE: node.create_publisher(ifc.WrenchStamped, CLAMP_FORCE,
                                                        ifc.CONTROL_QOS),
-                ifc.ENCODER: node.create_publisher(ifc.JointState, ifc.ENCODER,
+                ENCODER: node.create_publisher(ifc.JointState, ENCODER,
                                                    ifc.CONTROL_QOS)}      # does not match
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not all(
-                p.get_subscription_count() > 0 for t, p in pubs.items() if t != ifc.ENCODER):
+                p.get_subscription_count() > 0 for t, p in pubs.items() if t != ENCODER):
             time.sleep(0.05)
-        assert pubs[ifc.ENCODER].get_subscription_count() == 0
+        assert pubs[ENCODER].get_subscription_count() == 0
         time.sleep(0.5)
         for k in range(100):
             msgs = {'/bench/pad_temperature': Temperature(temperature=20.0 + k),
                     '/bench/note': String(data=f'note {k}'),
-                    ifc.CLAMP_FORCE: ifc.wrench_msg(1_000_000 * k + 5, 10.0 * k, 0.0),
-                    ifc.ENCODER: ifc.encoder_msg(1_000_000 * k, 0.1, 0.0)}
+                    CLAMP_FORCE: ifc.wrench_msg(1_000_000 * k + 5, 10.0 * k, 0.0),
+                    ENCODER: ifc.encoder_msg(1_000_000 * k, 0.1, 0.0)}
             msgs['/bench/pad_temperature'].header.stamp.sec = 1000 + k
             for t, m in msgs.items():
                 pubs[t].publish(m)
@@ -288,7 +296,7 @@ def test_topic_regex_records_any_matching_topic_that_appears_later(ros, tmp_path
             got.setdefault(c.topic, []).append((log_ns, bytes(data)))
     assert types == {'/bench/pad_temperature': 'sensor_msgs/msg/Temperature',
                      '/bench/note': 'std_msgs/msg/String',
-                     ifc.CLAMP_FORCE: 'geometry_msgs/msg/WrenchStamped'}
+                     CLAMP_FORCE: 'geometry_msgs/msg/WrenchStamped'}
     assert [len(got[t]) for t in types] == [100, 100, 100]
     from rclpy.serialization import deserialize_message
     # Content, not bytes: the wire pads differently from serialize_message (bytes: see above).
@@ -297,7 +305,7 @@ def test_topic_regex_records_any_matching_topic_that_appears_later(ros, tmp_path
     assert [deserialize_message(d, Temperature).temperature
             for _, d in got['/bench/pad_temperature']] == [20.0 + k for k in range(100)]
     assert [deserialize_message(d, ifc.WrenchStamped).wrench.force.z
-            for _, d in got[ifc.CLAMP_FORCE]] == [10.0 * k for k in range(100)]
+            for _, d in got[CLAMP_FORCE]] == [10.0 * k for k in range(100)]
     from mcap.reader import make_reader
     from ewb_recorder.bag import mcap_files
     with open(mcap_files(bag)[0], 'rb') as f:
@@ -334,19 +342,19 @@ def test_a_full_disk_is_an_error_naming_the_bag_and_what_was_written_is_kept(
     from rclpy.serialization import serialize_message
     bag = small_disk / 'bag'
     chunk = 16 * 1024
-    probe = Probe((ifc.DIAGNOSTICS,))
+    probe = Probe((DIAGNOSTICS,))
     rec = start_recorder(tmp_path, bag, chunk_size_bytes=chunk, compression='none',
                          min_free_bytes=4 * chunk, warn_free_bytes=1 << 20,
-                         topics=ifc.ENCODER)
+                         topics=ENCODER)
     node = rclpy.create_node('ewb_test_publisher_full')
-    pub = node.create_publisher(ifc.JointState, ifc.ENCODER, ifc.CONTROL_QOS)
+    pub = node.create_publisher(ifc.JointState, ENCODER, ifc.CONTROL_QOS)
     payload = None
     try:
         deadline = time.monotonic() + 30
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         # 256 KiB free is below warn_free_bytes: a WARN comes before anything is written.
-        probe.wait_for(lambda: any(st.level == b'\x01' for _, st in probe.statuses('ewb_recorder')),
+        probe.wait_for(lambda: any(st.level == b'\x01' for _, st in probe.statuses('/ewb_recorder')),
                        10, 'the low-space WARN')
         k = 0
         # 256 KiB hold ~2000 of these; publish until the recorder gives up.
@@ -358,7 +366,7 @@ def test_a_full_disk_is_an_error_naming_the_bag_and_what_was_written_is_kept(
             if k % 20 == 0:
                 time.sleep(0.002)
         rec.proc.wait(30)
-        probe.wait_for(lambda: any(st.level == b'\x02' for _, st in probe.statuses('ewb_recorder')),
+        probe.wait_for(lambda: any(st.level == b'\x02' for _, st in probe.statuses('/ewb_recorder')),
                        10, 'the ERROR on /diagnostics')
     finally:
         node.destroy_node()
@@ -366,9 +374,9 @@ def test_a_full_disk_is_an_error_naming_the_bag_and_what_was_written_is_kept(
     assert rec.proc.returncode == 1
     log = rec.log()
     assert str(bag) in log and 'No space left on device' in log and 'ewb-bag repair' in log
-    levels = [st.level for _, st in probe.statuses('ewb_recorder')]
+    levels = [st.level for _, st in probe.statuses('/ewb_recorder')]
     assert b'\x01' in levels and levels.index(b'\x01') < levels.index(b'\x02')   # WARN first
-    error = next(st for _, st in probe.statuses('ewb_recorder') if st.level == b'\x02')
+    error = next(st for _, st in probe.statuses('/ewb_recorder') if st.level == b'\x02')
     assert str(bag) in error.message and 'No space left' in error.message
     # Everything on the full disk up to the last completed chunk comes back.
     on_disk = sum(f.stat().st_size for f in bag.iterdir())

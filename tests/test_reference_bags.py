@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from ewb_controller.sim.reproduce import PAPER_TABLE1
+from ewb_sim.reproduce import PAPER_TABLE1
 from ros_support import BIN
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'

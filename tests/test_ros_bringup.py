@@ -11,8 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from ewb_controller.sim.io import read_trace_csv
-from ewb_controller.sim.metrics import TRACE_COLUMNS
+from ewb_sim.io import read_trace_csv
+from ewb_sim.metrics import TRACE_COLUMNS
 from ros_support import BIN, node_children, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(300)
@@ -66,6 +66,10 @@ def test_realtime_1khz_settles_within_0_3_s(tmp_path, mu, report):
 
 
 def _start_realtime_bringup(tmp_path, duration_s=60):
+    """ewb-bringup in realtime; returns once its plant says it is running."""
+    from ewb_msgs_py import interface as ifc
+    from ros_support import Probe
+    probe = Probe((ifc.DIAGNOSTICS,))
     proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mu', '0.35', '--mode', 'realtime',
                              '--duration', str(duration_s), '--out', str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -73,9 +77,14 @@ def _start_realtime_bringup(tmp_path, duration_s=60):
     deadline = time.monotonic() + 60
     children = {}
     while (time.monotonic() < deadline and proc.poll() is None
-           and set(children) != {'plant', 'controller', 'demand'}):
+           and not {'plant', 'controller', 'demand', 'recorder'} <= set(children)):
         children = node_children(proc.pid)
         time.sleep(0.2)
+    try:
+        probe.wait_for(lambda: any(st.message == 'running'
+                                   for _, st in probe.statuses('/ewb_plant')), 60, 'the run')
+    finally:
+        probe.close()
     return proc, children
 
 
@@ -90,26 +99,26 @@ def _stop_bringup(proc):
             proc.communicate()
 
 
-def test_a_node_crash_is_reported_and_leaves_no_process_behind(tmp_path):
+def test_a_node_crash_is_reported_and_leaves_no_process_behind(ros, tmp_path):
     proc, children = _start_realtime_bringup(tmp_path)
     try:
-        assert set(children) == {'plant', 'controller', 'demand'}, children
-        time.sleep(3.0)                                   # mid-run
+        assert {'plant', 'controller', 'demand', 'recorder'} <= set(children), children
+        time.sleep(1.0)                                   # mid-run
         os.kill(children['plant'], signal.SIGKILL)
         out, err = proc.communicate(timeout=60)
     finally:
         _stop_bringup(proc)
     assert proc.returncode == 1
-    assert 'node plant exited with code -9' in err
+    assert 'node plant died during the run: killed by SIGKILL' in err, err
     time.sleep(0.5)
     assert ros_processes_of_this_session() == []
 
 
-def test_killing_bringup_stops_its_nodes(tmp_path):
+def test_killing_bringup_stops_its_nodes(ros, tmp_path):
     """SIGKILL leaves ewb-bringup no chance to clean up: the nodes must notice and stop."""
     proc, children = _start_realtime_bringup(tmp_path)
     try:
-        assert set(children) == {'plant', 'controller', 'demand'}, children
+        assert {'plant', 'controller', 'demand', 'recorder'} <= set(children), children
         time.sleep(3.0)
         proc.kill()
         proc.communicate(timeout=10)

@@ -21,10 +21,13 @@ pytestmark = pytest.mark.timeout(300)
 
 REPO = Path(__file__).resolve().parents[1]
 EXECUTABLES = {'ewb_plant': ('plant', 'ewb-plant'),
-               'ewb_controller': ('controller', 'demand', 'bringup', 'ewb-controller',
-                                  'ewb-demand', 'ewb-bringup', 'ewb-sim'),
+               'ewb_bringup': ('bringup', 'clock', 'ewb-bringup', 'ewb-clock'),
+               'ewb_sim': ('sim', 'ewb-sim'),
+               'ewb_controller': ('controller', 'demand', 'ewb-controller',
+                                  'ewb-demand'),
                'ewb_recorder': ('recorder', 'bag', 'ewb-recorder', 'ewb-bag')}
-PACKAGES = ('ewb_msgs_py', 'ewb_plant', 'ewb_controller', 'ewb_recorder')
+PACKAGES = ('ewb_msgs_py', 'ewb_runtime', 'ewb_plant', 'ewb_controller', 'ewb_sim',
+            'ewb_recorder', 'ewb_bringup')
 
 
 @pytest.fixture(scope='module')
@@ -70,7 +73,8 @@ def test_every_executable_is_where_ros2_run_looks(colcon_install):
         assert (colcon_install / package / 'share' / package / 'package.xml').is_file()
     assert (colcon_install / 'ewb_plant' / 'share' / 'ewb_plant' / 'config' /
             'ewb_nominal.yaml').is_file()
-    code = ('import ewb_plant, ewb_controller, ewb_msgs_py, ewb_recorder; '
+    code = ('import ewb_plant, ewb_controller, ewb_msgs_py, ewb_recorder, ewb_runtime, ewb_sim, '
+            'ewb_bringup; '
             'print(ewb_plant.__file__, ewb_recorder.__file__)')
     where = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                            env=dict(os.environ, **ros_env(colcon_install)), check=True)
@@ -85,9 +89,8 @@ def test_installed_nodes_start_and_answer_on_their_topics(colcon_install, ros, t
                          argv0=str(ros2_run_path(colcon_install, pkg, name)))
              for name, pkg, params in (
                  ('plant', 'ewb_plant', {'mode': 'lockstep', 'duration_s': 0.5}),
-                 ('controller', 'ewb_controller', {'mode': 'lockstep', 'use_sim_time': True}),
-                 ('demand', 'ewb_controller', {'mode': 'lockstep', 'profile': 'step:10000',
-                                               'use_sim_time': True}))]
+                 ('controller', 'ewb_controller', {'mode': 'lockstep'}),
+                 ('demand', 'ewb_controller', {'mode': 'lockstep', 'profile': 'step:10000'}))]
     try:
         probe.wait_for(lambda: probe.count(ifc.ENCODER) >= 501, 90, 'the installed loop')
         probe.wait_for(lambda: probe.count(ifc.MOTOR_VOLTAGE) >= 500, 30, 'the voltages')
@@ -96,14 +99,14 @@ def test_installed_nodes_start_and_answer_on_their_topics(colcon_install, ros, t
         # the transient-local history only).
         assert probe.count(ifc.CLAMP_FORCE_DEMAND) >= 1
         names = {st.name for _, arr in probe.messages(ifc.DIAGNOSTICS) for st in arr.status}
-        probe.wait_for(lambda: {'ewb_plant', 'ewb_controller', 'ewb_demand'} <= {
+        probe.wait_for(lambda: {'/ewb_plant', '/ewb_controller', '/ewb_demand'} <= {
             st.name for _, arr in probe.messages(ifc.DIAGNOSTICS) for st in arr.status}, 10,
             f'diagnostics of every node (so far {names})')
     finally:
         codes = {n.name: n.stop() for n in nodes}
         probe.close()
     assert codes == {'plant': 0, 'controller': 0, 'demand': 0}, [n.log()[-1500:] for n in nodes]
-    r = subprocess.run([str(ros2_run_path(colcon_install, 'ewb_controller', 'bringup')),
+    r = subprocess.run([str(ros2_run_path(colcon_install, 'ewb_bringup', 'bringup')),
                         '--help'], capture_output=True, text=True, env=dict(os.environ, **env))
     assert r.returncode == 0 and '--mode' in r.stdout
     assert ros_processes_of_this_session() == []

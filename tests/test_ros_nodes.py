@@ -1,4 +1,8 @@
-"""The nodes over real DDS in separate processes, probed from the test (issue 3, acc. 3-5)."""
+"""The nodes over real DDS in separate processes, probed from the test.
+
+The probe also plays a peer where a test needs one: the encoder and demand source of a
+controller (``encoder_source``/``demand_source`` name it), the command source of a plant.
+"""
 
 from __future__ import annotations
 
@@ -9,15 +13,16 @@ import time
 import numpy as np
 import pytest
 
-from ewb_msgs_py import interface as ifc
-from ros_support import (BIN, INJECTED, NodeProcess, Probe, all_finite, get_parameters,
-                         ros_processes_of_this_session, set_parameters)
+from ewb_msgs_py import cdr, interface as ifc
+from ros_support import (BIN, NodeProcess, Probe, all_finite, get_parameters,
+                         ros_processes_of_this_session, set_parameters, status_values)
 
 pytestmark = pytest.mark.timeout(240)
 
 ALL_TOPICS = (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PAD_MU, ifc.PLANT_MOTOR, ifc.MOTOR_VOLTAGE,
               ifc.PAD_MU_ESTIMATE, ifc.CLAMP_FORCE_ESTIMATE, ifc.CLAMP_FORCE_DEMAND,
               ifc.DIAGNOSTICS)
+PLANT, CONTROLLER, DEMAND = '/ewb_plant', '/ewb_controller', '/ewb_demand'
 
 
 @pytest.fixture
@@ -25,10 +30,9 @@ def loop_20kN(ros, tmp_path):
     """Plant, controller and demand player in lockstep holding 20 kN at mu_p 0.35."""
     probe = Probe(ALL_TOPICS)
     nodes = [NodeProcess('plant', 'ewb-plant', {'pad_mu': '0.35', 'mode': 'lockstep'}, tmp_path),
-             NodeProcess('controller', 'ewb-controller',
-                         {'mode': 'lockstep', 'use_sim_time': True}, tmp_path),
-             NodeProcess('demand', 'ewb-demand', {'profile': 'step:20000', 'mode': 'lockstep',
-                                                  'use_sim_time': True}, tmp_path)]
+             NodeProcess('controller', 'ewb-controller', {'mode': 'lockstep'}, tmp_path),
+             NodeProcess('demand', 'ewb-demand', {'profile': 'step:20000', 'mode': 'lockstep'},
+                         tmp_path)]
     yield probe, nodes
     codes = {n.name: n.stop() for n in nodes}
     probe.close()
@@ -44,12 +48,15 @@ def series(probe, topic, get):
     return t, v
 
 
+def messages_of(probe, name):
+    return [st.message for _, st in probe.statuses(name)]
+
+
 def test_runtime_pad_mu_change_is_tracked(loop_20kN):
     probe, nodes = loop_20kN
     probe.wait_for(lambda: probe.last_stamp_s(ifc.ENCODER) >= 1.0, 60, 'sim time 1 s')
-    results = set_parameters('ewb_plant', {'pad_mu': '0.55'})
+    results = set_parameters(PLANT, {'pad_mu': '0.55'})
     assert results[0].successful, results[0].reason
-    t_mu, mu = series(probe, ifc.PAD_MU, lambda m: m.vector.x)
     probe.wait_for(lambda: probe.count(ifc.PAD_MU) and
                    series(probe, ifc.PAD_MU, lambda m: m.vector.x)[1][-1] == 0.55, 30,
                    'the new mu to reach the plant')
@@ -69,126 +76,180 @@ def test_runtime_pad_mu_change_is_tracked(loop_20kN):
     assert mu_hat[t_hat < t_change].max() < 0.4
     t_enc, _ = series(probe, ifc.ENCODER, lambda m: m.position[0])
     assert np.allclose(np.diff(t_enc), 1e-3, atol=1e-9)
+    # Every sample names its writer (the source tag the readers bind to).
+    assert {m.header.frame_id for _, m in probe.messages(ifc.ENCODER)} == {PLANT}
+    assert {m.header.frame_id for _, m in probe.messages(ifc.MOTOR_VOLTAGE)} == {CONTROLLER}
+    assert {m.header.frame_id for _, m in probe.messages(ifc.CLAMP_FORCE_DEMAND)} == {DEMAND}
 
 
-def _diag_messages(probe, name):
-    return [st.message for _, st in probe.statuses(name)]
-
-
-def test_bad_inputs_are_refused_reported_and_the_loop_keeps_tracking(loop_20kN):
+def test_refused_parameter_changes_leave_the_old_values(loop_20kN):
     probe, nodes = loop_20kN
-    probe.wait_for(lambda: probe.last_stamp_s(ifc.ENCODER) >= 0.5, 60, 'sim time 0.5 s')
-    pub_demand = probe.node.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                             ifc.LATCHED_QOS)
-    pub_volt = probe.node.create_publisher(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE,
-                                           ifc.CONTROL_QOS)
-    probe.wait_for(lambda: pub_demand.get_subscription_count() > 0
-                   and pub_volt.get_subscription_count() > 0, 10, 'matching')
-    time.sleep(0.5)
-    # Stamp 0: a refused demand must not count as progress of the demand stream either.
-    for bad in (math.nan, math.inf, -100.0, 1.0e9):
-        msg = ifc.wrench_msg(0, bad)
-        msg.header.frame_id = INJECTED
-        pub_demand.publish(msg)
-    for bad in (math.nan, -math.inf):
-        msg = ifc.scalar_msg(0, bad)
-        msg.header.frame_id = INJECTED
-        pub_volt.publish(msg)
-    probe.wait_for(lambda: sum('refused clamp_force_demand' in m for m in
-                               _diag_messages(probe, 'ewb_controller')) >= 4, 20,
-                   'four demand refusals on /diagnostics')
-    probe.wait_for(lambda: sum('refused motor_voltage' in m for m in
-                               _diag_messages(probe, 'ewb_plant')) >= 2, 20,
-                   'two voltage refusals on /diagnostics')
-    msgs = _diag_messages(probe, 'ewb_controller')
-    for text in ('nan', 'inf', '-100.0', '1000000000.0'):
-        assert any(f'clamp_force_demand={text}' in m for m in msgs), (text, msgs)
-    # Rejected parameter changes leave the old values, read back through the services.
-    res = set_parameters('ewb_controller', {'pad_mu_min': 1.5})
+    probe.wait_for(lambda: probe.last_stamp_s(ifc.ENCODER) >= 0.3, 60, 'sim time 0.3 s')
+    res = set_parameters(CONTROLLER, {'pad_mu_min': 1.5})
     assert not res[0].successful and 'pad_mu_min' in res[0].reason
-    res = set_parameters('ewb_plant', {'screw_efficiency': 1.5})
+    res = set_parameters(PLANT, {'screw_efficiency': 1.5})
     assert not res[0].successful
-    res = set_parameters('ewb_plant', {'pad_mu': 'banana'})
+    res = set_parameters(PLANT, {'pad_mu': 'banana'})
     assert not res[0].successful and 'banana' in res[0].reason
-    assert get_parameters('ewb_controller', ['pad_mu_min']) == {'pad_mu_min': 0.0}
-    assert get_parameters('ewb_plant', ['screw_efficiency', 'pad_mu']) == {
+    assert get_parameters(CONTROLLER, ['pad_mu_min']) == {'pad_mu_min': 0.0}
+    assert get_parameters(PLANT, ['screw_efficiency', 'pad_mu']) == {
         'screw_efficiency': 0.65, 'pad_mu': '0.35'}
     t_now = probe.last_stamp_s(ifc.ENCODER)
-    probe.wait_for(lambda: probe.last_stamp_s(ifc.ENCODER) >= t_now + 1.0, 60, 'one more second')
+    probe.wait_for(lambda: probe.last_stamp_s(ifc.ENCODER) >= t_now + 0.5, 60, '0.5 s more')
     ok, where = all_finite(probe, ALL_TOPICS)
     assert ok, where
-    t_f, force = series(probe, ifc.CLAMP_FORCE, lambda m: m.wrench.force.z)
-    assert np.max(np.abs(force[t_f >= 0.3] - 20000.0)) <= 0.02 * 20000.0
-    assert all(n.alive() for n in nodes)
+    # Four nodes' diagnostics, each under its fully qualified name.
+    names = {st.name for _, arr in probe.messages(ifc.DIAGNOSTICS) for st in arr.status}
+    assert {PLANT, CONTROLLER, DEMAND} <= names
 
 
-def test_encoder_silence_is_an_error_within_the_timeout_and_recovers(ros, tmp_path, report):
-    timeout, period = 0.05, 1e-3
-    probe = Probe((ifc.DIAGNOSTICS, ifc.MOTOR_VOLTAGE, ifc.PAD_MU_ESTIMATE))
-    ctrl = NodeProcess('controller', 'ewb-controller',
-                       {'mode': 'realtime', 'encoder_timeout_s': timeout}, tmp_path)
-    pub = probe.node.create_publisher(ifc.JointState, ifc.ENCODER, ifc.CONTROL_QOS)
-    try:
-        probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the controller')
-        time.sleep(0.5)
+class EncoderStream:
+    """The probe as the plant: encoder samples at 1 kHz stamped with the wall clock."""
 
-        def stream(seconds, t0_ns):
-            k, start, last = 0, time.monotonic(), None
-            while time.monotonic() - start < seconds:
-                pub.publish(ifc.encoder_msg(t0_ns + k * 1_000_000, 10.0, 0.0))
+    def __init__(self, probe: Probe, demand_N: float | None = None) -> None:
+        self.probe = probe
+        me = probe.node.get_fully_qualified_name()
+        self.encode = cdr.EncoderWriter(me)
+        self.pub = probe.publisher(ifc.ENCODER)
+        self.demand_N = demand_N
+        self.encode_demand = cdr.WrenchWriter(me)
+
+    def run(self, seconds: float, theta: float = 10.0, bad_every: int = 0,
+            bad=(math.nan, 0.0)) -> float:
+        """Stream for ``seconds``; every ``bad_every``-th sample is ``bad`` instead; with a
+        ``demand_N``, a valid demand every 20 ms as well."""
+        k, start, last = 0, time.monotonic(), 0.0
+        while time.monotonic() - start < seconds:
+            if self.demand_N is not None and k % 20 == 0:
+                self.probe.publisher(ifc.CLAMP_FORCE_DEMAND).publish(
+                    self.encode_demand(time.time_ns(), self.demand_N))
+            if bad_every and k % bad_every == bad_every - 1:
+                self.probe.inject(ifc.ENCODER, self.encode(time.time_ns(), *bad))
+            else:
+                self.pub.publish(self.encode(time.time_ns(), theta, 0.0))
                 last = time.monotonic()
-                k += 1
-                time.sleep(max(0.0, start + k * period - time.monotonic()))
-            return last, k
-        last_sent, k = stream(0.3, 0)
-        probe.wait_for(lambda: any(st.message.startswith('encoder silent')
-                                   for _, st in probe.statuses('ewb_controller')), 5,
-                       'ERROR on /diagnostics')
-        t_err, st_err = next((t, st) for t, st in probe.statuses('ewb_controller')
-                             if st.message.startswith('encoder silent'))
-        assert st_err.level == b'\x02'                                  # ERROR
-        latency = t_err - last_sent
-        silent_for = float(next(kv.value for kv in st_err.values if kv.key == 'silent_for_s'))
-        report(f'encoder silence: the controller declared ERROR {1e3 * silent_for:.2f} ms after '
-               f'the last sample arrived, the probe saw it {1e3 * latency:.1f} ms after the last '
-               f'publish (timeout {1e3 * timeout:.0f} ms, period {1e3 * period:.0f} ms)')
-        # The node's own decision: strictly within the timeout plus one period.
-        assert timeout < silent_for <= timeout + period
-        # Seen from outside: the same, plus what DDS delivery to this probe can add when busy.
-        assert timeout <= latency <= timeout + period + 0.010
-        # One hold command, finite, after the answers.
-        volts = probe.messages(ifc.MOTOR_VOLTAGE)
-        assert math.isfinite(volts[-1][1].vector.x)
-        answered_before = len(volts)
-        stream(0.2, (k + 1000) * 1_000_000)
-        probe.wait_for(lambda: any(st.message == 'encoder samples resumed'
-                                   for _, st in probe.statuses('ewb_controller')), 5,
-                       'recovery on /diagnostics')
-        assert len(probe.messages(ifc.MOTOR_VOLTAGE)) > answered_before + 100
-        ok, where = all_finite(probe, (ifc.MOTOR_VOLTAGE, ifc.PAD_MU_ESTIMATE))
-        assert ok, where
-    finally:
-        code = ctrl.stop()
-        probe.close()
+            k += 1
+            time.sleep(max(0.0, start + k * 1e-3 - time.monotonic()))
+        return last
+
+
+@pytest.fixture
+def lone_controller(ros, tmp_path):
+    """A realtime controller whose encoder and demand source is the probe."""
+    probe = Probe((ifc.DIAGNOSTICS, ifc.MOTOR_VOLTAGE, ifc.PAD_MU_ESTIMATE,
+                   ifc.CLAMP_FORCE_ESTIMATE))
+    me = probe.node.get_fully_qualified_name()
+    ctrl = NodeProcess('controller', 'ewb-controller', {
+        'mode': 'realtime', 'encoder_timeout_s': 0.05, 'encoder_source': me,
+        'demand_source': me, 'status_clear_s': 0.5}, tmp_path)
+    enc = probe.publisher(ifc.ENCODER)
+    dem = probe.publisher(ifc.CLAMP_FORCE_DEMAND)
+    probe.wait_for(lambda: enc.get_subscription_count() > 0 and dem.get_subscription_count() > 0,
+                   30, 'the controller')
+    time.sleep(0.3)
+    yield probe, ctrl
+    code = ctrl.stop()
+    probe.close()
     assert code == 0, ctrl.log()[-2000:]
 
 
-def test_demand_player_plays_a_csv_profile_on_the_clock_grid(ros, tmp_path):
-    """Lockstep: samples on the rate grid, stamped with their time, lookahead ahead of /clock."""
-    from rosgraph_msgs.msg import Clock
+def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, report):
+    """ERROR within the timeout plus one period after the last *valid* sample; refused samples
+    (NaN) arriving meanwhile do not hide the silence; recovery is reported and clears."""
+    probe, ctrl = lone_controller
+    timeout, period = 0.05, 1e-3
+    stream = EncoderStream(probe)
+    stream.run(0.3)
+    # The plant "dies" into garbage: a NaN sample every 10 ms, no valid one.
+    last_valid = time.monotonic()
+    garbage_end = last_valid + 0.25
+    enc = cdr.EncoderWriter(probe.node.get_fully_qualified_name())
+    while time.monotonic() < garbage_end:
+        probe.inject(ifc.ENCODER, enc(time.time_ns(), math.nan, 0.0))
+        time.sleep(0.01)
+    silent = [(t, st) for t, st in probe.statuses(CONTROLLER)
+              if st.message.startswith('encoder silent')]
+    assert silent, messages_of(probe, CONTROLLER)[-5:]
+    t_err, st_err = silent[0]
+    assert st_err.level == b'\x02'                                      # ERROR
+    silent_for = float(status_values(st_err)['silent_for_s'])
+    latency = t_err - last_valid
+    report(f'encoder silence (NaN samples every 10 ms meanwhile): ERROR after '
+           f'{1e3 * silent_for:.2f} ms measured by the controller, {1e3 * latency:.1f} ms seen '
+           f'by the probe (timeout {1e3 * timeout:.0f} ms, period {1e3 * period:.0f} ms)')
+    # The node's own decision: strictly within the timeout plus one period.
+    assert timeout < silent_for <= timeout + period
+    # Seen from outside: the same, plus what DDS delivery to this probe can add when busy.
+    assert timeout <= latency <= timeout + period + 0.010
+    assert int(status_values(st_err)['refused_encoder']) >= 1
+    # No command is sent while silent: the plant's driver owns the safe state.
+    n_volts = probe.count(ifc.MOTOR_VOLTAGE)
+    time.sleep(0.1)
+    assert probe.count(ifc.MOTOR_VOLTAGE) == n_volts
+    stream.run(1.6)
+    resumed = [t for t, st in probe.statuses(CONTROLLER) if 'encoder samples resumed' in st.message]
+    assert resumed, messages_of(probe, CONTROLLER)[-5:]
+    assert probe.count(ifc.MOTOR_VOLTAGE) > n_volts + 1000
+    # ...and once the cause has been gone for status_clear_s (0.5 s), the status is OK again
+    # (the 1 Hz status within the 1.6 s of samples after the recovery).
+    assert any(st.level == b'\x00' and resumed[0] + 0.5 < t < resumed[0] + 1.6
+               for t, st in probe.statuses(CONTROLLER)), messages_of(probe, CONTROLLER)[-5:]
+    ok, where = all_finite(probe, (ifc.MOTOR_VOLTAGE, ifc.PAD_MU_ESTIMATE))
+    assert ok, where
+
+
+def test_bad_demands_and_measurements_are_refused_named_and_keep_the_last_valid(
+        lone_controller):
+    probe, ctrl = lone_controller
+    me = probe.node.get_fully_qualified_name()
+    dem = cdr.WrenchWriter(me)
+    stream = EncoderStream(probe, demand_N=15000.0)
+    stream.run(0.2)
+    for bad in (math.nan, math.inf, -100.0, 1.0e9):
+        probe.inject(ifc.CLAMP_FORCE_DEMAND, dem(time.time_ns(), bad))
+        stream.run(0.02)
+    # Implausible measurements: 1e30 rad, 1e6 rad/s.
+    stream.run(0.05, bad_every=5, bad=(1.0e30, 0.0))
+    stream.run(0.05, bad_every=5, bad=(10.0, 1.0e6))
+    stream.run(1.2)                      # the 1 Hz status carries the counters
+    last = probe.statuses(CONTROLLER)[-1][1]
+    values = status_values(last)
+    assert int(values['refused_demand']) == 4
+    assert int(values['refused_encoder']) >= 18
+    assert float(values['demand_N']) == 15000.0      # the last valid demand stays in force
+    msgs = ' '.join(messages_of(probe, CONTROLLER))
+    assert 'clamp_force_demand=nan' in msgs or 'clamp_force_demand=1000000000.0' in msgs
+    # No estimate went to 1e30-scale values: the refused samples never reached the law.
+    _, f_hat = series(probe, ifc.CLAMP_FORCE_ESTIMATE, lambda m: m.wrench.force.z)
+    assert np.max(np.abs(f_hat)) < 1e6
+    ok, where = all_finite(probe, (ifc.MOTOR_VOLTAGE, ifc.PAD_MU_ESTIMATE,
+                                   ifc.CLAMP_FORCE_ESTIMATE))
+    assert ok, where
+
+
+def _play_clock(probe, qos, until_ms=120):
+    pub = probe.node.create_publisher(ifc.Clock, ifc.CLOCK, qos)
+    probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the player on /clock')
+    time.sleep(0.3)
+    for k in range(0, until_ms + 1, 5):             # the plant's /clock: every 5 ms
+        pub.publish(cdr.encode_clock(k * 1_000_000))
+        time.sleep(0.005)
+    return pub
+
+
+@pytest.mark.parametrize('clock_qos', ('reliable', 'best_effort'))
+def test_demand_player_plays_a_csv_profile_on_the_clock_grid(ros, tmp_path, clock_qos):
+    """Lockstep: samples on the rate grid, stamped with their time, lookahead ahead of /clock;
+    driven by the suite's reliable clock and by a standard best-effort volatile one alike."""
     path = tmp_path / 'demand.csv'
     path.write_text('t,clamp_force_N\n0.0,0\n0.05,10000\n0.08,10000\n0.1,2500\n')
     probe = Probe((ifc.CLAMP_FORCE_DEMAND, ifc.DIAGNOSTICS))
     demand = NodeProcess('demand', 'ewb-demand', {'profile': f'csv:{path}', 'mode': 'lockstep',
-                                                  'use_sim_time': True, 'rate_hz': 1000.0,
-                                                  'lookahead_s': 0.02}, tmp_path)
-    pub = probe.node.create_publisher(Clock, ifc.CLOCK, ifc.CONTROL_QOS)
+                                                  'rate_hz': 1000.0, 'lookahead_s': 0.02},
+                         tmp_path)
+    qos = ifc.CLOCK_PUBLISH_QOS if clock_qos == 'reliable' else ifc.CLOCK_QOS
     try:
-        probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the player on /clock')
-        time.sleep(0.5)
-        for k in range(0, 121, 5):                 # the plant's /clock: every 5 ms up to 0.12 s
-            pub.publish(Clock(clock=ifc.ns_to_stamp(k * 1_000_000)))
-            time.sleep(0.005)
+        _play_clock(probe, qos)
         probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 141, 10,
                        'samples up to /clock + lookahead')
         time.sleep(0.3)
@@ -204,6 +265,33 @@ def test_demand_player_plays_a_csv_profile_on_the_clock_grid(ros, tmp_path):
     assert ros_processes_of_this_session() == []
 
 
+def test_demand_player_bounds_its_catch_up_after_a_clock_jump(ros, tmp_path):
+    """+3600 s on /clock: a bounded skip (WARN naming it), then play on; a stop still works."""
+    probe = Probe((ifc.CLAMP_FORCE_DEMAND, ifc.DIAGNOSTICS))
+    demand = NodeProcess('demand', 'ewb-demand', {'profile': 'step:1000', 'mode': 'lockstep'},
+                         tmp_path)
+    try:
+        pub = _play_clock(probe, ifc.CLOCK_PUBLISH_QOS, until_ms=50)
+        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 71, 10, 'the first part')
+        before = probe.count(ifc.CLAMP_FORCE_DEMAND)
+        pub.publish(cdr.encode_clock(3600_050_000_000))
+        probe.wait_for(lambda: any('jumped ahead' in m for m in messages_of(probe, DEMAND)), 10,
+                       'the WARN')
+        time.sleep(0.3)
+        played = probe.count(ifc.CLAMP_FORCE_DEMAND) - before
+        t0 = time.monotonic()
+        code = demand.stop()
+        stop_s = time.monotonic() - t0
+    finally:
+        demand.stop()
+        probe.close()
+    assert code == 0, demand.log()[-2000:]
+    assert played <= 25                    # the lookahead's worth, not an hour of samples
+    assert stop_s < 3.0
+    stamps = [ifc.stamp_to_s(m.header.stamp) for _, m in probe.messages(ifc.CLAMP_FORCE_DEMAND)]
+    assert max(stamps) == pytest.approx(3600.07, abs=1e-9)
+
+
 def test_demand_player_refuses_a_bad_profile_at_start_and_at_runtime(ros, tmp_path):
     bad = tmp_path / 'bad.csv'
     bad.write_text('t,clamp_force_N\n0,0\n0.1,nan\n')
@@ -212,14 +300,15 @@ def test_demand_player_refuses_a_bad_profile_at_start_and_at_runtime(ros, tmp_pa
     # One line naming the file and the row, exit code 2: the user's input, not a crash.
     assert r.returncode == 2 and 'Traceback' not in r.stderr, r.stderr
     assert 'refused to start' in r.stderr and 'line 3' in r.stderr and str(bad) in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     demand = NodeProcess('demand', 'ewb-demand', {'profile': 'step:1000', 'mode': 'realtime',
                                                   'rate_hz': 50.0}, tmp_path)
     try:
-        [res] = set_parameters('ewb_demand', {'profile': f'csv:{bad}'})
+        [res] = set_parameters(DEMAND, {'profile': f'csv:{bad}'})
         assert not res.successful and 'line 3' in res.reason
-        [res] = set_parameters('ewb_demand', {'profile': 'sine:1000,5000,1'})
+        [res] = set_parameters(DEMAND, {'profile': 'sine:1000,5000,1'})
         assert not res.successful and '-4000 N' in res.reason
-        assert get_parameters('ewb_demand', ['profile']) == {'profile': 'step:1000'}
+        assert get_parameters(DEMAND, ['profile']) == {'profile': 'step:1000'}
     finally:
         code = demand.stop()
     assert code == 0, demand.log()[-2000:]

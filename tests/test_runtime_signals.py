@@ -1,4 +1,4 @@
-"""A node process stops on a burst of SIGTERM/SIGINT (runtime.install_stop_signals).
+"""A node process stops on a burst of SIGTERM/SIGINT (ewb_runtime.signals.install_stop_signals).
 
 Signals come in bursts: a launcher's SIGINT, then its SIGTERM, the kernel's parent-death SIGTERM,
 a user's second Ctrl-C. A handler that called ``STOP.set()`` itself was re-entered inside the
@@ -15,7 +15,7 @@ import time
 
 CHILD = """
 import sys, time
-from ewb_msgs_py import runtime
+from ewb_runtime import signals as runtime
 runtime.install_stop_signals()
 print('ready', flush=True)
 while not runtime.STOP.is_set():

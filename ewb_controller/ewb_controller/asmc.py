@@ -21,9 +21,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from ewb_controller.base import (ControlOutput, Measurement, NEEDS_ENCODER, saturate)
-from ewb_controller.estimator import make_estimator
-from ewb_controller.reference import make_reference
+from ewb_controller.base import (ControlOutput, Measurement, NEEDS_ENCODER, elapsed_periods,
+                                 saturate, supply_limit)
+from ewb_controller.estimator import ESTIMATORS, make_estimator
+from ewb_controller.reference import REFERENCES, make_reference
 from ewb_plant.model import motor_angle_for_clamp_force, reduced_coefficients
 from ewb_plant.params import EWBParams
 
@@ -62,19 +63,34 @@ class SMCConfig:
         Bounds the mu estimate is kept in (projection of q-hat).
     """
 
-    lambda_per_s: float = 80.0
+    lambda_per_s: float = dataclasses.field(default=80.0, metadata={
+        'doc': 'Sliding-surface bandwidth lambda (eq 42), 1/s.', 'range': (1.0, 1000.0),
+        'runtime': True})
     switching_gain: float | None = None
-    boundary_layer_ratio: float = 600.0
-    adaptation_gain: float = 10.0
-    normalised_adaptation: bool = True
-    adaptation_reference_force_N: float = 30000.0
-    adaptation_floor_force_N: float = 1000.0
+    boundary_layer_ratio: float = dataclasses.field(default=600.0, metadata={
+        'doc': 'phi = k / ratio, the boundary layer of sat(s/phi).', 'range': (1.0, 10000.0),
+        'runtime': True})
+    adaptation_gain: float = dataclasses.field(default=10.0, metadata={
+        'doc': 'Adaptation gain epsilon (eq 50).', 'range': (0.0, 1000.0), 'runtime': True})
+    normalised_adaptation: bool = dataclasses.field(default=True, metadata={
+        'doc': 'Scale epsilon by (theta_norm / theta_d)^2 (not in the paper): every demand '
+               'adapts as fast as 30 kN.'})
+    adaptation_reference_force_N: float = dataclasses.field(default=30000.0, metadata={
+        'doc': 'Clamp force whose motor angle is theta_norm, N.', 'range': (1.0, 1.0e6)})
+    adaptation_floor_force_N: float = dataclasses.field(default=1000.0, metadata={
+        'doc': 'Below this demand the normalisation stops growing, N.', 'range': (1.0, 1.0e6)})
     adaptive: bool = True
-    estimator: str = 'taylor'
-    reference: str = 'modified'
-    rise_time_s: float = 0.2
-    pad_mu_min: float = 0.0
-    pad_mu_max: float = 1.0
+    estimator: str = dataclasses.field(default='taylor', metadata={
+        'doc': 'mu estimator: the paper\'s Taylor form (eq 62) or exact inversion.',
+        'choices': ESTIMATORS})
+    reference: str = dataclasses.field(default='modified', metadata={
+        'doc': 'Reference shaping of the demand.', 'choices': REFERENCES})
+    rise_time_s: float = dataclasses.field(default=0.2, metadata={
+        'doc': 'Duration of the modified reference transition, s.', 'range': (0.001, 10.0)})
+    pad_mu_min: float = dataclasses.field(default=0.0, metadata={
+        'doc': 'Lower bound of the mu estimate.', 'range': (0.0, 2.0), 'runtime': True})
+    pad_mu_max: float = dataclasses.field(default=1.0, metadata={
+        'doc': 'Upper bound of the mu estimate.', 'range': (0.0, 2.0), 'runtime': True})
 
     def __post_init__(self) -> None:
         positive = ('lambda_per_s', 'boundary_layer_ratio', 'adaptation_reference_force_N',
@@ -91,10 +107,12 @@ class SMCConfig:
         if not (0.0 <= self.pad_mu_min < self.pad_mu_max):
             raise ValueError(f'pad_mu_min={self.pad_mu_min!r}, pad_mu_max={self.pad_mu_max!r}: '
                              'need 0 <= pad_mu_min < pad_mu_max')
-        if self.estimator not in ('taylor', 'exact'):
-            raise ValueError(f'estimator={self.estimator!r}: expected one of taylor, exact')
-        if self.reference not in ('step', 'modified'):
-            raise ValueError(f'reference={self.reference!r}: expected one of step, modified')
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f'estimator={self.estimator!r}: expected one of '
+                             f'{", ".join(ESTIMATORS)}')
+        if self.reference not in REFERENCES:
+            raise ValueError(f'reference={self.reference!r}: expected one of '
+                             f'{", ".join(REFERENCES)}')
 
 
 class ReducedSMC:
@@ -107,12 +125,18 @@ class ReducedSMC:
         ``screw_efficiency`` (eta_c) as its model.
     config : SMCConfig
         Gains and options.
+    period_s : float
+        The control period (1 / rate): adaptation integrates over whole periods of it.
     """
 
     needs = frozenset({NEEDS_ENCODER})
 
-    def __init__(self, params: EWBParams, config: SMCConfig | None = None) -> None:
+    def __init__(self, params: EWBParams, config: SMCConfig | None = None,
+                 period_s: float = 1e-3) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f'period_s={period_s!r}: must be > 0')
         self.params = params
+        self.period_s = float(period_s)
         self.config = SMCConfig() if config is None else config
         cfg = self.config
         self.name = 'asmc' if cfg.adaptive else 'smc'
@@ -151,17 +175,19 @@ class ReducedSMC:
     def reconfigure(self, config: SMCConfig) -> 'ReducedSMC':
         """A law with new gains that carries on from this one: same q-hat (re-projected onto
         the new bounds), same reference motion, same time base. ``adaptive`` is kept."""
-        new = ReducedSMC(self.params, dataclasses.replace(config, adaptive=self.config.adaptive))
+        new = ReducedSMC(self.params, dataclasses.replace(config, adaptive=self.config.adaptive),
+                         self.period_s)
         new.q_hat = min(max(self.q_hat, new._q_min), new._q_max)
         new.reference = self.reference
         new._t_prev = self._t_prev
         return new
 
-    def hold_voltage(self, motor_angle_rad: float) -> float:
-        """Equilibrium voltage ``q_hat theta / r`` (saturated) that holds ``motor_angle_rad``
+    def hold_voltage(self, measurement: Measurement) -> float:
+        """Equilibrium voltage ``q_hat theta / r`` (saturated) that holds the measured angle
         under the current model (eq 39 at rest); holds the adaptation as well."""
         self.hold_adaptation()
-        return saturate(self.q_hat * motor_angle_rad / self._coeffs.r, self.u_max)
+        limit = supply_limit(measurement, self.u_max)
+        return saturate(self.q_hat * measurement.motor_angle_rad / self._coeffs.r, limit)
 
     def hold_adaptation(self) -> None:
         """Forget the pending adaptation increment (stale data: do not integrate on it)."""
@@ -173,12 +199,12 @@ class ReducedSMC:
         c = self._coeffs
         theta = measurement.motor_angle_rad
         omega = measurement.motor_rate_rad_s
-        if self._t_prev is not None and cfg.adaptive:
-            dt = t_s - self._t_prev
-            if dt > 0.0:
-                # Explicit Euler of eq 50 over the period that just ended.
-                q = self.q_hat + dt * self._adapt_rate_prev
-                self.q_hat = min(max(q, self._q_min), self._q_max)
+        if self._t_prev is not None and cfg.adaptive and t_s > self._t_prev:
+            # Explicit Euler of eq 50 over the periods that just ended (the configured period,
+            # not the stamps' difference).
+            dt = elapsed_periods(t_s, self._t_prev, self.period_s) * self.period_s
+            q = self.q_hat + dt * self._adapt_rate_prev
+            self.q_hat = min(max(q, self._q_min), self._q_max)
         self._t_prev = t_s
 
         ref = self.reference.update(t_s, demand_N)
@@ -190,8 +216,9 @@ class ReducedSMC:
         switching = saturate(s / self.phi, 1.0)
         u_raw = ((c.p - cfg.lambda_per_s) * omega + self.q_hat * theta - self.k * switching
                  + theta_d_accel + cfg.lambda_per_s * theta_d_rate) / c.r          # eq 69
-        u = saturate(u_raw, self.u_max)
-        saturated = abs(u_raw) > self.u_max
+        limit = supply_limit(measurement, self.u_max)
+        u = saturate(u_raw, limit)
+        saturated = abs(u_raw) > limit
 
         if cfg.adaptive and not saturated:
             eps = cfg.adaptation_gain
@@ -204,6 +231,6 @@ class ReducedSMC:
         mu_hat = self.estimator.mu_from_q(self.q_hat)
         force_hat = self.estimator.clamp_force_estimate(self.q_hat, theta)
         return ControlOutput(
-            voltage_V=u, voltage_unsaturated_V=u_raw, saturated=saturated, pad_mu_hat=mu_hat,
+            voltage_V=u, saturated=saturated, pad_mu_hat=mu_hat, q_hat=self.q_hat,
             clamp_force_hat_N=force_hat, brake_force_hat_N=mu_hat * force_hat,
-            reference_N=ref.value, motor_angle_ref_rad=theta_d, sliding_variable=s)
+            sliding_variable=s)

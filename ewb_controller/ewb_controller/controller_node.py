@@ -2,324 +2,432 @@
 
 Answers every encoder sample with a motor voltage stamped like that sample, plus the mu
 estimate and the encoder-only clamp/brake force estimates. The law is one of the core's
-(:mod:`ewb_controller.factory`); this node only converts messages, parameters and time.
+(:mod:`ewb_controller.factory`); this node converts messages, parameters and time, and guards
+its inputs:
 
-In lockstep mode a sample at t_k is answered once a demand stamped t_k or later has arrived, so
-the run is deterministic. In realtime mode the newest demand is used.
+* **one writer each**: encoder and force samples only from ``encoder_source``, demands only from
+  ``demand_source`` (by the samples' source tag; a second writer on the graph is an ERROR naming
+  both, its samples are dropped and counted);
+* **stamps validated**: a sample whose stamp repeats, goes backwards, jumps implausibly, is off
+  the period grid (lockstep) or outside a window around this node's clock (realtime) is refused;
+  the law's period is the configured one;
+* **plausible values**: an angle or rate outside the actuator's physical range, a non-finite
+  value, a demand outside ``[0, max_clamp_force_N]`` is refused like NaN;
+* **silence counts from the last valid sample**: encoder silence longer than
+  ``encoder_timeout_s`` is an ERROR, adaptation is held and no command is sent - without
+  answers the plant's driver releases the brake after its own command timeout (the controller
+  cannot hold a stale command); a demand older than ``demand_timeout_s`` is an ERROR while it
+  lasts and the demand policy of :mod:`ewb_controller.inputs` applies (hold, then ramp to the
+  safe demand).
 
-Bad demands (non-finite, negative, above ``max_clamp_force_N``) are dropped, logged and reported
-on /diagnostics; the last valid demand stays in force.
-
-Encoder silence longer than ``encoder_timeout_s``: ERROR on /diagnostics, adaptation held (no
-integration on stale data), and one command is sent: the equilibrium voltage that holds the last
-measured motor angle under the current model, ``u = q_hat * theta / r`` (saturated). Why not zero
-volts: above tan(alpha) the wedge self-locks (q < 0), so an unpowered motor is pulled further in
-and the clamp force runs away to wheel lock; below it zero volts releases the brake abruptly.
-Holding the equilibrium asks for no change of clamp force either way and leaves the decision to
-the vehicle level, which sees the ERROR. Recovery is automatic when samples resume.
+In lockstep mode a sample at t_k is answered once a demand stamped t_k or later has arrived
+(:class:`~ewb_controller.inputs.InputAligner`), so the run is deterministic. In realtime mode the
+newest demand is used and only the newest encoder sample is answered.
 """
 
 from __future__ import annotations
 
-import bisect
+import collections
+import dataclasses
 import math
 import time
 from typing import Any
 
-import rclpy
-from rclpy.clock import Clock as NodeClock, ClockType
-from rclpy.duration import Duration
-from rclpy.node import Node
-
-from ewb_controller.asmc import ReducedSMC, SMCConfig
-from ewb_controller.base import Measurement
+from ewb_controller.asmc import SMCConfig
+from ewb_controller.base import Controller, Measurement, NEEDS_CLAMP_FORCE
 from ewb_controller.factory import make_controller
-from ewb_msgs_py import interface as ifc
-from ewb_msgs_py.runtime import (ERROR, OK, WARN, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, request_realtime_priority,
-                                 run_node_process, running)
+from ewb_controller.inputs import DemandPolicy, DemandState, DemandWatch, InputAligner
+from ewb_controller.pi_baseline import PIConfig
+from ewb_msgs_py import cdr, interface as ifc
+from ewb_plant.model import measurement_limits
 from ewb_plant.params import load_params
+from ewb_runtime.guards import SourceGate, StampGate, in_range
+from ewb_runtime.node import EwbNode, Level, resolve_name
+from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.process import running
+from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
+__all__ = ['ControllerConfig', 'ControllerNode', 'main', 'NODE_CONTROLLERS']
+
+#: Laws the node runs (full-smc needs the full state at ~50 kHz: offline only, ewb-sim).
 NODE_CONTROLLERS = ('asmc', 'smc', 'pi')
 
-PARAMS = (
-    ParamSpec('params_file', '', 'EWB parameter YAML (design values mu_c, eta_c, U_max); empty '
-              'for the shipped nominal set.', read_only=True),
-    ParamSpec('controller', 'asmc', 'Control law. full-smc needs the full state at ~50 kHz and '
-              'is offline only (ewb-sim).', read_only=True, choices=NODE_CONTROLLERS),
-    ParamSpec('estimator', 'taylor', 'mu estimator.', read_only=True,
-              choices=('taylor', 'exact')),
-    ParamSpec('reference', 'modified', 'Reference shaping of the demand.', read_only=True,
-              choices=('step', 'modified')),
-    ParamSpec('rise_time_s', 0.2, 'Duration of the modified reference transition, s.',
-              read_only=True, range=(0.001, 10.0)),
-    ParamSpec('mode', 'lockstep', 'lockstep or realtime (see the module docstring).',
-              read_only=True, choices=('lockstep', 'realtime')),
-    ParamSpec('lambda_per_s', 80.0, 'Sliding-surface bandwidth lambda (eq 42), 1/s.',
-              range=(1.0, 1000.0)),
-    ParamSpec('adaptation_gain', 10.0, 'Adaptation gain epsilon (eq 50).', range=(0.0, 1000.0)),
-    ParamSpec('boundary_layer_ratio', 600.0, 'phi = k / ratio, boundary layer of sat(s/phi).',
-              range=(1.0, 10000.0)),
-    ParamSpec('pad_mu_min', 0.0, 'Lower bound of the mu estimate.', range=(0.0, 2.0)),
-    ParamSpec('pad_mu_max', 1.0, 'Upper bound of the mu estimate.', range=(0.0, 2.0)),
-    ParamSpec('max_clamp_force_N', 60000.0, 'Demands above this are refused, N.',
-              range=(1.0, 1.0e6)),
-    ParamSpec('encoder_timeout_s', 0.05, 'Encoder silence longer than this is an ERROR, s.',
-              range=(0.001, 60.0)),
-    ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the loop thread in realtime mode '
-              '(0: normal scheduling; needs root or CAP_SYS_NICE).', read_only=True,
-              range=(0, 99)),
-)
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    params_file: str = dataclasses.field(default='', metadata=param(
+        'EWB parameter YAML (design values mu_c, eta_c, U_max, max clamp force); empty for '
+        'the shipped nominal set.'))
+    controller: str = dataclasses.field(default='asmc', metadata=param(
+        'Control law. full-smc needs the full state at ~50 kHz and is offline only (ewb-sim).',
+        choices=NODE_CONTROLLERS))
+    mode: str = dataclasses.field(default='lockstep', metadata=param(
+        'lockstep or realtime (see the module docstring).', choices=ifc.MODES))
+    rate_hz: float = dataclasses.field(default=1000.0, metadata=param(
+        'Control rate, Hz: the law\'s period, and the stamp grid in lockstep.',
+        range=(1.0, 100000.0)))
+    encoder_timeout_s: float = dataclasses.field(default=0.05, metadata=param(
+        'Realtime: encoder silence (since the last valid sample) longer than this is an '
+        'ERROR, s.', range=(0.001, 60.0), runtime=True))
+    encoder_source: str = dataclasses.field(default='ewb_plant', metadata=param(
+        'Node whose encoder (and force) samples are used (relative: in this namespace); empty '
+        'binds the first writer.'))
+    demand_source: str = dataclasses.field(default='ewb_demand', metadata=param(
+        'Node whose demands are used (relative: in this namespace); empty binds the first '
+        'writer.'))
+    stamp_tolerance_s: float = dataclasses.field(default=0.005, metadata=param(
+        'Realtime: how far a stamp may lead this node\'s clock (clock offset between hosts), '
+        's.', range=(0.0, 10.0)))
+    lockstep_timeout_s: float = dataclasses.field(default=2.0, metadata=param(
+        'Lockstep: wall time to wait for a sample\'s demand, or for the next sample, before it '
+        'counts as missing, s.', range=(0.001, 3600.0)))
 
 
-_RUNTIME_GAINS = ('lambda_per_s', 'adaptation_gain', 'boundary_layer_ratio', 'pad_mu_min',
-                  'pad_mu_max')
+_GAIN_FIELDS = ('lambda_per_s', 'adaptation_gain', 'boundary_layer_ratio', 'pad_mu_min',
+                'pad_mu_max')
 
 
-class ControllerNode(Node):
+class ControllerNode(EwbNode):
     def __init__(self) -> None:
-        super().__init__('ewb_controller')
-        self.values = declare_parameters(self, PARAMS, self._validate, self._apply)
+        super().__init__('ewb_controller', [*specs_of(ControllerConfig),
+                                            *specs_of(DemandPolicy, runtime=('demand_timeout_s',
+                                                                             'demand_hold_s')),
+                                            *specs_of(SMCConfig), *specs_of(PIConfig)])
         v = self.values
-        self.params = load_params(v['params_file'] or None)
-        self.law = make_controller(v['controller'], self.params, estimator=v['estimator'],
-                                   reference=v['reference'], smc=self._smc_config(v))
-        self.mode = v['mode']
-        self.pending_config: SMCConfig | None = None
-        # published_voltage: messages sent on /ewb/motor_voltage (answers, holds), for loss
-        # checks against a recording; every answer also sends one message on each estimate topic.
-        self.counts = {'answered': 0, 'refused_demand': 0, 'refused_encoder': 0,
-                       'timeouts': 0, 'published_voltage': 0}
-        self.demand_N = 0.0
-        self.demands: list[tuple[int, float]] = []        # (stamp ns, value), lockstep
-        self.demand_seen_ns = -1
+        self.cfg: ControllerConfig = config_from_values(ControllerConfig, v)
+        self.params = self._params
+        self.period_s = 1.0 / self.cfg.rate_hz
+        self.period_ns = int(round(self.period_s * 1e9))
+        smc = config_from_values(SMCConfig, v)
+        self.law: Controller = make_controller(
+            self.cfg.controller, self.params, period_s=self.period_s, estimator=smc.estimator,
+            reference=smc.reference, smc=smc, pi=config_from_values(PIConfig, v))
+        self.mode = self.cfg.mode
+        self.lockstep = self.mode == 'lockstep'
+        self.pending_config: Any = None
+        self.max_force_N = self.params.max_clamp_force_N
+        self.theta_max, self.omega_max = measurement_limits(self.params)
+        for key in ('answered', 'published_voltage', 'refused_encoder', 'foreign_encoder',
+                    'refused_demand', 'foreign_demand', 'encoder_timeouts', 'demand_timeouts',
+                    'skipped_stale', 'saturated_periods', 'refused_force'):
+            self.counts[key] = 0
+        ns = self.get_namespace()
+        self.encoder_gate = SourceGate(resolve_name(self.cfg.encoder_source, ns), 'encoder')
+        self.demand_gate = SourceGate(resolve_name(self.cfg.demand_source, ns), 'demand')
+        self.force_gate = SourceGate(resolve_name(self.cfg.encoder_source, ns), 'clamp_force')
+        if self.lockstep:
+            self.encoder_stamps = StampGate('encoder sample', self.period_ns,
+                                            100 * self.period_ns, on_grid=True)
+            self.demand_stamps = StampGate('demand', 0, 10**18, strictly_increasing=False,
+                                           max_lead_ns=1_000_000_000)
+        else:
+            tol = int(self.cfg.stamp_tolerance_s * 1e9)
+            self.encoder_stamps = StampGate('encoder sample', self.period_ns, 10**18,
+                                            max_age_ns=int(self.cfg.encoder_timeout_s * 1e9),
+                                            max_lead_ns=tol)
+            self.demand_stamps = StampGate(
+                'demand', 0, 10**18, strictly_increasing=False, max_lead_ns=tol,
+                max_age_ns=int(config_from_values(DemandPolicy, v).demand_timeout_s * 1e9))
+        self.force_stamps = StampGate('clamp_force', 0, 10**18, strictly_increasing=False)
+        self.needs_force = NEEDS_CLAMP_FORCE in self.law.needs
+        aux = ('demand', 'force') if self.needs_force else ('demand',)
+        self.aligner = InputAligner(aux)
+        self.watch = DemandWatch(config_from_values(DemandPolicy, v))
         self.force_N = math.nan
-        self.force_seen_ns = -1
-        self.forces: list[tuple[int, float]] = []
+        self.pending: collections.deque[tuple[int, float, float, float]] = collections.deque(
+            maxlen=10000)
+        self.last_valid_encoder = time.monotonic()
         self.silent = False
+        self.plant_ended = False
         self.last_theta = 0.0
-        self.last_output = None
-        self.last_problem = ''
-        self.io = rclpy.create_node('ewb_controller_io', context=self.context,
-                                    start_parameter_services=False)
+        self.last_encoder_ns = -1
+        self.first_encoder_ns: int | None = None
+        self.last_out: Any = None
+        self.demand_state = DemandState.NONE
+        self.demand_N = 0.0
+        self.silent_for_s = 0.0
+
+        self.encode_voltage = cdr.Vector3Writer(self.identity)
+        self.encode_vector = cdr.Vector3Writer(self.identity)
+        self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
         q = ifc.CONTROL_QOS
-        self.pub_voltage = self.io.create_publisher(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE, q)
-        self.pub_mu = self.io.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE, q)
-        self.pub_force = self.io.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_ESTIMATE, q)
-        subs = [
-            self.io.create_subscription(ifc.JointState, ifc.ENCODER, lambda _: None, q),
-            self.io.create_subscription(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                        lambda _: None, ifc.LATCHED_QOS),
-        ]
-        self.needs_force = 'clamp_force' in self.law.needs
+        self.pub_voltage = self.create_publisher(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE, q)
+        self.pub_mu = self.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE, q)
+        self.pub_force = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_ESTIMATE, q)
+        sub_enc = self.subscribe_hot(ifc.JointState, ifc.ENCODER, q, self.on_encoder)
+        sub_dem = self.subscribe_hot(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
+                                     ifc.LATCHED_QOS, self.on_demand)
+        watched = [(sub_enc.topic_name, self.encoder_gate, 'encoder_writers'),
+                   (sub_dem.topic_name, self.demand_gate, 'demand_writers')]
         if self.needs_force:
             # The PI baseline's force sensor; the encoder-only laws never subscribe to it.
-            subs.append(self.io.create_subscription(ifc.WrenchStamped, ifc.CLAMP_FORCE,
-                                                    lambda _: None, q))
-        self.loop = TakeLoop(self.io, subs)
-        self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
-                                              ifc.DIAGNOSTICS_QOS)
-        # Wall-clock (steady) timer: diagnostics must flow even while sim time stands still.
-        self.create_timer(1.0, self.publish_diagnostics,
-                          clock=NodeClock(clock_type=ClockType.STEADY_TIME))
+            sub = self.subscribe_hot(ifc.WrenchStamped, ifc.CLAMP_FORCE, q, self.on_force)
+            watched.append((sub.topic_name, self.force_gate, 'force_writers'))
+        self.create_timer(0.5, lambda: [self.check_writers(t, g.bound or g.expected, k)
+                                        for t, g, k in watched], clock=self.steady)
         self.get_logger().info(f'EWB controller: {self.law.name}, {self.mode}, '
-                               f'estimator={v["estimator"]}, reference={v["reference"]}')
+                               f'estimator={smc.estimator}, reference={smc.reference}')
 
-    # -- parameters ---------------------------------------------------------------------------
-    @staticmethod
-    def _smc_config(v: dict) -> SMCConfig:
-        return SMCConfig(lambda_per_s=v['lambda_per_s'], adaptation_gain=v['adaptation_gain'],
-                         boundary_layer_ratio=v['boundary_layer_ratio'],
-                         pad_mu_min=v['pad_mu_min'], pad_mu_max=v['pad_mu_max'],
-                         estimator=v['estimator'], reference=v['reference'],
-                         rise_time_s=v['rise_time_s'])
-
-    def _validate(self, v: dict) -> None:
+    # -- parameters -----------------------------------------------------------------------------
+    def validate(self, v: dict[str, Any]) -> None:
+        if not hasattr(self, '_params'):
+            self._params = load_params(v['params_file'] or None)
+        config_from_values(ControllerConfig, v)
+        config_from_values(DemandPolicy, v)
+        config_from_values(PIConfig, v)
         if v['pad_mu_min'] >= v['pad_mu_max']:
             raise ValueError(f'pad_mu_min={v["pad_mu_min"]!r} must be below '
                              f'pad_mu_max={v["pad_mu_max"]!r}')
-        self._smc_config(v)   # the core's own checks
+        config_from_values(SMCConfig, v)          # the core's own checks
 
-    def _apply(self, values: dict, changed: dict) -> None:
-        self.values.update(changed)
-        if any(k in changed for k in _RUNTIME_GAINS) and isinstance(self.law, ReducedSMC):
-            # Swapped in by the loop thread between two periods, keeping the adapted q-hat.
-            self.pending_config = self._smc_config(values)
-        self.get_logger().info(f'parameters changed: {changed}')
+    def apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
+        if any(k in changed for k in _GAIN_FIELDS) and isinstance(self.law.config, SMCConfig):
+            # Swapped in by the loop thread between two periods, keeping the law's state.
+            self.pending_config = dataclasses.replace(
+                self.law.config, **{k: values[k] for k in _GAIN_FIELDS})
+        if 'demand_timeout_s' in changed or 'demand_hold_s' in changed:
+            self.watch.policy = config_from_values(DemandPolicy, values)
 
-    def _swap_config(self) -> None:
-        cfg, self.pending_config = self.pending_config, None
-        self.law = self.law.reconfigure(cfg)
+    # -- diagnostics ----------------------------------------------------------------------------
+    def ok_message(self) -> str:
+        if self.plant_ended:
+            return 'plant finished its run: idle'
+        return 'tracking' if self.counts['answered'] else 'waiting for the encoder'
 
-    # -- diagnostics --------------------------------------------------------------------------
-    def publish_diagnostics(self, level: int | None = None, message: str = '',
-                            **extra: Any) -> None:
-        if level is None:
-            if self.silent:
-                level, message = ERROR, 'encoder silent: holding equilibrium voltage'
-            elif self.last_problem:
-                level, message = WARN, self.last_problem
-            else:
-                level, message = OK, 'tracking'
-        out = self.last_output
-        values = dict(self.counts, published_estimates=self.counts['answered'])
-        values.update(controller=self.law.name, mode=self.mode, demand_N=self.demand_N,
-                      pad_mu_hat=out.pad_mu_hat if out else math.nan,
-                      voltage_V=out.voltage_V if out else 0.0, **extra)
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(),
-                                               'ewb_controller', 'ewb_corner_module', level,
-                                               message, values))
+    def status_values(self) -> dict[str, Any]:
+        out = self.last_out
+        return {'controller': self.law.name, 'mode': self.mode, 'demand_N': self.demand_N,
+                'demand_state': self.demand_state.value,
+                'pad_mu_hat': out.pad_mu_hat if out else math.nan,
+                'voltage_V': out.voltage_V if out else 0.0,
+                'published_estimates': self.counts['answered'],
+                'encoder_source': self.encoder_gate.bound or '',
+                'demand_source': self.demand_gate.bound or '',
+                **({'silent_for_s': self.silent_for_s} if self.silent else {})}
 
-    def warn(self, key: str, reason: str) -> None:
-        self.counts[key] += 1
-        self.last_problem = reason
-        self.get_logger().warn(reason, throttle_duration_sec=1.0)
-        self.publish_diagnostics(WARN, reason)
+    # -- inputs (one handler each) --------------------------------------------------------------
+    def _refuse(self, key: str, message: str) -> None:
+        self.event(key, Level.WARN, message, key)
 
-    # -- inputs -------------------------------------------------------------------------------
-    def on_demand(self, msg) -> None:
-        t_ns = ifc.stamp_to_ns(msg.header.stamp)
-        value = msg.wrench.force.z
-        # The stamp still counts as progress of the demand stream in lockstep.
-        self.demand_seen_ns = max(self.demand_seen_ns, t_ns)
-        limit = self.values['max_clamp_force_N']
-        if not math.isfinite(value) or value < 0.0 or value > limit:
-            self.warn('refused_demand',
-                      f'refused clamp_force_demand={value!r} N at {t_ns * 1e-9:.6f} s: must be '
-                      f'finite and in [0, {limit:g}]; {self.demand_N:g} N stays in force')
+    def on_encoder(self, data: bytes, info: dict[str, Any]) -> None:
+        try:
+            t_ns, source, names, position, velocity = cdr.decode_encoder(data)
+        except ValueError as exc:
+            self._refuse('refused_encoder', f'refused a malformed encoder sample: {exc}')
             return
-        if self.mode == 'lockstep':
-            self.demands.append((t_ns, float(value)))
+        why = self.encoder_gate.admit(source, info.get('publication_sequence_number'))
+        if why:
+            self.event('foreign_encoder', Level.ERROR, why, 'foreign_encoder')
+            return
+        if names == (cdr.END_OF_RUN,):
+            self.plant_ended = True
+            self.resolve_state('encoder', 'the plant ended its run: encoder silence is no '
+                               'fault now')
+            self.publish_status()
+            return
+        if not position or not velocity:
+            self._refuse('refused_encoder', 'refused an encoder sample without '
+                         'position/velocity')
+            return
+        theta, omega = position[0], velocity[0]
+        if not (in_range(theta, -self.theta_max, self.theta_max)
+                and in_range(omega, -self.omega_max, self.omega_max)):
+            self._refuse('refused_encoder', f'refused encoder sample theta={theta!r} rad, '
+                         f'omega={omega!r} rad/s: not finite or outside the actuator\'s range '
+                         f'(+-{self.theta_max:.0f} rad, +-{self.omega_max:.0f} rad/s)')
+            return
+        why = self.encoder_stamps.check(t_ns, None if self.lockstep else time.time_ns())
+        if why:
+            self._refuse('refused_encoder', why)
+            return
+        self.last_valid_encoder = time.monotonic()
+        self.last_encoder_ns = t_ns
+        self.plant_ended = False
+        if self.silent:
+            self.silent = False
+            self.resolve_state('encoder', 'encoder samples resumed')
+        self.pending.append((t_ns, theta, omega, self.last_valid_encoder))
+
+    def on_demand(self, data: bytes, info: dict[str, Any]) -> None:
+        try:
+            t_ns, source, value, _ = cdr.decode_wrench(data)
+        except ValueError as exc:
+            self._refuse('refused_demand', f'refused a malformed demand: {exc}')
+            return
+        why = self.demand_gate.admit(source, info.get('publication_sequence_number'))
+        if why:
+            self.event('foreign_demand', Level.ERROR, why, 'foreign_demand')
+            return
+        if not (math.isfinite(value) and 0.0 <= value <= self.max_force_N):
+            self._refuse('refused_demand',
+                         f'refused clamp_force_demand={value!r} N at {t_ns * 1e-9:.6f} s: must '
+                         f'be finite and in [0, {self.max_force_N:g}]; {self.demand_N:g} N '
+                         'stays in force')
+            return
+        now = max(self.last_encoder_ns, 0) if self.lockstep else time.time_ns()
+        why = self.demand_stamps.check(t_ns, now)
+        if why:
+            self._refuse('refused_demand', why)
+            return
+        if self.lockstep:
+            self.aligner.add('demand', t_ns, float(value))
         else:
-            self.demand_N = float(value)
+            self.watch.on_valid(float(value), time.monotonic())
 
-    def on_force(self, msg) -> None:
-        t_ns = ifc.stamp_to_ns(msg.header.stamp)
-        self.force_seen_ns = max(self.force_seen_ns, t_ns)
-        if math.isfinite(msg.wrench.force.z):
-            if self.mode == 'lockstep':
-                self.forces.append((t_ns, msg.wrench.force.z))
-            else:
-                self.force_N = msg.wrench.force.z
+    def on_force(self, data: bytes, info: dict[str, Any]) -> None:
+        try:
+            t_ns, source, value, _ = cdr.decode_wrench(data)
+        except ValueError:
+            self.count('refused_force')
+            return
+        if self.force_gate.admit(source, None) or not math.isfinite(value) \
+                or self.force_stamps.check(t_ns):
+            self.count('refused_force')
+            return
+        if self.lockstep:
+            self.aligner.add('force', t_ns, value)
+        else:
+            self.force_N = value
 
-    @staticmethod
-    def _at(series: list[tuple[int, float]], t_ns: int, default: float) -> float:
-        i = bisect.bisect_right(series, (t_ns, math.inf)) - 1
-        if i < 0:
-            return default
-        value = series[i][1]
-        del series[:i]          # older samples can no longer be asked for
+    # -- answers --------------------------------------------------------------------------------
+    def _demand_for(self, t_ns: int, aligned: bool) -> float:
+        if self.lockstep:
+            t_s = t_ns * 1e-9
+            if aligned:
+                self.watch.on_valid(self.aligner.at('demand', t_ns), t_s)
+            value, state = self.watch.demand(t_s)
+        else:
+            value, state = self.watch.demand(time.monotonic())
+        self.demand_N = value
+        if state != self.demand_state:
+            self._demand_state_changed(state)
         return value
 
-    def ready(self, t_ns: int) -> bool:
-        if self.mode != 'lockstep':
-            return True
-        return self.demand_seen_ns >= t_ns and (not self.needs_force
-                                                or self.force_seen_ns >= t_ns)
+    def _demand_state_changed(self, state: DemandState) -> None:
+        self.demand_state = state
+        p = self.watch.policy
+        if state in (DemandState.HOLDING, DemandState.RAMPING, DemandState.SAFE):
+            if state is DemandState.HOLDING:
+                self.count('demand_timeouts')
+            self.set_state('demand', Level.ERROR,
+                           f'demand stale (no valid demand for more than '
+                           f'{p.demand_timeout_s:g} s): {state.value} - {self.watch.value_N:g} N '
+                           f'held {p.demand_hold_s:g} s, then ramped to {p.demand_safe_N:g} N '
+                           f'at {p.demand_ramp_N_per_s:g} N/s')
+        elif state is DemandState.FRESH:
+            self.resolve_state('demand', 'valid demands resumed')
 
-    def answer(self, msg) -> None:
-        t_ns = ifc.stamp_to_ns(msg.header.stamp)
-        if len(msg.position) < 1 or len(msg.velocity) < 1:
-            self.warn('refused_encoder', 'refused encoder sample without position/velocity')
-            return
-        theta, omega = msg.position[0], msg.velocity[0]
-        if not (math.isfinite(theta) and math.isfinite(omega)):
-            self.warn('refused_encoder', f'refused encoder sample theta={theta!r}, '
-                      f'omega={omega!r}: not finite')
-            return
+    def answer(self, t_ns: int, theta: float, omega: float, aligned: bool = True) -> None:
         if self.pending_config is not None:
-            self._swap_config()
-        if self.mode == 'lockstep':
-            self.demand_N = self._at(self.demands, t_ns, self.demand_N)
-            if self.needs_force:
-                self.force_N = self._at(self.forces, t_ns, self.force_N)
-        out = self.law.update(t_ns * 1e-9, Measurement(theta, omega, clamp_force_N=self.force_N),
-                              self.demand_N)
-        if not ifc.all_finite(out.voltage_V, out.pad_mu_hat, out.clamp_force_hat_N,
-                              out.brake_force_hat_N):
-            # Never publish a non-finite number: answer with the hold command instead.
-            self.warn('refused_encoder', 'control law produced a non-finite output')
-            self.last_theta = theta
-            self.publish_voltage(t_ns, self.hold_command())
-            return
+            cfg, self.pending_config = self.pending_config, None
+            self.law = self.law.reconfigure(cfg)
+        if self.first_encoder_ns is None:
+            self.first_encoder_ns = t_ns
+        # Lockstep: t_k = k * period exactly, as the offline runner passes it.
+        t_s = t_ns * 1e-9 if self.lockstep else (t_ns - self.first_encoder_ns) * 1e-9
+        demand = self._demand_for(t_ns, aligned)
+        if self.needs_force:
+            self.force_N = self.aligner.at('force', t_ns) if self.lockstep else self.force_N
+        meas = Measurement(theta, omega, clamp_force_N=self.force_N)
+        if self.needs_force and not math.isfinite(self.force_N):
+            out = None
+        else:
+            out = self.law.update(t_s, meas, demand)
         self.last_theta = theta
-        self.last_output = out
-        self.counts['answered'] += 1
+        if out is None or not ifc.all_finite(out.voltage_V, out.pad_mu_hat,
+                                             out.clamp_force_hat_N, out.brake_force_hat_N):
+            # Never publish a non-finite number: answer with the law's holding voltage.
+            self.event('law', Level.WARN, 'control law produced no finite output: answered '
+                       'with its holding voltage')
+            self.publish_voltage(t_ns, self.law.hold_voltage(meas))
+            return
+        self.last_out = out
         self.publish_voltage(t_ns, out.voltage_V)
+        self.counts['answered'] += 1
+        if out.saturated:
+            self.counts['saturated_periods'] += 1
         s = out.sliding_variable if math.isfinite(out.sliding_variable) else 0.0
-        q_hat = getattr(self.law, 'q_hat', 0.0)
-        self.pub_mu.publish(ifc.scalar_msg(t_ns, out.pad_mu_hat, q_hat, s))
-        self.pub_force.publish(ifc.wrench_msg(t_ns, out.clamp_force_hat_N, out.brake_force_hat_N))
+        q_hat = out.q_hat if math.isfinite(out.q_hat) else 0.0
+        self.pub_mu.publish(self.encode_vector(t_ns, out.pad_mu_hat, q_hat, s))
+        self.pub_force.publish(self.encode_wrench(t_ns, out.clamp_force_hat_N,
+                                                  out.brake_force_hat_N))
 
     def publish_voltage(self, t_ns: int, voltage_V: float) -> None:
-        self.pub_voltage.publish(ifc.scalar_msg(t_ns, voltage_V))
+        self.pub_voltage.publish(self.encode_voltage(t_ns, voltage_V))
         self.counts['published_voltage'] += 1
 
-    def hold_command(self) -> float:
-        if isinstance(self.law, ReducedSMC):
-            return self.law.hold_voltage(self.last_theta)
-        return self.last_output.voltage_V if self.last_output else 0.0
-
-    def run(self) -> None:
-        try:
-            self.serve()
-        finally:
-            # The last word: final counters for whoever checks a recording against them.
-            self.publish_diagnostics(OK, 'stopped')
-            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
-
+    # -- the loop -------------------------------------------------------------------------------
     def serve(self) -> None:
-        if self.mode == 'realtime':
-            request_realtime_priority(self, self.values['realtime_priority'])
-        pending = []            # encoder samples waiting for their demand (lockstep)
-        last_encoder = time.monotonic()
+        if not self.lockstep:
+            request_realtime_priority(self.get_logger(), self.values['realtime_priority'])
+        quiet_gc()
         while running():
-            timeout = self.values['encoder_timeout_s']
-            if self.silent or self.counts['answered'] == 0:
-                # Nothing to time out on: never a zero wait, which at SCHED_FIFO would be a
-                # busy spin starving this process's own DDS threads (seen: 0.65 s stalls).
-                wait = 0.1
-            else:
-                wait = min(0.1, max(0.0, last_encoder + timeout - time.monotonic()))
-            try:
-                taken = self.loop.take(wait)
-            except Exception:  # noqa: BLE001 - context shut down while waiting
-                if running():
-                    raise
+            self.loop.spin_once(self._wait_s())
+            if not running():
                 return
-            for index, msg in taken:
-                if index == 0:
-                    last_encoder = time.monotonic()
-                    if self.silent:
-                        self.silent = False
-                        self.get_logger().info('encoder samples resumed')
-                        self.publish_diagnostics(OK, 'encoder samples resumed')
-                    pending.append(msg)
-                elif index == 1:
-                    self.on_demand(msg)
-                else:
-                    self.on_force(msg)
-            if self.mode == 'realtime' and len(pending) > 1:
+            self._answer_pending()
+            self._check_silence()
+            if not self.lockstep and self.counts['answered'] and not self.plant_ended:
+                self._demand_for(self.last_encoder_ns, True)
+
+    def _wait_s(self) -> float:
+        if self.silent or self.plant_ended or self.counts['answered'] == 0:
+            # Nothing to time out on: never a zero wait, which at SCHED_FIFO would be a busy
+            # spin starving this process's own DDS threads (seen: 0.65 s stalls).
+            return 0.1
+        timeout = self._encoder_timeout()
+        return min(0.01, max(0.0, self.last_valid_encoder + timeout - time.monotonic()))
+
+    def _encoder_timeout(self) -> float:
+        return self.cfg.lockstep_timeout_s if self.lockstep else self.values['encoder_timeout_s']
+
+    def _answer_pending(self) -> None:
+        pending = self.pending
+        if not self.lockstep:
+            if len(pending) > 1:
                 # Only the newest sample is worth answering; older ones are already stale.
-                skipped = self.counts.get('skipped_stale', 0) + len(pending) - 1
-                self.counts['skipped_stale'] = skipped
-                del pending[:-1]
-            while pending and self.ready(ifc.stamp_to_ns(pending[0].header.stamp)):
-                self.answer(pending.pop(0))
-            silent_for_s = time.monotonic() - last_encoder
-            if not self.silent and self.counts['answered'] > 0 and silent_for_s > timeout:
-                self.silent = True
-                self.counts['timeouts'] += 1
-                u = self.hold_command()
-                self.publish_voltage(self.get_clock().now().nanoseconds, u)
-                msg = (f'encoder silent for more than {timeout:g} s: adaptation held, '
-                       f'holding {u:.3f} V')
-                # Diagnostics first: the log line costs time the monitor should not wait for.
-                self.publish_diagnostics(ERROR, msg, silent_for_s=silent_for_s)
-                self.get_logger().error(msg)
+                self.counts['skipped_stale'] += len(pending) - 1
+                while len(pending) > 1:
+                    pending.popleft()
+            if pending:
+                t_ns, theta, omega, _ = pending.popleft()
+                self.answer(t_ns, theta, omega)
+            return
+        while pending:
+            t_ns, theta, omega, arrived = pending[0]
+            if self.aligner.ready(t_ns):
+                pending.popleft()
+                self.answer(t_ns, theta, omega)
+            elif time.monotonic() - arrived > self.cfg.lockstep_timeout_s:
+                # The demand (or force) for t_k never came: answer under the stale policy.
+                pending.popleft()
+                self.answer(t_ns, theta, omega, aligned=False)
+            else:
+                return
+
+    def _check_silence(self) -> None:
+        if self.silent or self.plant_ended or self.counts['answered'] == 0 or self.pending:
+            return
+        silent_for = time.monotonic() - self.last_valid_encoder
+        timeout = self._encoder_timeout()
+        if silent_for > timeout:
+            self.silent = True
+            self.counts['encoder_timeouts'] += 1
+            hold = self.law.hold_voltage(Measurement(self.last_theta, 0.0))
+            if not self.lockstep:
+                # A restarted plant starts a new stamp sequence and a new DDS sequence.
+                self.encoder_stamps.restart()
+                self.encoder_gate.restart()
+            self.silent_for_s = silent_for
+            # Diagnostics first (set_state publishes): the monitor should not wait for logs.
+            self.set_state('encoder', Level.ERROR,
+                           f'encoder silent for {silent_for * 1e3:.1f} ms (timeout '
+                           f'{timeout * 1e3:g} ms): adaptation held, no command sent (the '
+                           f'driver releases); equilibrium would be {hold:.3f} V')
 
 
-def main(args=None) -> None:
+def main(args: list[str] | None = None) -> None:
+    from ewb_runtime.process import run_node_process
     run_node_process(ControllerNode, args)
 
 

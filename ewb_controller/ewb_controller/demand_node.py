@@ -6,102 +6,144 @@ stamped with its time, staying ``lookahead_s`` ahead of ``/clock``: the controll
 sample once it holds the demand for that time, which makes the run deterministic, and the
 lookahead keeps the player off the loop's critical path. In realtime mode it publishes at
 ``rate_hz`` stamped with the current time.
+
+``/clock`` is read with the standard clock QoS (best effort, volatile), so any clock source
+drives it. Its catch-up is bounded: a forward jump of more than ``max_catch_up_s`` skips to the
+new time (a WARN says how much was skipped), a backward jump restarts from the new time, and the
+player publishes at most ``lookahead_s + max_catch_up_s`` of samples per wake-up, so it stays
+responsive to a stop signal whatever the clock does.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
-
-import rclpy
-from rclpy.clock import Clock as NodeClock, ClockType
-from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
+from typing import Any, Callable
 
 from ewb_controller.demand_profiles import parse_demand_profile
-from ewb_msgs_py import interface as ifc
-from ewb_msgs_py.runtime import (OK, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, run_node_process, running)
+from ewb_msgs_py import cdr, interface as ifc
+from ewb_runtime.node import EwbNode, Level
+from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.process import running
 
-PARAMS = (
-    ParamSpec('profile', 'step:30000', 'step:F[,T_S] | modified:F[,RISE_S] | sine:MEAN,AMP,HZ '
-              '| csv:PATH (columns t,clamp_force_N); changeable at runtime.',
-              number_or_string=True),
-    ParamSpec('mode', 'lockstep', 'lockstep (follows /clock) or realtime.', read_only=True,
-              choices=('lockstep', 'realtime')),
-    ParamSpec('rate_hz', 1000.0, 'Sample rate of the published profile, Hz (lockstep: the '
-              'control rate).', read_only=True, range=(0.1, 100000.0)),
-    ParamSpec('lookahead_s', 0.02, 'Lockstep: how far ahead of /clock samples are published.',
-              read_only=True, range=(0.0, 10.0)),
-)
+__all__ = ['DemandConfig', 'DemandNode', 'main']
 
 
-class DemandNode(Node):
+@dataclasses.dataclass(frozen=True)
+class DemandConfig:
+    profile: str = dataclasses.field(default='step:30000', metadata=param(
+        'step:F[,T_S] | modified:F[,RISE_S] | sine:MEAN,AMP,HZ | abs:... | csv:PATH (columns '
+        't,clamp_force_N); changeable at runtime.', runtime=True, number_or_string=True))
+    mode: str = dataclasses.field(default='lockstep', metadata=param(
+        'lockstep (follows /clock) or realtime.', choices=ifc.MODES))
+    rate_hz: float = dataclasses.field(default=1000.0, metadata=param(
+        'Sample rate of the published profile, Hz (lockstep: the control rate).',
+        range=(0.1, 100000.0)))
+    lookahead_s: float = dataclasses.field(default=0.02, metadata=param(
+        'Lockstep: how far ahead of /clock samples are published, s.', range=(0.0, 10.0)))
+    max_catch_up_s: float = dataclasses.field(default=1.0, metadata=param(
+        'Lockstep: a /clock jump ahead of more than this is skipped, not played, s.',
+        range=(0.0, 3600.0)))
+
+
+class DemandNode(EwbNode):
     def __init__(self) -> None:
-        super().__init__('ewb_demand')
-        self.values = declare_parameters(self, PARAMS, self._validate, self._apply)
-        self.profile = parse_demand_profile(self.values['profile'])
-        self.mode = self.values['mode']
-        self.published = 0
-        self.io = rclpy.create_node('ewb_demand_io', context=self.context,
-                                    start_parameter_services=False)
-        self.pub = self.io.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                            ifc.LATCHED_QOS)
-        self.sub_clock = self.io.create_subscription(Clock, ifc.CLOCK, lambda _: None,
-                                                     ifc.CONTROL_QOS)
-        self.loop = TakeLoop(self.io, [self.sub_clock])
-        self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
-                                              ifc.DIAGNOSTICS_QOS)
-        # Wall-clock (steady) timer: diagnostics must flow even while sim time stands still.
-        self.create_timer(1.0, self.publish_diagnostics,
-                          clock=NodeClock(clock_type=ClockType.STEADY_TIME))
+        super().__init__('ewb_demand', specs_of(DemandConfig))
+        self.cfg: DemandConfig = config_from_values(DemandConfig, self.values)
+        self.profile: Callable[[float], float] = parse_demand_profile(self.values['profile'])
+        self.mode = self.cfg.mode
+        self.counts.update(published=0, skipped_samples=0, clock_jumps=0)
+        self.encode = cdr.WrenchWriter(self.identity)
+        self.pub = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
+                                         ifc.LATCHED_QOS)
+        self.clock_ns = -1
+        self.new_clock = False
+        if self.mode == 'lockstep':
+            self.subscribe_hot(ifc.Clock, ifc.CLOCK, ifc.CLOCK_QOS, self.on_clock)
         self.get_logger().info(f'EWB demand: {self.values["profile"]}, {self.mode}')
 
-    def _validate(self, v: dict) -> None:
+    def validate(self, v: dict[str, Any]) -> None:
+        config_from_values(DemandConfig, v)
         parse_demand_profile(v['profile'])
 
-    def _apply(self, values: dict, changed: dict) -> None:
+    def apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
         if 'profile' in changed:
             self.profile = parse_demand_profile(changed['profile'])
-        self.values.update(changed)
 
-    def publish_diagnostics(self) -> None:
-        self.pub_diag.publish(diagnostic_array(
-            self.get_clock().now().to_msg(), 'ewb_demand', 'ewb_corner_module', OK, 'publishing',
-            {'profile': self.values['profile'], 'published': self.published}))
+    def ok_message(self) -> str:
+        return 'publishing'
+
+    def status_values(self) -> dict[str, Any]:
+        return {'profile': self.values['profile']}
+
+    def on_clock(self, data: bytes, info: dict[str, Any]) -> None:
+        try:
+            t_ns = cdr.decode_clock(data)
+        except ValueError:
+            return
+        if t_ns != self.clock_ns:
+            self.clock_ns = t_ns
+            self.new_clock = True
 
     def publish(self, t_ns: int, t_s: float) -> None:
-        self.pub.publish(ifc.wrench_msg(t_ns, self.profile(t_s)))
-        self.published += 1
+        self.pub.publish(self.encode(t_ns, self.profile(t_s)))
+        self.counts['published'] += 1
 
-    def run(self) -> None:
+    def serve(self) -> None:
         if self.mode == 'lockstep':
-            period_ns = int(round(1e9 / self.values['rate_hz']))
-            ahead_ns = int(round(self.values['lookahead_s'] * 1e9))
-            j = 0
-            while running():
-                try:
-                    taken = self.loop.take(0.1)
-                except Exception:  # noqa: BLE001 - context shut down while waiting
-                    if running():
-                        raise
-                    return
-                if not taken:
-                    continue
-                now_ns = max(ifc.stamp_to_ns(msg.clock) for _, msg in taken)
-                while j * period_ns <= now_ns + ahead_ns:
-                    self.publish(j * period_ns, j * period_ns * 1e-9)
-                    j += 1
-            return
-        period = 1.0 / self.values['rate_hz']
+            self.serve_lockstep()
+        else:
+            self.serve_realtime()
+
+    def serve_lockstep(self) -> None:
+        period_ns = int(round(1e9 / self.cfg.rate_hz))
+        ahead_ns = int(round(self.cfg.lookahead_s * 1e9))
+        catch_up_ns = int(round(self.cfg.max_catch_up_s * 1e9))
+        j = 0                       # index of the next sample to publish
+        seen_ns = -1
+        while running():
+            self.loop.spin_once(0.1)
+            if not self.new_clock:
+                continue
+            self.new_clock = False
+            now_ns = self.clock_ns
+            if now_ns < seen_ns:
+                # Time went back (a restarted clock, a seek): play on from the new time.
+                self.counts['clock_jumps'] += 1
+                self.event('clock', Level.WARN, f'/clock went back from {seen_ns * 1e-9:.6f} s '
+                           f'to {now_ns * 1e-9:.6f} s: playing on from there')
+                j = -(-now_ns // period_ns)
+            elif now_ns + ahead_ns - j * period_ns > catch_up_ns + ahead_ns:
+                skip_to = now_ns // period_ns
+                self.counts['clock_jumps'] += 1
+                self.counts['skipped_samples'] += skip_to - j
+                self.event('clock', Level.WARN,
+                           f'/clock jumped ahead to {now_ns * 1e-9:.6f} s: skipped '
+                           f'{skip_to - j} samples (more than {self.cfg.max_catch_up_s:g} s)')
+                j = skip_to
+            seen_ns = now_ns
+            while j * period_ns <= now_ns + ahead_ns and running():
+                self.publish(j * period_ns, j * period_ns * 1e-9)
+                j += 1
+
+    def serve_realtime(self) -> None:
+        period = 1.0 / self.cfg.rate_hz
         t0 = time.monotonic()
         k = 0
+        clock = self.get_clock()
         while running():
-            self.publish(self.get_clock().now().nanoseconds, time.monotonic() - t0)
+            self.publish(clock.now().nanoseconds, time.monotonic() - t0)
             k += 1
-            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+            delay = t0 + k * period - time.monotonic()
+            if delay < -period:
+                k = math.ceil((time.monotonic() - t0) / period)   # fell behind: no burst
+                delay = 0.0
+            time.sleep(max(0.0, delay))
 
 
-def main(args=None) -> None:
+def main(args: list[str] | None = None) -> None:
+    from ewb_runtime.process import run_node_process
     run_node_process(DemandNode, args)
 
 

@@ -15,7 +15,11 @@ import math
 from ewb_plant.model import clamp_force_for_motor_angle, k_drive, reduced_coefficients
 from ewb_plant.params import EWBParams
 
-__all__ = ['MuEstimator', 'TaylorMuEstimator', 'ExactMuEstimator', 'make_estimator']
+#: Estimator names: the paper's first-order Taylor form, or exact inversion of eq 52-54.
+ESTIMATORS = ('taylor', 'exact')
+
+__all__ = ['ESTIMATORS', 'MuEstimator', 'TaylorMuEstimator', 'ExactMuEstimator',
+           'make_estimator']
 
 
 class MuEstimator:
@@ -95,4 +99,4 @@ def make_estimator(name: str, params: EWBParams) -> MuEstimator:
         return TaylorMuEstimator(params)
     if name == 'exact':
         return ExactMuEstimator(params)
-    raise ValueError(f'estimator={name!r}: expected one of taylor, exact')
+    raise ValueError(f'estimator={name!r}: expected one of {", ".join(ESTIMATORS)}')

@@ -17,18 +17,19 @@ __all__ = ['CONTROLLERS', 'make_controller']
 CONTROLLERS = ('asmc', 'smc', 'full-smc', 'pi')
 
 
-def make_controller(name: str, params: EWBParams, *, estimator: str = 'taylor',
-                    reference: str = 'modified', smc: SMCConfig | None = None,
-                    full_smc: FullSMCConfig | None = None, pi: PIConfig | None = None
-                    ) -> Controller:
-    """A fresh law. ``estimator`` and ``reference`` apply to asmc and smc only."""
+def make_controller(name: str, params: EWBParams, *, period_s: float = 1e-3,
+                    estimator: str = 'taylor', reference: str = 'modified',
+                    smc: SMCConfig | None = None, full_smc: FullSMCConfig | None = None,
+                    pi: PIConfig | None = None) -> Controller:
+    """A fresh law for a control period of ``period_s``. ``estimator`` and ``reference`` apply
+    to asmc and smc only."""
     if name in ('asmc', 'smc'):
         base = SMCConfig() if smc is None else smc
         cfg = dataclasses.replace(base, adaptive=name == 'asmc', estimator=estimator,
                                   reference=reference)
-        return ReducedSMC(params, cfg)
+        return ReducedSMC(params, cfg, period_s)
     if name == 'full-smc':
-        return FullModelSMC(params, full_smc)
+        return FullModelSMC(params, full_smc, period_s)
     if name == 'pi':
-        return PIStateFeedback(params, pi)
+        return PIStateFeedback(params, pi, period_s)
     raise ValueError(f'controller={name!r}: expected one of {", ".join(CONTROLLERS)}')

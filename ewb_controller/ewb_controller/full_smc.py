@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from ewb_controller.base import ControlOutput, Measurement, NEEDS_FULL_STATE, saturate
-from ewb_plant.model import full_model, output_derivative_coefficients
+from ewb_plant.model import full_model, output_derivative_coefficients, reduced_coefficients
 from ewb_plant.params import EWBParams
 
 __all__ = ['FullSMCConfig', 'FullModelSMC']
@@ -44,8 +44,12 @@ class FullModelSMC:
     name = 'full-smc'
     needs = frozenset({NEEDS_FULL_STATE})
 
-    def __init__(self, params: EWBParams, config: FullSMCConfig | None = None) -> None:
+    def __init__(self, params: EWBParams, config: FullSMCConfig | None = None,
+                 period_s: float = 1e-3) -> None:
         self.params = params
+        self.period_s = float(period_s)
+        co = reduced_coefficients(params, params.pad_mu_nominal)
+        self._hold_gain = co.q / co.r
         self.config = FullSMCConfig() if config is None else config
         lam = self.config.lambda_per_s
         model = full_model(params, params.pad_mu_nominal)   # the controller's mu_c
@@ -59,6 +63,12 @@ class FullModelSMC:
 
     def reset(self) -> None:
         pass
+
+    def reconfigure(self, config: FullSMCConfig) -> 'FullModelSMC':
+        return FullModelSMC(self.params, config, self.period_s)
+
+    def hold_voltage(self, measurement: Measurement) -> float:
+        return saturate(self._hold_gain * measurement.motor_angle_rad, self.u_max)
 
     def update(self, t_s: float, measurement: Measurement, demand_N: float) -> ControlOutput:
         x = measurement.full_state
@@ -75,8 +85,6 @@ class FullModelSMC:
         u = saturate(u_raw, self.u_max)
         force = self._force_per_m * float(x[0])
         mu = self.params.pad_mu_nominal
-        return ControlOutput(voltage_V=u, voltage_unsaturated_V=u_raw,
-                             saturated=abs(u_raw) > self.u_max, pad_mu_hat=mu,
-                             clamp_force_hat_N=force, brake_force_hat_N=mu * force,
-                             reference_N=demand_N, motor_angle_ref_rad=math.nan,
-                             sliding_variable=s)
+        return ControlOutput(voltage_V=u, saturated=abs(u_raw) > self.u_max, pad_mu_hat=mu,
+                             q_hat=math.nan, clamp_force_hat_N=force,
+                             brake_force_hat_N=mu * force, sliding_variable=s)

@@ -7,39 +7,46 @@ mu_p, as Fig 6 shows)::
 
     u = -K_theta theta - K_omega omega + K_i int (F_d - F_N) dt
 
-Gains place the closed-loop poles of the reduced model at mu_c at ``omega_c * (-1, -z +- j w)``.
-As section 6 says, the bandwidth ``omega_c`` is chosen so that at mu_p = mu_c the baseline uses
-the same input energy as the adaptive SMC (:func:`energy_matched_bandwidth`). Integration stops
-while the command is saturated (anti-windup).
+Gains place the closed-loop poles of the reduced model at mu_c at ``omega_c * (-1, -z +- j w)``
+(:func:`pi_gains`). The law takes its bandwidth; choosing it - section 6 matches the adaptive
+SMC's input energy at mu_p = mu_c - is tuning, done by the simulator
+(:func:`ewb_sim.tuning.energy_matched_bandwidth`), whose result at the nominal parameters is the
+default here (a test keeps the two equal). Integration stops while the command is saturated
+(anti-windup).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import numpy as np
 
 from ewb_controller.base import (ControlOutput, Measurement, NEEDS_CLAMP_FORCE, NEEDS_ENCODER,
-                                 saturate)
+                                 elapsed_periods, saturate, supply_limit)
 from ewb_plant.model import clamp_force_for_motor_angle, reduced_coefficients
 from ewb_plant.params import EWBParams
 
-__all__ = ['PIConfig', 'PIStateFeedback', 'pi_gains', 'energy_matched_bandwidth']
+__all__ = ['PIConfig', 'PIStateFeedback', 'pi_gains', 'NOMINAL_ENERGY_MATCHED_BANDWIDTH']
+
+#: ``ewb_sim.tuning.energy_matched_bandwidth`` at the nominal parameters (30 kN, 1 s, 1 kHz).
+NOMINAL_ENERGY_MATCHED_BANDWIDTH = 143.2
 
 
 @dataclasses.dataclass(frozen=True)
 class PIConfig:
-    """``bandwidth_rad_s`` None means: match the adaptive SMC's input energy at mu_c."""
-
-    bandwidth_rad_s: float | None = None
-    pair_damping: float = 0.7      #: damping ratio of the complex pole pair
-    pair_ratio: float = 1.0        #: |complex pair| / real pole
+    bandwidth_rad_s: float = dataclasses.field(
+        default=NOMINAL_ENERGY_MATCHED_BANDWIDTH, metadata={
+            'doc': 'PI baseline: closed-loop bandwidth omega_c at mu_c, rad/s (default: the '
+                   'adaptive SMC\'s input energy at the nominal parameters, section 6).',
+            'range': (0.1, 10000.0)})
+    pair_damping: float = dataclasses.field(default=0.7, metadata={
+        'doc': 'PI baseline: damping ratio of the complex pole pair.', 'range': (0.01, 1.0)})
+    pair_ratio: float = dataclasses.field(default=1.0, metadata={
+        'doc': 'PI baseline: |complex pair| / real pole.', 'range': (0.01, 100.0)})
 
     def __post_init__(self) -> None:
-        if self.bandwidth_rad_s is not None and not (
-                math.isfinite(self.bandwidth_rad_s) and self.bandwidth_rad_s > 0):
+        if not (math.isfinite(self.bandwidth_rad_s) and self.bandwidth_rad_s > 0):
             raise ValueError(f'bandwidth_rad_s={self.bandwidth_rad_s!r}: must be > 0')
         if not 0 < self.pair_damping <= 1:
             raise ValueError(f'pair_damping={self.pair_damping!r}: must lie in (0, 1]')
@@ -72,17 +79,20 @@ class PIStateFeedback:
     name = 'pi'
     needs = frozenset({NEEDS_ENCODER, NEEDS_CLAMP_FORCE})
 
-    def __init__(self, params: EWBParams, config: PIConfig | None = None) -> None:
+    def __init__(self, params: EWBParams, config: PIConfig | None = None,
+                 period_s: float = 1e-3) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f'period_s={period_s!r}: must be > 0')
         self.params = params
+        self.period_s = float(period_s)
         self.config = PIConfig() if config is None else config
-        bw = self.config.bandwidth_rad_s
-        if bw is None:
-            bw = energy_matched_bandwidth(params, self.config.pair_damping,
-                                          self.config.pair_ratio)
-        self.bandwidth_rad_s = bw
+        self.bandwidth_rad_s = self.config.bandwidth_rad_s
         self.k_theta, self.k_omega, self.k_i = pi_gains(
-            params, bw, self.config.pair_damping, self.config.pair_ratio)
+            params, self.config.bandwidth_rad_s, self.config.pair_damping,
+            self.config.pair_ratio)
         self.u_max = params.supply_voltage_max_V
+        self._r = reduced_coefficients(params, params.pad_mu_nominal).r
+        self._q = reduced_coefficients(params, params.pad_mu_nominal).q
         self.reset()
 
     def reset(self) -> None:
@@ -91,56 +101,35 @@ class PIStateFeedback:
         self._error_prev = 0.0
         self._saturated_prev = False
 
+    def reconfigure(self, config: PIConfig) -> 'PIStateFeedback':
+        new = PIStateFeedback(self.params, config, self.period_s)
+        new._integral, new._t_prev = self._integral, self._t_prev
+        new._error_prev, new._saturated_prev = self._error_prev, self._saturated_prev
+        return new
+
+    def hold_voltage(self, measurement: Measurement) -> float:
+        """The design model's holding voltage ``q(mu_c) theta / r``; the integral is frozen."""
+        self._error_prev = 0.0
+        return saturate(self._q * measurement.motor_angle_rad / self._r,
+                        supply_limit(measurement, self.u_max))
+
     def update(self, t_s: float, measurement: Measurement, demand_N: float) -> ControlOutput:
         force = measurement.clamp_force_N
         if not math.isfinite(force):
             raise ValueError('pi needs measurement.clamp_force_N (a force sensor)')
-        if self._t_prev is not None and not self._saturated_prev:
-            self._integral += (t_s - self._t_prev) * self._error_prev
+        if self._t_prev is not None and not self._saturated_prev and t_s > self._t_prev:
+            dt = elapsed_periods(t_s, self._t_prev, self.period_s) * self.period_s
+            self._integral += dt * self._error_prev
         self._t_prev = t_s
         error = demand_N - force
         u_raw = (-self.k_theta * measurement.motor_angle_rad
                  - self.k_omega * measurement.motor_rate_rad_s + self.k_i * self._integral)
-        u = saturate(u_raw, self.u_max)
+        limit = supply_limit(measurement, self.u_max)
+        u = saturate(u_raw, limit)
         # Conditional integration: only integrate an error that would drive u out of saturation.
-        self._saturated_prev = abs(u_raw) > self.u_max and np.sign(error) == np.sign(u_raw)
+        self._saturated_prev = abs(u_raw) > limit and np.sign(error) == np.sign(u_raw)
         self._error_prev = error
         mu = self.params.pad_mu_nominal
-        return ControlOutput(voltage_V=u, voltage_unsaturated_V=u_raw,
-                             saturated=abs(u_raw) > self.u_max, pad_mu_hat=mu,
-                             clamp_force_hat_N=force, brake_force_hat_N=mu * force,
-                             reference_N=demand_N, motor_angle_ref_rad=math.nan,
-                             sliding_variable=math.nan)
-
-
-@functools.lru_cache(maxsize=16)
-def energy_matched_bandwidth(params: EWBParams, pair_damping: float = 0.7,
-                             pair_ratio: float = 1.0, demand_N: float = 30000.0,
-                             duration_s: float = 1.0, rate_hz: float = 1000.0) -> float:
-    """Bandwidth at which the baseline's input energy at mu_p = mu_c, step reference, equals
-    the adaptive SMC's (section 6: "consume the same input energy"), found by bisection."""
-    # Imported here: the runner imports the laws, not the other way round.
-    from ewb_controller.asmc import ReducedSMC, SMCConfig
-    from ewb_controller.sim.metrics import compute_metrics
-    from ewb_controller.sim.runner import Scenario, constant_demand, simulate
-    from ewb_plant.simulator import EWBSimulator
-
-    scenario = Scenario(duration_s, rate_hz)
-    mu = params.pad_mu_nominal
-
-    def energy(ctrl) -> float:
-        trace = simulate(EWBSimulator(params, mu), ctrl, constant_demand(demand_N), scenario)
-        return compute_metrics(trace)['input_energy_J']
-
-    target = energy(ReducedSMC(params, SMCConfig(reference='step')))
-    lo, hi = 1.0, 400.0
-    for _ in range(40):
-        mid = math.sqrt(lo * hi)
-        e = energy(PIStateFeedback(params, PIConfig(mid, pair_damping, pair_ratio)))
-        if e < target:
-            lo = mid
-        else:
-            hi = mid
-        if hi / lo < 1.0 + 1e-4:
-            break
-    return math.sqrt(lo * hi)
+        return ControlOutput(voltage_V=u, saturated=abs(u_raw) > limit, pad_mu_hat=mu,
+                             q_hat=math.nan, clamp_force_hat_N=force,
+                             brake_force_hat_N=mu * force, sliding_variable=math.nan)

@@ -11,7 +11,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ['ReferenceSample', 'StepReference', 'ModifiedReference', 'make_reference']
+#: Reference shapings: the demand itself, or the modified reference of section 6.3.
+REFERENCES = ('step', 'modified')
+
+__all__ = ['REFERENCES', 'ReferenceSample', 'StepReference', 'ModifiedReference',
+           'make_reference']
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,4 +93,4 @@ def make_reference(name: str, rise_time_s: float = 0.2) -> StepReference | Modif
         return StepReference()
     if name == 'modified':
         return ModifiedReference(rise_time_s)
-    raise ValueError(f'reference={name!r}: expected one of step, modified')
+    raise ValueError(f'reference={name!r}: expected one of {", ".join(REFERENCES)}')

@@ -1,87 +1,81 @@
 """Topics, types, QoS and conversions of the EWB suite (see the README's interface table).
 
+Names are relative, as in every ROS package: a node started with ``-r __ns:=/fl`` publishes
+``/fl/ewb/encoder``; with no namespace the names are today's ``/ewb/...``. Only ``/diagnostics``
+and ``/clock`` are absolute (they are the graph's, not the corner's).
+
 Scalar signals ride on stamped standard types so that every sample has a time stamp in bags:
 
 =========================== ============================ ======================================
-topic                        type                         fields (SI units)
+topic (relative)             type                         fields (SI units)
 =========================== ============================ ======================================
-/ewb/encoder                 sensor_msgs/JointState       position[0] motor_angle rad,
+ewb/encoder                  sensor_msgs/JointState       position[0] motor_angle rad,
                                                           velocity[0] motor_rate rad/s
-/ewb/clamp_force             geometry_msgs/WrenchStamped  force.z clamp force N, force.x brake
+ewb/clamp_force              geometry_msgs/WrenchStamped  force.z clamp force N, force.x brake
                                                           force mu_p*F_N N (ground truth)
-/ewb/pad_mu                  geometry_msgs/Vector3Stamped x true pad mu_p (ground truth)
-/ewb/plant/motor             geometry_msgs/Vector3Stamped x motor current A, y applied voltage V,
+ewb/pad_mu                   geometry_msgs/Vector3Stamped x true pad mu_p (ground truth)
+ewb/plant/motor              geometry_msgs/Vector3Stamped x motor current A, y applied voltage V,
                                                           z input energy of the step J
-/ewb/motor_voltage           geometry_msgs/Vector3Stamped x voltage command V
-/ewb/clamp_force_demand      geometry_msgs/WrenchStamped  force.z demanded clamp force N
-/ewb/pad_mu_estimate         geometry_msgs/Vector3Stamped x mu-hat, y q-hat 1/s^2,
+ewb/supply_voltage           geometry_msgs/Vector3Stamped x measured supply voltage V, y current
+                                                          limit A (0: none)
+ewb/motor_voltage            geometry_msgs/Vector3Stamped x voltage command V
+ewb/clamp_force_demand       geometry_msgs/WrenchStamped  force.z demanded clamp force N
+ewb/pad_mu_estimate          geometry_msgs/Vector3Stamped x mu-hat, y q-hat 1/s^2,
                                                           z sliding variable s rad/s
-/ewb/clamp_force_estimate    geometry_msgs/WrenchStamped  force.z encoder-only F_N-hat N,
+ewb/clamp_force_estimate     geometry_msgs/WrenchStamped  force.z encoder-only F_N-hat N,
                                                           force.x brake force mu-hat*F_N-hat N
+ewb/clock                    rosgraph_msgs/Clock          a corner plant's simulated time
+                                                          (lockstep with several corners)
 /diagnostics                 diagnostic_msgs/DiagnosticArray
-/clock                       rosgraph_msgs/Clock          lockstep mode only
+/clock                       rosgraph_msgs/Clock          lockstep: simulated time
 =========================== ============================ ======================================
 
 The stamp of a plant sample is the time of that sample; a command or estimate carries the stamp
-of the encoder sample it answers, so a bag pairs them exactly.
+of the encoder sample it answers, so a bag pairs them exactly. ``header.frame_id`` of the
+encoder, command and demand carries the fully qualified name of the node that wrote the sample
+(its *source tag*): a reader binds to one writer and drops the samples of any other (rclpy 7.1
+does not give the publisher of a sample, so the writer says who it is; a second writer on the
+graph is detected by name as well).
 """
 
 from __future__ import annotations
 
+import importlib
 import math
+from typing import Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-__all__ = [
-    'ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'MOTOR_VOLTAGE', 'CLAMP_FORCE_DEMAND',
-    'PAD_MU_ESTIMATE', 'CLAMP_FORCE_ESTIMATE', 'DIAGNOSTICS', 'CLOCK', 'EWB_TOPICS',
-    'CONTROL_QOS', 'LATCHED_QOS', 'DIAGNOSTICS_QOS', 'MOTOR_JOINT', 'PAD_FRAME',
-    'stamp_to_ns', 'ns_to_stamp', 'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg',
-    'all_finite', 'PLANT_START_SERVICE', 'DiagnosticArray', 'JointState', 'Vector3Stamped',
-    'WrenchStamped', 'message_class', 'message_class_of_type', 'qos_for',
-]
+# The names are part of this interface (re-exported).
+from ewb_msgs_py.names import (ENCODER, CLAMP_FORCE, PAD_MU, PLANT_MOTOR, SUPPLY_VOLTAGE,
+                               MOTOR_VOLTAGE, CLAMP_FORCE_DEMAND, PAD_MU_ESTIMATE,
+                               CLAMP_FORCE_ESTIMATE, CORNER_CLOCK, DIAGNOSTICS, CLOCK,
+                               EWB_TOPICS, CORNER_TOPICS, PLANT_TOPICS, MOTOR_JOINT, PAD_FRAME,
+                               CORNERS, MODES, Mode, START_SERVICE, CLEAR_FAILSAFE_SERVICE,
+                               topic_in, corner_of_topic, relative_topic)
 
-ENCODER = '/ewb/encoder'
-CLAMP_FORCE = '/ewb/clamp_force'
-PAD_MU = '/ewb/pad_mu'
-PLANT_MOTOR = '/ewb/plant/motor'
-MOTOR_VOLTAGE = '/ewb/motor_voltage'
-CLAMP_FORCE_DEMAND = '/ewb/clamp_force_demand'
-PAD_MU_ESTIMATE = '/ewb/pad_mu_estimate'
-CLAMP_FORCE_ESTIMATE = '/ewb/clamp_force_estimate'
-DIAGNOSTICS = '/diagnostics'
-CLOCK = '/clock'
-#: Service of the plant node that starts the simulation when ``autostart`` is false.
-PLANT_START_SERVICE = '/ewb_plant/start'
-
-#: Every EWB topic with its type name (``pkg/msg/Type``), for the recorder and tools.
-EWB_TOPICS = {
-    ENCODER: 'sensor_msgs/msg/JointState',
-    CLAMP_FORCE: 'geometry_msgs/msg/WrenchStamped',
-    PAD_MU: 'geometry_msgs/msg/Vector3Stamped',
-    PLANT_MOTOR: 'geometry_msgs/msg/Vector3Stamped',
-    MOTOR_VOLTAGE: 'geometry_msgs/msg/Vector3Stamped',
-    CLAMP_FORCE_DEMAND: 'geometry_msgs/msg/WrenchStamped',
-    PAD_MU_ESTIMATE: 'geometry_msgs/msg/Vector3Stamped',
-    CLAMP_FORCE_ESTIMATE: 'geometry_msgs/msg/WrenchStamped',
-    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
-    CLOCK: 'rosgraph_msgs/msg/Clock',
-}
-
-MOTOR_JOINT = 'ewb_motor'
-PAD_FRAME = 'ewb_pad'
+__all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 'MOTOR_VOLTAGE',
+    'CLAMP_FORCE_DEMAND', 'PAD_MU_ESTIMATE', 'CLAMP_FORCE_ESTIMATE', 'CORNER_CLOCK',
+    'DIAGNOSTICS', 'CLOCK', 'EWB_TOPICS', 'CORNER_TOPICS', 'PLANT_TOPICS', 'MOTOR_JOINT',
+    'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
+    'topic_in', 'corner_of_topic', 'relative_topic', 'CONTROL_QOS', 'LATCHED_QOS',
+    'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
+    'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
+    'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
+    'message_class_of_type', 'qos_for', 'qos_for_writer']
 
 #: The control loop: every sample matters (lockstep depends on it, bags must be complete), so
 #: reliable and 5 s deep at 1 kHz: a reliable keep-last writer overwrites what a stalled reader
 #: (a recorder starved on a loaded machine) has not acknowledged yet. Transient-local: DDS
 #: matching is one-sided, and a reader the writer has not matched yet would lose the first
 #: samples; with it a late reader still gets them. A late controller therefore sees old encoder
-#: samples: in realtime it answers only the newest, in lockstep the plant ignores answers to any
-#: sample but the current one.
+#: samples: their stamps are validated (too old is refused), and in lockstep the plant ignores
+#: answers to any sample but the current one.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -93,16 +87,20 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+#: How a /clock reader subscribes (rclcpp's ClockQoS, rclpy's time source): best effort,
+#: volatile, so that any clock source - a bag player among them - is matched.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+#: How the suite's clock writers publish: reliable matches every reader (best-effort readers
+#: get best effort); volatile, since an old time is of no use to a late joiner.
+CLOCK_PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
 
 
-def message_class(topic: str):
-    """The message class of an EWB topic (from :data:`EWB_TOPICS`)."""
-    return message_class_of_type(EWB_TOPICS[topic])
-
-
-def message_class_of_type(type_name: str):
+def message_class_of_type(type_name: str) -> Any:
     """The Python class of ``pkg/msg/Type``; ValueError naming the type if not installed."""
-    import importlib
     try:
         pkg, kind, name = type_name.split('/')
         if kind != 'msg':
@@ -112,48 +110,69 @@ def message_class_of_type(type_name: str):
         raise ValueError(f'{type_name!r} is not an installed message type') from None
 
 
+def message_class(topic: str) -> Any:
+    """The message class of an EWB topic, relative or resolved (``/fl/ewb/encoder``)."""
+    rel = relative_topic(topic)
+    return Clock if rel == CORNER_CLOCK else message_class_of_type(EWB_TOPICS[rel])
+
+
 def qos_for(topic: str) -> QoSProfile:
-    """The QoS every node uses on an EWB topic."""
-    if topic == DIAGNOSTICS:
+    """The QoS every node uses to read an EWB topic (relative or resolved name)."""
+    rel = relative_topic(topic)
+    if rel == DIAGNOSTICS:
         return DIAGNOSTICS_QOS
-    if topic == CLAMP_FORCE_DEMAND:
+    if rel in (CLOCK, CORNER_CLOCK):
+        return CLOCK_QOS
+    if rel == CLAMP_FORCE_DEMAND:
         return LATCHED_QOS
     return CONTROL_QOS
+
+
+def qos_for_writer(topic: str) -> QoSProfile:
+    """The QoS the suite's writers use on an EWB topic (clocks: reliable, see above)."""
+    rel = relative_topic(topic)
+    if rel in (CLOCK, CORNER_CLOCK):
+        return CLOCK_PUBLISH_QOS
+    return qos_for(topic)
 
 
 def ns_to_stamp(t_ns: int) -> Time:
     return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
 
 
-def stamp_to_ns(stamp: Time) -> int:
+def stamp_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def stamp_to_s(stamp: Time) -> float:
+def stamp_to_s(stamp: Any) -> float:
     return stamp_to_ns(stamp) * 1e-9
 
 
-def encoder_msg(t_ns: int, motor_angle_rad: float, motor_rate_rad_s: float) -> JointState:
+def encoder_msg(t_ns: int, motor_angle_rad: float, motor_rate_rad_s: float,
+                source: str = '') -> JointState:
     msg = JointState()
     msg.header.stamp = ns_to_stamp(t_ns)
-    msg.header.frame_id = ''
+    msg.header.frame_id = source
     msg.name = [MOTOR_JOINT]
     msg.position = [float(motor_angle_rad)]
     msg.velocity = [float(motor_rate_rad_s)]
     return msg
 
 
-def scalar_msg(t_ns: int, x: float, y: float = 0.0, z: float = 0.0) -> Vector3Stamped:
+def scalar_msg(t_ns: int, x: float, y: float = 0.0, z: float = 0.0,
+               source: str = '') -> Vector3Stamped:
     msg = Vector3Stamped()
     msg.header.stamp = ns_to_stamp(t_ns)
+    msg.header.frame_id = source
     msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
     return msg
 
 
-def wrench_msg(t_ns: int, normal_N: float, tangential_N: float = 0.0) -> WrenchStamped:
+def wrench_msg(t_ns: int, normal_N: float, tangential_N: float = 0.0,
+               source: str = PAD_FRAME) -> WrenchStamped:
     msg = WrenchStamped()
     msg.header.stamp = ns_to_stamp(t_ns)
-    msg.header.frame_id = PAD_FRAME
+    msg.header.frame_id = source
     msg.wrench.force.z = float(normal_N)
     msg.wrench.force.x = float(tangential_N)
     return msg

@@ -21,7 +21,7 @@ from ewb_plant.params import EWBParams, check_pad_mu
 __all__ = [
     'StateSpace', 'full_model', 'reduced_model', 'k_drive', 'reduced_coefficients',
     'ReducedCoefficients', 'motor_angle_for_clamp_force', 'clamp_force_for_motor_angle',
-    'output_derivative_coefficients', 'STATE_NAMES',
+    'output_derivative_coefficients', 'STATE_NAMES', 'measurement_limits',
 ]
 
 STATE_NAMES = ('wedge_position_m', 'wedge_velocity_m_s', 'motor_angle_rad',
@@ -193,3 +193,16 @@ def output_derivative_coefficients(model: StateSpace) -> tuple[np.ndarray, np.nd
         row = row @ model.A
     input_row = np.array([rows[k] @ model.B[:, 0] for k in range(4)])
     return rows, input_row, float(input_row[3])
+
+
+def measurement_limits(params: EWBParams) -> tuple[float, float]:
+    """(largest plausible |motor angle| rad, largest plausible |motor rate| rad/s).
+
+    An encoder reading outside them is not a measurement of this actuator: three times the
+    angle of the largest clamp force at mu = 0 (the widest angle for a force), and twice the
+    no-load speed ``U_max / k_M``.
+    """
+    theta = 3.0 * motor_angle_for_clamp_force(params, k_drive(params, 0.0),
+                                              params.max_clamp_force_N)
+    omega = 2.0 * params.supply_voltage_max_V / params.motor_torque_constant_N_m_A
+    return theta, omega

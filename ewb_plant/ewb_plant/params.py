@@ -74,22 +74,26 @@ class EWBParams:
         L of eq 6-7: wedge travel per motor revolution.
     supply_voltage_max_V : float
         U_max: the power stage clips the motor voltage to +-U_max.
+    max_clamp_force_N : float
+        The clamp force no single fault may exceed; demands above it are refused.
     """
 
-    wedge_angle_deg: float = 20.0
-    screw_efficiency: float = 0.65
-    pad_mu_nominal: float = 0.35
-    caliper_stiffness_N_m: float = 2.0e7
-    axial_stiffness_N_m: float = 1.0e8
-    axial_damping_N_s_m: float = 2.0e3
-    wedge_mass_kg: float = 1.0
-    motor_inertia_kg_m2: float = 2.0e-5
-    motor_torque_constant_N_m_A: float = 0.02
-    motor_resistance_ohm: float = 0.2
-    motor_inductance_H: float = 5.0e-5
-    motor_damping_N_m_s_rad: float = 1.0e-5
-    screw_lead_m: float = 4.0e-4
-    supply_voltage_max_V: float = 12.0
+    # No defaults: the parameter file (config/ewb_nominal.yaml) is the one source of values.
+    wedge_angle_deg: float
+    screw_efficiency: float
+    pad_mu_nominal: float
+    caliper_stiffness_N_m: float
+    axial_stiffness_N_m: float
+    axial_damping_N_s_m: float
+    wedge_mass_kg: float
+    motor_inertia_kg_m2: float
+    motor_torque_constant_N_m_A: float
+    motor_resistance_ohm: float
+    motor_inductance_H: float
+    motor_damping_N_m_s_rad: float
+    screw_lead_m: float
+    supply_voltage_max_V: float
+    max_clamp_force_N: float
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -109,7 +113,7 @@ class EWBParams:
         for name in ('caliper_stiffness_N_m', 'axial_stiffness_N_m', 'wedge_mass_kg',
                      'motor_inertia_kg_m2', 'motor_torque_constant_N_m_A',
                      'motor_resistance_ohm', 'motor_inductance_H', 'screw_lead_m',
-                     'supply_voltage_max_V'):
+                     'supply_voltage_max_V', 'max_clamp_force_N'):
             if getattr(self, name) <= 0.0:
                 raise ParameterError(name, getattr(self, name), 'must be > 0')
         for name in ('axial_damping_N_s_m', 'motor_damping_N_m_s_rad'):

@@ -1,15 +1,24 @@
-"""Plant node: the full-model EWB simulator on ROS 2 (``ewb-plant``; ``ros2 run ewb_plant plant``).
+"""Plant node: the full-model EWB and its motor driver on ROS 2 (``ewb-plant``;
+``ros2 run ewb_plant plant``).
 
 Modes
 -----
 lockstep
     Deterministic, faster than real time: the plant publishes the sample at t_k (encoder,
-    ground truth, ``/clock``), then advances exactly one control period when the voltage command
-    stamped t_k arrives. Commands with another stamp are ignored (counted).
+    ground truth, simulated time), then advances one period when the voltage command answering
+    t_k arrives. If none arrives within ``lockstep_timeout_s`` of wall time it steps without one
+    at real-time pace, and the driver times the command out in simulated time (fail-safe), as it
+    would in a car.
 realtime
-    The plant steps on a wall-clock schedule at ``rate_hz`` with the newest voltage received
+    The plant steps on a wall-clock schedule at ``rate_hz`` with the newest valid command
     (zero-order hold); a period whose command for the previous sample had not arrived in time is
     counted as late.
+
+Commands pass the driver's supervision (:mod:`ewb_plant.driver`): only the bound controller's
+(``command_source``, by the sample's source tag; a second writer is an ERROR naming both),
+only answers to a sample this plant published, finite and plausible; a command older than
+``command_timeout_s`` is never applied - the driver releases the brake (fail-safe) and reports
+ERROR; an over-force guard keeps the clamp force below ``max_clamp_force_N``.
 
 The simulation starts when ``autostart`` finds a controller (an encoder subscriber and a voltage
 publisher), or when the ``~/start`` service (std_srvs/Trigger) is called.
@@ -17,99 +26,148 @@ publisher), or when the ``~/start`` service (std_srvs/Trigger) is called.
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import math
-import threading
 import time
+from typing import Any
 
 import numpy as np
-import rclpy
-from rclpy.clock import Clock as NodeClock, ClockType
-from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from ewb_msgs_py import interface as ifc
-from ewb_msgs_py.runtime import (OK, WARN, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, request_realtime_priority,
-                                 run_node_process, running)
+from ewb_msgs_py import cdr, interface as ifc
+from ewb_plant.driver import DriverConfig, DriverMode, MotorDriver
 from ewb_plant.friction import parse_mu_profile
 from ewb_plant.params import ParameterError, check_pad_mu, load_params
 from ewb_plant.simulator import EWBSimulator
+from ewb_runtime.node import EwbNode, Level, resolve_name
+from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.guards import SourceGate
+from ewb_runtime.process import running
+from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
-PARAMS = (
-    ParamSpec('params_file', '', 'EWB parameter YAML; empty for the shipped nominal set.',
-              read_only=True),
-    ParamSpec('pad_mu', '0.35', 'Plant pad friction mu_p: a number, sine:MEAN,AMP,HZ, '
-              'step:BEFORE,AFTER,T_S or csv:PATH. Changeable at runtime.',
-              number_or_string=True),
-    ParamSpec('screw_efficiency', 0.65, 'Plant screw efficiency eta_p. Changeable at runtime.',
-              range=(0.01, 1.0)),
-    ParamSpec('rate_hz', 1000.0, 'Control rate: one plant step per period, Hz.',
-              read_only=True, range=(1.0, 100000.0)),
-    ParamSpec('mode', 'lockstep', 'lockstep (deterministic, publishes /clock) or realtime.',
-              read_only=True, choices=('lockstep', 'realtime')),
-    ParamSpec('duration_s', 0.0, 'Stop stepping after this much simulated time; 0 runs on.',
-              read_only=True, range=(0.0, 1.0e6)),
-    ParamSpec('clock_period_s', 0.005, 'Lockstep: /clock is published every this much simulated '
-              'time (each tick wakes every sim-time node; nothing needs it every period).',
-              read_only=True, range=(0.0, 1.0)),
-    ParamSpec('autostart', True, 'Start once a controller is connected; otherwise wait for '
-              'the ~/start service.', read_only=True),
-    ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the loop thread in realtime mode '
-              '(0: normal scheduling; needs root or CAP_SYS_NICE).', read_only=True,
-              range=(0, 99)),
-)
+__all__ = ['PlantConfig', 'PlantNode', 'main', 'RoundTrips']
 
 
+@dataclasses.dataclass(frozen=True)
+class PlantConfig:
+    params_file: str = dataclasses.field(default='', metadata=param(
+        'EWB parameter YAML; empty for the shipped nominal set.'))
+    pad_mu: str = dataclasses.field(default='0.35', metadata=param(
+        'Plant pad friction mu_p: a number, sine:MEAN,AMP,HZ, step:BEFORE,AFTER,T_S or '
+        'csv:PATH. Changeable at runtime.', runtime=True, number_or_string=True))
+    screw_efficiency: float = dataclasses.field(default=0.65, metadata=param(
+        'Plant screw efficiency eta_p. Changeable at runtime.', range=(0.01, 1.0),
+        runtime=True))
+    rate_hz: float = dataclasses.field(default=1000.0, metadata=param(
+        'Control rate: one plant step per period, Hz.', range=(1.0, 100000.0)))
+    mode: str = dataclasses.field(default='lockstep', metadata=param(
+        'lockstep (deterministic, publishes simulated time) or realtime.', choices=ifc.MODES))
+    duration_s: float = dataclasses.field(default=0.0, metadata=param(
+        'Stop stepping after this much simulated time; 0 runs on.', range=(0.0, 1.0e6)))
+    clock: str = dataclasses.field(default='global', metadata=param(
+        'Lockstep: publish simulated time on /clock (global: one corner), on ewb/clock '
+        '(corner: several corners, a clock authority publishes /clock), or not at all.',
+        choices=('global', 'corner', 'none')))
+    clock_period_s: float = dataclasses.field(default=0.005, metadata=param(
+        'Lockstep: simulated time is published every this much of it, s.', range=(0.0, 1.0)))
+    autostart: bool = dataclasses.field(default=True, metadata=param(
+        'Start once a controller is connected; otherwise wait for the ~/start service.'))
+    command_source: str = dataclasses.field(default='ewb_controller', metadata=param(
+        'Node whose commands are obeyed (a relative name resolves in this node\'s '
+        'namespace); empty binds the first writer.'))
+    lockstep_timeout_s: float = dataclasses.field(default=2.0, metadata=param(
+        'Lockstep: wall time to wait for the answer to a sample before stepping without '
+        'it, s.', range=(0.001, 3600.0)))
 
-class PlantNode(Node):
+
+class RoundTrips:
+    """Encoder-published to command-received times, in a fixed histogram (bounded memory)."""
+
+    BIN_US = 5.0
+    BINS = 200_000                    # up to 1 s
+
     def __init__(self) -> None:
-        super().__init__('ewb_plant')
-        self._lock = threading.Lock()
-        self.values = declare_parameters(self, PARAMS, self._validate, self._apply)
-        self.params = load_params(self.values['params_file'] or None)
-        self.sim = EWBSimulator(self.params, parse_mu_profile(self.values['pad_mu']),
-                                self.values['screw_efficiency'])
-        self.mode = self.values['mode']
-        self.dt = 1.0 / self.values['rate_hz']
+        self.hist = np.zeros(self.BINS, dtype=np.int64)
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, seconds: float) -> None:
+        self.hist[min(self.BINS - 1, int(seconds * 1e6 / self.BIN_US))] += 1
+        self.n += 1
+        self.max_s = max(self.max_s, seconds)
+
+    def percentile_us(self, q: float) -> float:
+        if not self.n:
+            return math.nan
+        i = int(np.searchsorted(np.cumsum(self.hist), q / 100.0 * self.n))
+        return (i + 0.5) * self.BIN_US
+
+
+class PlantNode(EwbNode):
+    def __init__(self) -> None:
+        super().__init__('ewb_plant', [*specs_of(PlantConfig), *specs_of(DriverConfig)])
+        v = self.values
+        self.cfg: PlantConfig = config_from_values(PlantConfig, v)
+        self.params = self._params
+        self.driver = MotorDriver(self.params, config_from_values(DriverConfig, v))
+        self.sim = EWBSimulator(self.params, parse_mu_profile(v['pad_mu']),
+                                v['screw_efficiency'])
+        self.mode = self.cfg.mode
+        self.dt = 1.0 / self.cfg.rate_hz
         self.dt_ns = int(round(self.dt * 1e9))
-        self.steps_total = int(round(self.values['duration_s'] / self.dt))
+        self.steps_total = int(round(self.cfg.duration_s / self.dt))
         self.step_index = 0
-        self.counts = {'steps': 0, 'published': 0, 'refused_voltage': 0, 'stale_voltage': 0,
-                       'late': 0, 'overrun_steps': 0}
-        self.started = threading.Event()
+        for key in ('steps', 'published', 'refused_voltage', 'foreign_voltage', 'stale_voltage',
+                    'late', 'overrun_steps', 'clipped_commands', 'guarded_periods',
+                    'failsafe_entries', 'failsafe_periods'):
+            self.counts[key] = 0
+        self.command_source = resolve_name(self.cfg.command_source, self.get_namespace())
+        self.gate = SourceGate(self.command_source, 'motor_voltage')
+        self.started = False
         self.finished = False
+        self.end_sent = False
         self.t_run_start = 0.0
         self.next_clock_ns = 0
-        self.round_trips_s: list[float] = []     # realtime: encoder published -> command in
-        self.last_problem = ''
-        # The hot path lives on an executor-free node (see ewb_msgs_py.runtime).
-        self.io = rclpy.create_node('ewb_plant_io', context=self.context,
-                                    start_parameter_services=False)
-        q = ifc.CONTROL_QOS
-        self.pub_encoder = self.io.create_publisher(ifc.JointState, ifc.ENCODER, q)
-        self.pub_force = self.io.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE, q)
-        self.pub_mu = self.io.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU, q)
-        self.pub_motor = self.io.create_publisher(ifc.Vector3Stamped, ifc.PLANT_MOTOR, q)
-        self.pub_clock = (self.io.create_publisher(Clock, ifc.CLOCK, q)
-                          if self.mode == 'lockstep' else None)
-        self.sub_voltage = self.io.create_subscription(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE,
-                                                       lambda _: None, q)
-        self.loop = TakeLoop(self.io, [self.sub_voltage])
-        self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
-                                              ifc.DIAGNOSTICS_QOS)
-        self.create_service(Trigger, '~/start', self._on_start)
-        # Wall-clock (steady) timer: diagnostics must flow even while sim time stands still.
-        self.create_timer(1.0, self.publish_diagnostics,
-                          clock=NodeClock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(
-            f'EWB plant: {self.mode}, {self.values["rate_hz"]:g} Hz, mu_p={self.values["pad_mu"]}, '
-            f'eta_p={self.values["screw_efficiency"]}')
+        self.round_trips = RoundTrips()
+        # Stamps of the samples published lately: a command must answer one of them.
+        self.recent = collections.deque(maxlen=256)
+        self.last_command_ns = -1
+        self.answered_ns = -1          # lockstep: the sample whose answer arrived
+        self.answer_V = 0.0
+        self.published_at = 0.0
+        self.last_sample_ns = 0
 
-    # -- parameters ---------------------------------------------------------------------------
-    def _validate(self, v: dict) -> None:
-        params = (self.params if hasattr(self, 'params')
-                  else load_params(v['params_file'] or None))
+        self.encode_encoder = cdr.EncoderWriter(self.identity)
+        self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
+        self.encode_vector = cdr.Vector3Writer(self.identity)
+        q = ifc.CONTROL_QOS
+        self.pub_encoder = self.create_publisher(ifc.JointState, ifc.ENCODER, q)
+        self.pub_force = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE, q)
+        self.pub_mu = self.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU, q)
+        self.pub_motor = self.create_publisher(ifc.Vector3Stamped, ifc.PLANT_MOTOR, q)
+        self.pub_clock = None
+        if self.mode == 'lockstep' and self.cfg.clock != 'none':
+            topic = ifc.CLOCK if self.cfg.clock == 'global' else ifc.CORNER_CLOCK
+            self.pub_clock = self.create_publisher(ifc.Clock, topic, ifc.CLOCK_PUBLISH_QOS)
+        self.sub_voltage = self.subscribe_hot(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE, q,
+                                              self.on_voltage)
+        self.voltage_topic = self.sub_voltage.topic_name
+        self.create_service(Trigger, ifc.START_SERVICE, self._on_start)
+        self.create_service(Trigger, ifc.CLEAR_FAILSAFE_SERVICE, self._on_clear_failsafe)
+        self.create_timer(0.5, lambda: self.check_writers(
+            self.voltage_topic, self.gate.bound or self.command_source, 'writers'),
+            clock=self.steady)
+        self.get_logger().info(
+            f'EWB plant: {self.mode}, {self.cfg.rate_hz:g} Hz, mu_p={v["pad_mu"]}, '
+            f'eta_p={v["screw_efficiency"]}, commands from {self.command_source or "any"}')
+
+    # -- parameters -----------------------------------------------------------------------------
+    def validate(self, v: dict[str, Any]) -> None:
+        if not hasattr(self, '_params'):
+            self._params = load_params(v['params_file'] or None)
+        config_from_values(PlantConfig, v)
+        config_from_values(DriverConfig, v)
         try:
             profile = parse_mu_profile(v['pad_mu'])
         except (ValueError, OSError) as exc:
@@ -117,195 +175,258 @@ class PlantNode(Node):
         horizon = max(float(v['duration_s']), 10.0)
         for t in np.linspace(0.0, horizon, 401):
             try:
-                check_pad_mu(params, profile(float(t)), 'pad_mu')
+                check_pad_mu(self._params, profile(float(t)), 'pad_mu')
             except ParameterError as exc:
                 raise ValueError(f'pad_mu={v["pad_mu"]!r} at t={t:.3g} s: {exc.reason}') from None
         eta = v['screw_efficiency']
         if not (isinstance(eta, float) and math.isfinite(eta) and 0.0 < eta <= 1.0):
             raise ValueError(f'screw_efficiency={eta!r}: must lie in (0, 1]')
 
-    def _apply(self, values: dict, changed: dict) -> None:
+    def apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
         # Attribute assignment is atomic: the loop thread sees the old or the new profile.
         if 'pad_mu' in changed:
             self.sim.pad_mu_profile = parse_mu_profile(changed['pad_mu'])
         if 'screw_efficiency' in changed:
             self.sim.screw_efficiency = float(changed['screw_efficiency'])
-        self.values.update(changed)
-        self.get_logger().info(f'parameters changed: {changed}')
 
-    # -- start / diagnostics ------------------------------------------------------------------
-    def _on_start(self, request, response):
-        self.started.set()
-        response.success = True
-        response.message = 'started'
+    # -- services, diagnostics ------------------------------------------------------------------
+    def _on_start(self, request: Any, response: Any) -> Any:
+        self.started = True
+        response.success, response.message = True, 'started'
         return response
+
+    def _on_clear_failsafe(self, request: Any, response: Any) -> Any:
+        response.success = self.driver.clear_latch()
+        response.message = ('latch cleared: the driver returns to normal once commands flow'
+                            if response.success else 'no latched fail-safe')
+        return response
+
+    def ok_message(self) -> str:
+        if self.finished:
+            return 'finished'
+        return 'running' if self.started else 'waiting for start'
+
+    def stop_message(self) -> str:
+        return 'finished' if self.finished else 'stopped'
+
+    def status_values(self) -> dict[str, Any]:
+        rt = self.round_trips
+        out: dict[str, Any] = {
+            'mode': self.mode, 'sim_time_s': self.step_index * self.dt,
+            'clamp_force_N': self.sim.clamp_force_N,
+            'pad_mu': self.sim.pad_mu_profile(self.step_index * self.dt),
+            'driver': self.driver.mode.value, 'command_source': self.gate.bound or '',
+            'run_wall_s': round((time.monotonic() - self.t_run_start) if self.started
+                                and not self.finished else self.counts.get('run_wall_s', 0), 6)}
+        if rt.n:
+            out.update(rtt_p50_us=rt.percentile_us(50), rtt_p99_us=rt.percentile_us(99),
+                       rtt_max_us=round(rt.max_s * 1e6, 1))
+        return out
+
+    # -- commands -------------------------------------------------------------------------------
+    def on_voltage(self, data: bytes, info: dict[str, Any]) -> None:
+        try:
+            t_ns, source, u, _, _ = cdr.decode_vector3(data)
+        except ValueError as exc:
+            self.event('refused', Level.WARN, f'refused a malformed motor_voltage: {exc}',
+                       'refused_voltage')
+            return
+        why = self.gate.admit(source, info.get('publication_sequence_number'))
+        if why:
+            self.event('foreign', Level.ERROR, why, 'foreign_voltage')
+            return
+        if not self.driver.plausible(u):
+            self.event('refused', Level.WARN,
+                       f'refused motor_voltage={u!r} (stamp {t_ns * 1e-9:.6f} s): not finite '
+                       f'or beyond {self.driver.config.implausible_voltage_factor:g} x U_max; '
+                       'the previous command stays in force until it times out',
+                       'refused_voltage')
+            return
+        if t_ns <= self.last_command_ns or t_ns not in self.recent:
+            if t_ns in self.recent or 0 <= t_ns < self.last_sample_ns:
+                self.count('stale_voltage')      # a late answer to an older sample
+            else:
+                self.event('refused', Level.WARN,
+                           f'refused motor_voltage stamped {t_ns * 1e-9:.9f} s: answers no '
+                           'sample this plant published', 'refused_voltage')
+            return
+        self.last_command_ns = t_ns
+        if self.mode == 'lockstep':
+            self.driver.command(u, t_ns * 1e-9)
+            self.answered_ns = t_ns
+        else:
+            self.driver.command(u, time.monotonic())
+            if t_ns == self.last_sample_ns:
+                self.round_trips.add(time.monotonic() - self.published_at)
+                self.answered_ns = t_ns
+
+    # -- the loop -------------------------------------------------------------------------------
+    def publish_sample(self, t_ns: int, pad_mu: float, voltage: float, energy: float) -> None:
+        x = self.sim.state
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError('plant state became non-finite')
+        theta, omega = self.sim.measurement()
+        force = self.sim.clamp_force_N
+        mu_now = pad_mu if math.isfinite(pad_mu) else self.sim.pad_mu_profile(self.sim.t_s)
+        self.recent.append(t_ns)
+        self.last_sample_ns = t_ns
+        # The encoder first: it is what the controller waits for.
+        self.pub_encoder.publish(self.encode_encoder(t_ns, theta, omega))
+        self.published_at = time.monotonic()
+        self.pub_force.publish(self.encode_wrench(t_ns, force, mu_now * force))
+        self.pub_mu.publish(self.encode_vector(t_ns, mu_now))
+        self.pub_motor.publish(self.encode_vector(t_ns, float(x[4]), voltage, energy))
+        self.counts['published'] += 1          # samples on each of the four plant topics
+        if self.pub_clock is not None and (t_ns == 0 or t_ns >= self.next_clock_ns):
+            self.pub_clock.publish(cdr.encode_clock(t_ns))
+            self.next_clock_ns = t_ns + int(round(self.cfg.clock_period_s * 1e9))
+
+    def step(self, driver_now_s: float) -> Any:
+        """One period: the driver decides the voltage from the encoder, the model steps."""
+        theta, omega = self.sim.measurement()
+        d = self.driver.step(driver_now_s, theta, omega)
+        if d.entered_failsafe:
+            self.set_state('command', Level.ERROR,
+                           f'no valid command for {d.command_age_s * 1e3:.1f} ms (timeout '
+                           f'{self.driver.config.command_timeout_s * 1e3:g} ms): fail-safe, '
+                           f'releasing from {theta:.1f} rad')
+        elif d.left_failsafe:
+            self.resolve_state('command', 'commands resumed: fail-safe left, commands applied '
+                               'again')
+        if d.mode is DriverMode.FAILSAFE:
+            self.counts['failsafe_periods'] += 1
+        self.counts['failsafe_entries'] = self.driver.failsafe_entries
+        if d.guarded:
+            self.event('guard', Level.WARN, f'over-force guard limited the command at '
+                       f'{theta:.1f} rad (guard {self.driver.guard_angle_rad:.1f} rad)',
+                       'guarded_periods')
+        if d.clipped:
+            self.event('clipped', Level.WARN, f'command clipped to +-{self.driver.u_max:g} V',
+                       'clipped_commands')
+        sample = self.sim.step(d.voltage_V, self.dt)
+        self.step_index += 1
+        # k * dt exactly (not accumulated), as the offline runner does.
+        self.sim.t_s = self.step_index * self.dt
+        self.counts['steps'] += 1
+        return sample
 
     def _peers_ready(self) -> bool:
         return (self.pub_encoder.get_subscription_count() > 0
                 and self.sub_voltage.get_publisher_count() > 0)
 
-    def publish_diagnostics(self, level: int | None = None, message: str = '') -> None:
-        if level is None:
-            if self.finished:
-                level, message = OK, 'finished'
-            elif not self.started.is_set():
-                level, message = OK, 'waiting for start'
-            elif self.last_problem:
-                level, message = WARN, self.last_problem
-            else:
-                level, message = OK, 'running'
-        with self._lock:
-            values = dict(self.counts)
-        values.update(mode=self.mode, sim_time_s=self.step_index * self.dt,
-                      clamp_force_N=self.sim.clamp_force_N,
-                      pad_mu=self.sim.pad_mu_profile(self.step_index * self.dt))
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), 'ewb_plant',
-                                               'ewb_corner_module', level, message, values))
-
-    def refuse(self, reason: str) -> None:
-        with self._lock:
-            self.counts['refused_voltage'] += 1
-        self.last_problem = reason
-        self.get_logger().warn(reason, throttle_duration_sec=1.0)
-        self.publish_diagnostics(WARN, reason)
-
-    # -- the loop -----------------------------------------------------------------------------
-    def publish_sample(self, t_ns: int, pad_mu: float, voltage: float, energy: float) -> None:
-        x = self.sim.state
-        force = self.sim.clamp_force_N
-        if not np.all(np.isfinite(x)):
-            raise FloatingPointError('plant state became non-finite')
-        mu_now = pad_mu if math.isfinite(pad_mu) else self.sim.pad_mu_profile(self.sim.t_s)
-        # The encoder first: it is what the controller waits for.
-        self.pub_encoder.publish(ifc.encoder_msg(t_ns, float(x[2]), float(x[3])))
-        self.pub_force.publish(ifc.wrench_msg(t_ns, force, mu_now * force))
-        self.pub_mu.publish(ifc.scalar_msg(t_ns, mu_now))
-        self.pub_motor.publish(ifc.scalar_msg(t_ns, float(x[4]), voltage, energy))
-        with self._lock:
-            self.counts['published'] += 1       # samples on each of the four plant topics
-        if self.pub_clock is not None and (t_ns == 0 or t_ns >= self.next_clock_ns):
-            self.pub_clock.publish(Clock(clock=ifc.ns_to_stamp(t_ns)))
-            self.next_clock_ns = t_ns + int(round(self.values['clock_period_s'] * 1e9))
-
-    def valid_voltage(self, msg) -> float | None:
-        u = msg.vector.x
-        if not math.isfinite(u):
-            self.refuse(f'refused motor_voltage={u!r} (stamp {ifc.stamp_to_s(msg.header.stamp):.6f}'
-                        ' s): not finite; the previous command stays in force')
-            return None
-        return float(u)
-
     def wait_for_start(self) -> bool:
+        ready_since = None
         while running():
-            if self.started.wait(0.05):
+            if self.started:
                 return True
-            if self.values['autostart'] and self._peers_ready():
-                time.sleep(0.5)     # let the rest of discovery settle before the first sample
-                self.started.set()
+            if self.cfg.autostart and self._peers_ready():
+                ready_since = ready_since or time.monotonic()
+                # Let the rest of discovery settle before the first sample.
+                if time.monotonic() - ready_since > 0.2:
+                    self.started = True
+            self.loop.spin_once(0.02)
         return False
 
-    def run(self) -> None:
+    def serve(self) -> None:
         if not self.wait_for_start():
             return
         # Matching is one-sided in DDS: the subscribers may see us before we see them, and a
-        # sample published in between is lost. Wait (bounded) for every output to be matched.
-        outputs = [self.pub_encoder, self.pub_force, self.pub_mu, self.pub_motor]
+        # sample published in between is lost. Wait (bounded) for the encoder to be matched.
         deadline = time.monotonic() + 2.0
-        while (any(p.get_subscription_count() == 0 for p in outputs)
-               and time.monotonic() < deadline and running()):
-            time.sleep(0.01)
+        while (self.pub_encoder.get_subscription_count() == 0 and time.monotonic() < deadline
+               and running()):
+            time.sleep(0.005)
         self.get_logger().info('simulation started')
         self.t_run_start = time.monotonic()
-        if self.mode == 'lockstep':
-            self.run_lockstep()
-        else:
-            self.run_realtime()
+        if self.mode == 'realtime':
+            request_realtime_priority(self.get_logger(), self.values['realtime_priority'])
+        quiet_gc()
+        try:
+            if self.mode == 'lockstep':
+                self.run_lockstep()
+            else:
+                self.run_realtime()
+        finally:
+            self.end_of_run()
+
+    def end_of_run(self) -> None:
+        """In-band end of the stream (once): the controller reads the silence after it as the
+        end of a run, not as a fault."""
+        if not self.end_sent:
+            self.end_sent = True
+            self.pub_encoder.publish(cdr.encode_end_of_run(self.last_sample_ns, self.identity))
 
     def done(self) -> bool:
         return self.steps_total > 0 and self.step_index >= self.steps_total
 
     def finish(self) -> None:
         self.finished = True
-        with self._lock:
-            self.counts['run_wall_s'] = round(time.monotonic() - self.t_run_start, 6)
-            if self.round_trips_s:
-                rtt = np.sort(np.array(self.round_trips_s)) * 1e6
-                self.counts.update(rtt_p50_us=round(float(np.percentile(rtt, 50)), 1),
-                                   rtt_p99_us=round(float(np.percentile(rtt, 99)), 1),
-                                   rtt_max_us=round(float(rtt[-1]), 1))
+        self.counts['run_wall_s'] = round(time.monotonic() - self.t_run_start, 6)
         self.get_logger().info(f'finished after {self.step_index} steps')
-        # The process stays up (services, diagnostics) until stopped: tools can read the end.
-        self.publish_diagnostics()
+        self.end_of_run()
+        self.publish_status()
 
     def run_lockstep(self) -> None:
-        t_ns = 0
-        self.publish_sample(t_ns, math.nan, 0.0, 0.0)
-        while running():
-            for _, msg in self.loop.take(0.1):
-                u = self.valid_voltage(msg)
-                if u is None:
-                    continue
-                if ifc.stamp_to_ns(msg.header.stamp) != t_ns or self.finished:
-                    with self._lock:
-                        self.counts['stale_voltage'] += 1
-                    continue
-                sample = self.sim.step(u, self.dt)
-                self.step_index += 1
-                # k * dt exactly (not accumulated), as the offline runner does.
-                self.sim.t_s = self.step_index * self.dt
-                t_ns = self.step_index * self.dt_ns
-                with self._lock:
-                    self.counts['steps'] += 1
-                self.publish_sample(t_ns, sample.pad_mu, sample.voltage_applied_V,
-                                    sample.step_energy_J)
-                if self.done():
-                    self.finish()
+        self.publish_sample(0, math.nan, 0.0, 0.0)
+        in_sync = True
+        while running() and not self.finished:
+            t_ns = self.step_index * self.dt_ns
+            wait = self.cfg.lockstep_timeout_s if in_sync else self.dt
+            start = last_clock = time.monotonic()
+            while self.answered_ns != t_ns and running():
+                now = time.monotonic()
+                if now - start >= wait:
+                    break
+                if self.pub_clock is not None and now - last_clock > 0.05:
+                    # /clock readers are best effort: say the time again while waiting.
+                    self.pub_clock.publish(cdr.encode_clock(t_ns))
+                    last_clock = now
+                self.loop.spin_once(min(0.05, wait - (now - start)))
+            if not running():
+                return
+            answered = self.answered_ns == t_ns
+            if not answered and in_sync:
+                self.event('lockstep', Level.WARN,
+                           f'no answer to the sample at {t_ns * 1e-9:.3f} s within '
+                           f'{self.cfg.lockstep_timeout_s:g} s: stepping on without one')
+            in_sync = answered
+            if not answered:
+                self.counts['late'] += 1
+            sample = self.step(t_ns * 1e-9)
+            self.publish_sample(self.step_index * self.dt_ns, sample.pad_mu,
+                                sample.voltage_applied_V, sample.step_energy_J)
+            if self.done():
+                self.finish()
 
     def run_realtime(self) -> None:
-        request_realtime_priority(self, self.values['realtime_priority'])
         clock = self.get_clock()
-        u = 0.0
-        answered = True
         t_start = time.monotonic()
-        last_stamp = clock.now().nanoseconds
-        self.publish_sample(last_stamp, math.nan, 0.0, 0.0)
-        published_at = time.monotonic()
+        self.publish_sample(clock.now().nanoseconds, math.nan, 0.0, 0.0)
         while running() and not self.finished:
             deadline = t_start + (self.step_index + 1) * self.dt
             while True:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     break
-                for _, msg in self.loop.take(remaining):
-                    v = self.valid_voltage(msg)
-                    if v is None:
-                        continue
-                    u = v
-                    if ifc.stamp_to_ns(msg.header.stamp) == last_stamp and not answered:
-                        answered = True
-                        self.round_trips_s.append(time.monotonic() - published_at)
+                self.loop.spin_once(remaining)
                 if not running():
                     return
-            # The schedule slipped by whole periods: the plant still lives them (held voltage).
+            # The schedule slipped by whole periods: the plant still lives them (the driver
+            # holds the command until it times out).
             behind = int((time.monotonic() - deadline) / self.dt)
-            with self._lock:
-                self.counts['late'] += 0 if answered else 1
-                self.counts['overrun_steps'] += behind
-                self.counts['steps'] += 1 + behind
-            for _ in range(behind + 1):
-                sample = self.sim.step(u, self.dt)
-                self.step_index += 1
-                self.sim.t_s = self.step_index * self.dt
-            last_stamp = clock.now().nanoseconds
-            answered = False
-            self.publish_sample(last_stamp, sample.pad_mu, sample.voltage_applied_V,
-                                sample.step_energy_J)
-            published_at = time.monotonic()
+            if self.answered_ns != self.last_sample_ns:
+                self.counts['late'] += 1
+            self.counts['overrun_steps'] += behind
+            for i in range(behind + 1):
+                sample = self.step(deadline + i * self.dt)
+            self.publish_sample(clock.now().nanoseconds, sample.pad_mu,
+                                sample.voltage_applied_V, sample.step_energy_J)
             if self.done():
                 self.finish()
 
 
-def main(args=None) -> None:
+def main(args: list[str] | None = None) -> None:
+    from ewb_runtime.process import run_node_process
     run_node_process(PlantNode, args)
 
 

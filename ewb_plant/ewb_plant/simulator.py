@@ -71,6 +71,11 @@ class EWBSimulator:
         return PlantSample(self.t_s, self.clamp_force_N, float(x[2]), float(x[3]), float(x[4]),
                            pad_mu, voltage, energy)
 
+    def measurement(self) -> tuple[float, float]:
+        """(motor angle rad, motor rate rad/s) as the encoder reports them."""
+        x = self.state
+        return float(x[2]), float(x[3])
+
     def clip_voltage(self, voltage_V: float) -> float:
         if not math.isfinite(voltage_V):
             raise ValueError(f'voltage={voltage_V!r}: must be finite')

@@ -25,7 +25,7 @@ from typing import Any, Iterator
 import yaml
 from mcap.writer import CompressionType, Writer
 
-__all__ = ['BagWriter', 'BagError', 'message_definition', 'repair', 'read_messages',
+__all__ = ['BagWriter', 'BagError', 'message_definition', 'repair', 'read_messages', 'read_raw',
            'stamp_of_cdr', 'qos_to_dict', 'MCAP_NAME', 'mcap_files', 'free_bytes']
 
 DELIMITER = '=' * 80
@@ -382,6 +382,17 @@ def _repair_file(mcap_path: Path) -> tuple[int, list, int, int]:
         topics.append((c.topic, schemas[c.schema_id].name, qos,
                        c.metadata.get('topic_type_hash', ''), counts[cid]))
     return sum(counts.values()), topics, min(times, default=0), max(times, default=0)
+
+
+def read_raw(path: str | Path) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log_ns, cdr bytes) of every message, in log-time order, not decoded."""
+    from mcap.reader import make_reader
+    path = Path(path)
+    for mcap_path in (mcap_files(path) if path.is_dir() else [path]):
+        with open(mcap_path, 'rb') as fh:
+            reader = make_reader(fh)
+            for _, channel, message in reader.iter_messages(log_time_order=True):
+                yield channel.topic, message.log_time, message.data
 
 
 def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, Any]]:

@@ -46,29 +46,44 @@ def cmd_info(bag: Path) -> int:
     return 0
 
 
-def _trace(bag: Path):
-    from ewb_controller.bringup import trace_from_topics
-    data = {topic: [m for _, _, m in msgs] for topic, msgs in _load(bag).items()}
-    trace, _, _ = trace_from_topics(data)
-    if len(trace.t) == 0:
+def _traces(bag: Path, corner: str | None = None) -> dict[str, Any]:
+    """The trace of every corner in the bag (``''``: the topics without a namespace)."""
+    from ewb_recorder.bag import read_raw
+    from ewb_sim.trace import TraceAssembler
+    asm = TraceAssembler()
+    for topic, _, data in read_raw(bag):
+        asm.add(topic, data)
+    traces = {c: t for c, t in sorted(asm.traces().items()) if len(t.t)}
+    if corner is not None:
+        if corner not in traces:
+            raise ValueError(f'{bag}: no corner {corner!r} in the bag (corners: '
+                             f'{", ".join(repr(c) for c in traces) or "none"})')
+        traces = {corner: traces[corner]}
+    if not traces:
         raise ValueError(f'{bag}: no complete control period (encoder samples) in the bag')
-    return trace
+    return traces
 
 
-def cmd_metrics(bag: Path, as_json: bool) -> int:
-    from ewb_controller.sim.metrics import compute_metrics
-    metrics = compute_metrics(_trace(bag))
+def cmd_metrics(bag: Path, as_json: bool, corner: str | None) -> int:
+    from ewb_sim.metrics import compute_metrics
+    per_corner = {c: compute_metrics(t) for c, t in _traces(bag, corner).items()}
+    metrics: Any = (next(iter(per_corner.values())) if len(per_corner) == 1
+                    else per_corner)
     if as_json:
         print(json.dumps(metrics, indent=2))
-    else:
-        for k, v in metrics.items():
+        return 0
+    for c, m in per_corner.items():
+        if len(per_corner) > 1:
+            print(f'{c}:')
+        for k, v in m.items():
             print(f'  {k:<22} {v:.6g}' if isinstance(v, float) else f'  {k:<22} {v}')
     return 0
 
 
-def cmd_plot(bag: Path, out: Path) -> int:
-    from ewb_controller.sim.plots import plot_run
-    plot_run(_trace(bag), out, f'{bag.name}')
+def cmd_plot(bag: Path, out: Path, corner: str | None) -> int:
+    from ewb_sim.plots import plot_run
+    c, trace = next(iter(_traces(bag, corner).items()))
+    plot_run(trace, out, f'{bag.name}{" " + c if c else ""}')
     print(f'plot: {out}')
     return 0
 
@@ -129,7 +144,11 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=text)
         sp.add_argument('bag', type=Path, help='bag directory')
         if name == 'metrics':
-            sp.add_argument('--json', action='store_true', help='keys as in metrics.json')
+            sp.add_argument('--json', action='store_true', help='keys as in metrics.json (one '
+                            'block per corner with several corners)')
+        if name in ('metrics', 'plot'):
+            sp.add_argument('--corner', default=None, metavar='NS',
+                            help='only this corner (its namespace, e.g. fl)')
         if name == 'plot':
             sp.add_argument('-o', '--output', type=Path, required=True, metavar='FILE.png')
         if name == 'export':
@@ -151,9 +170,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == 'info':
             return cmd_info(bag)
         if args.command == 'metrics':
-            return cmd_metrics(bag, args.json)
+            return cmd_metrics(bag, args.json, args.corner)
         if args.command == 'plot':
-            return cmd_plot(bag, args.output)
+            return cmd_plot(bag, args.output, args.corner)
         if args.command == 'export':
             return cmd_export(bag, args.csv)
         return cmd_repair(bag)

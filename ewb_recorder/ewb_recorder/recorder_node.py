@@ -1,7 +1,7 @@
 """Recorder node (``ewb-recorder``; ``ros2 run ewb_recorder recorder``).
 
-Records every EWB topic (or the ``topics`` list, or every topic whose name matches
-``topic_regex``) into a rosbag2-layout MCAP bag at ``output``: serialized messages as they arrive
+Records every EWB topic of every corner in ``corners`` (or the ``topics`` list, or every topic
+whose name matches ``topic_regex``) into one rosbag2-layout MCAP bag at ``output``: serialized messages as they arrive
 (never deserialized), receive time as log time, header stamp as publish time, the offered QoS of
 the publishers in the metadata. A channel is registered when its topic's first message arrives,
 so publishers that appear later are recorded; with ``topic_regex`` the graph is also searched
@@ -16,93 +16,114 @@ stays there: every completed chunk was fsynced, and ``ewb-bag repair`` rebuilds 
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import sys
 import time
+from typing import Any
 
-import rclpy
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ewb_msgs_py import interface as ifc
-from ewb_msgs_py.runtime import (ERROR, OK, WARN, ParamSpec, TakeLoop, declare_parameters,
-                                 diagnostic_array, request_realtime_priority,
-                                 run_node_process, running)
 from ewb_recorder.bag import (BagError, BagWriter, free_bytes, message_definition, qos_to_dict,
                               stamp_of_cdr)
+from ewb_runtime.node import EwbNode, Level
+from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.process import running
+from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
-PARAMS = (
-    ParamSpec('output', '', 'Bag directory to create (must not exist).', read_only=True),
-    ParamSpec('topics', ','.join(ifc.EWB_TOPICS), 'Comma-separated EWB topics to record.',
-              read_only=True),
-    ParamSpec('topic_regex', '', 'If set, record every topic whose name matches this regular '
-              'expression (re.search), of any installed type, instead of `topics`.',
-              read_only=True),
-    ParamSpec('discovery_period_s', 0.5, 'How often the graph is searched for new topics that '
-              'match topic_regex, s.', read_only=True, range=(0.05, 60.0)),
-    ParamSpec('compression', 'zstd', 'Chunk compression.', read_only=True,
-              choices=('zstd', 'lz4', 'none')),
-    ParamSpec('chunk_size_bytes', 262144, 'MCAP chunk size; at most this much is lost when the '
-              'recorder is killed.', read_only=True, range=(1024, 64 * 1024 * 1024)),
-    ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the writing thread (0: normal '
-              'scheduling); keeps a 1 kHz recording lossless on a loaded machine.',
-              read_only=True, range=(0, 99)),
-    ParamSpec('split_size_bytes', 0, 'Start a new file past this size (0: never).',
-              read_only=True, range=(0, 2 ** 40)),
-    ParamSpec('split_duration_s', 0.0, 'Start a new file after this much time (0: never).',
-              read_only=True, range=(0.0, 1.0e6)),
-    ParamSpec('min_free_bytes', 1 << 20, 'Refuse to start with less free space than this.',
-              read_only=True, range=(0, 2 ** 50)),
-    ParamSpec('warn_free_bytes', 64 << 20, 'WARN on /diagnostics below this much free space.',
-              read_only=True, range=(0, 2 ** 50)),
-)
+__all__ = ['RecorderConfig', 'RecorderNode', 'main']
 
 #: Diagnostics period, s.
 STATUS_PERIOD_S = 1.0
 #: History kept per discovered topic between two takes (the EWB topics use their own QoS).
 DISCOVERED_DEPTH = 1000
+_DEFAULT_TOPICS = ','.join([*ifc.CORNER_TOPICS, ifc.DIAGNOSTICS, ifc.CLOCK])
 
 
-def _starts_with_stamp(msg_type) -> bool:
+@dataclasses.dataclass(frozen=True)
+class RecorderConfig:
+    output: str = dataclasses.field(default='', metadata=param(
+        'Bag directory to create (must not exist).'))
+    corners: str = dataclasses.field(default='', metadata=param(
+        'Comma-separated corner namespaces (fl,fr,rl,rr); empty: the topics without a '
+        'namespace.'))
+    topics: str = dataclasses.field(default=_DEFAULT_TOPICS, metadata=param(
+        'Comma-separated EWB topics to record (relative names are recorded in every corner).'))
+    topic_regex: str = dataclasses.field(default='', metadata=param(
+        'If set, record every topic whose name matches this regular expression (re.search), '
+        'of any installed type, instead of `topics`.'))
+    discovery_period_s: float = dataclasses.field(default=0.5, metadata=param(
+        'How often the graph is searched for new topics that match topic_regex, s.',
+        range=(0.05, 60.0)))
+    compression: str = dataclasses.field(default='zstd', metadata=param(
+        'Chunk compression.', choices=('zstd', 'lz4', 'none')))
+    chunk_size_bytes: int = dataclasses.field(default=262144, metadata=param(
+        'MCAP chunk size; at most this much is lost when the recorder is killed.',
+        range=(1024, 64 * 1024 * 1024)))
+    split_size_bytes: int = dataclasses.field(default=0, metadata=param(
+        'Start a new file past this size (0: never).', range=(0, 2 ** 40)))
+    split_duration_s: float = dataclasses.field(default=0.0, metadata=param(
+        'Start a new file after this much time (0: never).', range=(0.0, 1.0e6)))
+    min_free_bytes: int = dataclasses.field(default=1 << 20, metadata=param(
+        'Refuse to start with less free space than this.', range=(0, 2 ** 50)))
+    warn_free_bytes: int = dataclasses.field(default=64 << 20, metadata=param(
+        'WARN on /diagnostics below this much free space.', range=(0, 2 ** 50)))
+
+
+def _starts_with_stamp(msg_type: Any) -> bool:
     """Whether the CDR of this type begins with a time stamp (a Header or a Time first)."""
     fields = list(msg_type.get_fields_and_field_types().values())
     return bool(fields) and fields[0] in ('std_msgs/Header', 'builtin_interfaces/Time')
 
 
-class RecorderNode(Node):
+def recorded_topics(corners: str, topics: str) -> list[str]:
+    """Resolved names: every relative topic in every corner, absolute ones once."""
+    names = [t.strip() for t in topics.split(',') if t.strip()]
+    spaces = [c.strip() for c in corners.split(',') if c.strip()] or ['']
+    out: list[str] = []
+    for t in names:
+        for ns in ([''] if t.startswith('/') else spaces):
+            resolved = ifc.topic_in(ns, t)
+            if resolved not in out:
+                out.append(resolved)
+    return out
+
+
+class RecorderNode(EwbNode):
     def __init__(self) -> None:
-        super().__init__('ewb_recorder')
-        self.values = declare_parameters(self, PARAMS, self._validate)
+        super().__init__('ewb_recorder', specs_of(RecorderConfig))
         v = self.values
+        self.cfg: RecorderConfig = config_from_values(RecorderConfig, v)
         self.writer = BagWriter(v['output'], v['compression'], v['chunk_size_bytes'],
                                 v['split_size_bytes'], v['split_duration_s'],
                                 v['min_free_bytes'])
         self.failed = False
-        self.io = rclpy.create_node('ewb_recorder_io', context=self.context,
-                                    start_parameter_services=False)
-        self.loop = TakeLoop(self.io, [], raw=True)
-        self.topics: list[str] = []           # by subscription index
         self.types: dict[str, str] = {}
         self.stamped: dict[str, bool] = {}
-        self.counts: dict[str, int] = {}
+        self.recorded: dict[str, int] = {}
         self.unrecordable: set[str] = set()    # matched topic_regex, type not installed
         self.regex = re.compile(v['topic_regex']) if v['topic_regex'] else None
         if self.regex is None:
-            for topic in (t.strip() for t in v['topics'].split(',') if t.strip()):
-                self._subscribe(topic, ifc.EWB_TOPICS[topic], ifc.qos_for(topic))
-        self.pub_diag = self.create_publisher(ifc.DiagnosticArray, ifc.DIAGNOSTICS,
-                                              ifc.DIAGNOSTICS_QOS)
+            for topic in recorded_topics(v['corners'], v['topics']):
+                rel = ifc.relative_topic(topic)
+                type_name = ('rosgraph_msgs/msg/Clock' if rel == ifc.CORNER_CLOCK
+                             else ifc.EWB_TOPICS[rel])
+                self._subscribe(topic, type_name, ifc.qos_for(topic))
         what = (f'topics matching {v["topic_regex"]!r}' if self.regex
-                else f'{len(self.topics)} topics')
+                else f'{len(self.types)} topics')
         self.get_logger().info(f'recording {what} to {v["output"]}')
 
-    def _validate(self, v: dict) -> None:
+    def validate(self, v: dict[str, Any]) -> None:
+        config_from_values(RecorderConfig, v)
         if not v['output']:
             raise ValueError("output='': a bag directory is required")
         for topic in (t.strip() for t in v['topics'].split(',') if t.strip()):
-            if topic not in ifc.EWB_TOPICS:
+            try:
+                ifc.relative_topic(topic)
+            except KeyError:
                 raise ValueError(f'topics: {topic!r} is not an EWB topic (use topic_regex '
-                                 'for others)')
+                                 'for others)') from None
         if v['topic_regex']:
             try:
                 re.compile(v['topic_regex'])
@@ -111,19 +132,28 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
         msg_type = ifc.message_class_of_type(type_name)
-        self.loop.add(self.io.create_subscription(msg_type, topic, lambda _: None, qos))
-        self.topics.append(topic)
         self.types[topic] = type_name
         self.stamped[topic] = _starts_with_stamp(msg_type)
-        self.counts[topic] = 0
+        self.recorded[topic] = 0
+        self.subscribe_hot(msg_type, topic, qos,
+                           lambda data, info, topic=topic: self.on_message(topic, data, info))
+
+    def on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
+        if not self.writer.has_topic(topic):
+            self.writer.add_topic(topic, self.types[topic], self.offered_qos(topic))
+        # Log time: when DDS received it; publish time: the message's own stamp.
+        now = info.get('received_timestamp') or time.time_ns()
+        self.writer.write(topic, data, now, stamp_of_cdr(data) if self.stamped[topic] else now)
+        self.recorded[topic] += 1
 
     def discover(self) -> None:
         """Subscribe to topics matching ``topic_regex`` that have appeared since the last call."""
-        for topic, types in self.io.get_topic_names_and_types():
+        assert self.regex is not None
+        for topic, types in self.get_topic_names_and_types():
             if (topic in self.types or topic in self.unrecordable or len(types) != 1
                     or not self.regex.search(topic)):
                 continue
-            offered = [info.qos_profile for info in self.io.get_publishers_info_by_topic(topic)]
+            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
             if not offered:
                 continue
             # As rosbag2 adapts: the strongest QoS that every publisher offers.
@@ -143,64 +173,61 @@ class RecorderNode(Node):
                 continue
             self.get_logger().info(f'recording {topic} ({types[0]})')
 
-    def offered_qos(self, topic: str) -> list:
+    def offered_qos(self, topic: str) -> list[dict[str, Any]]:
         return [qos_to_dict(info.qos_profile)
-                for info in self.io.get_publishers_info_by_topic(topic)]
+                for info in self.get_publishers_info_by_topic(topic)]
 
-    def publish_status(self, level, message: str, free: int | None = None) -> None:
-        values = dict(self.counts)
-        if free is not None:
-            values['free_bytes'] = free
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), 'ewb_recorder',
-                                               'ewb_corner_module', level, message, values))
+    def ok_message(self) -> str:
+        return f'recording: {sum(self.recorded.values())} messages'
 
-    def status(self) -> None:
+    def status_values(self) -> dict[str, Any]:
+        return dict(self.recorded)
+
+    def check_space(self) -> None:
         free = free_bytes(self.writer.path)
-        total = sum(self.counts.values())
+        self.counts['free_bytes'] = free
         if free < self.values['warn_free_bytes']:
-            msg = f'{self.writer.path}: only {free} bytes free ({total} messages recorded)'
-            self.get_logger().warn(msg, throttle_duration_sec=10.0)
-            self.publish_status(WARN, msg, free)
+            total = sum(self.recorded.values())
+            self.set_state('space', Level.WARN,
+                           f'{self.writer.path}: only {free} bytes free ({total} messages '
+                           'recorded)')
         else:
-            self.publish_status(OK, f'recording: {total} messages', free)
+            self.resolve_state('space', f'{self.writer.path}: {free} bytes free again')
 
-    def run(self) -> None:
-        request_realtime_priority(self, self.values['realtime_priority'])
-        next_discovery = next_status = time.monotonic()
+    def serve(self) -> None:
+        request_realtime_priority(self.get_logger(), self.values['realtime_priority'])
+        quiet_gc()
+        next_discovery = next_space = time.monotonic()
         try:
             while running():
                 now_mono = time.monotonic()
                 if self.regex is not None and now_mono >= next_discovery:
                     self.discover()
                     next_discovery = now_mono + self.values['discovery_period_s']
-                if now_mono >= next_status:
-                    self.status()
-                    next_status = now_mono + STATUS_PERIOD_S
-                taken = self.loop.take(0.1)
-                now = time.time_ns()
-                for index, data in taken:
-                    topic = self.topics[index]
-                    if not self.writer.has_topic(topic):
-                        self.writer.add_topic(topic, self.types[topic], self.offered_qos(topic))
-                    stamp = stamp_of_cdr(data) if self.stamped[topic] else now
-                    self.writer.write(topic, data, now, stamp)
-                    self.counts[topic] += 1
+                if now_mono >= next_space:
+                    self.check_space()
+                    next_space = now_mono + STATUS_PERIOD_S
+                self.loop.spin_once(0.1)
         except (OSError, BagError) as exc:
             self.failed = True
             reason = getattr(exc, 'strerror', None) or str(exc)
             msg = (f'recording to {self.writer.path} failed: {reason}; the completed chunks '
                    f'are on disk, `ewb-bag repair {self.writer.path}` restores the bag')
             self.get_logger().error(msg)
-            self.publish_status(ERROR, msg)
+            self.publish_status(Level.ERROR, msg)
             print(f'ewb-recorder: {msg}', file=sys.stderr)
             raise SystemExit(1) from None
         finally:
             if not self.failed:
                 self.writer.close()
-                self.get_logger().info(f'bag closed: {sum(self.counts.values())} messages')
+                self.get_logger().info(f'bag closed: {sum(self.recorded.values())} messages')
+
+    def stop_message(self) -> str:
+        return f'stopped: {sum(self.recorded.values())} messages recorded'
 
 
-def main(args=None) -> None:
+def main(args: list[str] | None = None) -> None:
+    from ewb_runtime.process import run_node_process
     try:
         run_node_process(RecorderNode, args)
     except BagError as exc:

@@ -15,3 +15,4 @@ motor_inductance_H: 5.0e-5       # L_M
 motor_damping_N_m_s_rad: 1.0e-5  # d_M
 screw_lead_m: 4.0e-4             # L, lead per motor revolution
 supply_voltage_max_V: 12.0       # U_max, the power stage clips here
+max_clamp_force_N: 60000.0       # no single fault may exceed it; demands above are refused

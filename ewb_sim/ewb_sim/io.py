@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ewb_controller.sim.metrics import TRACE_COLUMNS, Trace
+from ewb_sim.metrics import TRACE_COLUMNS, Trace
 
 __all__ = ['write_trace_csv', 'read_trace_csv', 'write_metrics_json']
 

@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from ewb_controller.sim.metrics import Trace, compute_metrics
-from ewb_controller.sim.spec import RunSpec, run_spec
+from ewb_sim.metrics import Trace, compute_metrics
+from ewb_sim.spec import RunSpec, run_spec
 
 __all__ = ['PAPER_TABLE1', 'PAPER_TABLE2', 'reproduce', 'write_report', 'ETA_PLUS_10_LOSS',
            'ETA_MINUS_10_LOSS', 'FULL_SMC_RATE_HZ', 'UNLIMITED_SUPPLY_V']
@@ -127,7 +127,7 @@ def reproduce(progress: Callable[[str], None] | None = None,
     out['full_smc'] = full
 
     say('PI state-feedback baseline against the adaptive SMC, step reference')
-    from ewb_controller.pi_baseline import energy_matched_bandwidth
+    from ewb_sim.tuning import energy_matched_bandwidth
     out['pi_bandwidth_rad_s'] = energy_matched_bandwidth(RunSpec().params())
     compare = []
     for mu in MU_PI:
@@ -165,7 +165,7 @@ _FIGURES = {
 
 
 def _write_figures(traces: dict[str, list[tuple[str, Trace]]], directory: Path) -> list[str]:
-    from ewb_controller.sim.plots import plot_family, plot_run, plot_sliding_variable
+    from ewb_sim.plots import plot_family, plot_run, plot_sliding_variable
     directory.mkdir(parents=True, exist_ok=True)
     names = []
     for key, (title, quantity, ylabel) in _FIGURES.items():

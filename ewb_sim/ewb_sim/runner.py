@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 
 from ewb_controller.base import Controller, Measurement, NEEDS_CLAMP_FORCE, NEEDS_FULL_STATE
-from ewb_controller.sim.metrics import Trace
+from ewb_sim.metrics import Trace
 from ewb_plant.simulator import EWBSimulator
 
 __all__ = ['Scenario', 'simulate', 'simulate_open_loop', 'constant_demand', 'DIVERGENCE_FACTOR']

@@ -13,18 +13,15 @@ import numpy as np
 
 from ewb_controller.base import Controller
 from ewb_controller.factory import CONTROLLERS, make_controller
-from ewb_controller.sim.metrics import Trace
-from ewb_controller.sim.runner import Scenario, constant_demand, simulate, simulate_open_loop
+from ewb_sim.metrics import Trace
+from ewb_sim.runner import Scenario, constant_demand, simulate, simulate_open_loop
 from ewb_plant.friction import FrictionProfile, parse_mu_profile
 from ewb_plant.params import EWBParams, ParameterError, check_pad_mu, load_params
 from ewb_plant.simulator import EWBSimulator
 from ewb_plant.time_table import read_time_table
 
 __all__ = ['RunSpec', 'SpecError', 'add_run_arguments', 'spec_from_args', 'run_spec',
-           'load_voltage_profile', 'MAX_CLAMP_FORCE_N']
-
-#: Largest clamp-force demand accepted (twice the paper's severe-braking 30 kN).
-MAX_CLAMP_FORCE_N = 60000.0
+           'load_voltage_profile']
 
 
 class SpecError(ValueError):
@@ -63,7 +60,8 @@ class RunSpec:
 
     def make_controller(self, params: EWBParams | None = None) -> Controller:
         return make_controller(self.controller, self.params() if params is None else params,
-                               estimator=self.estimator, reference=self.reference)
+                               period_s=1.0 / self.rate_hz, estimator=self.estimator,
+                               reference=self.reference)
 
 
 def _check_positive(name: str, value: float) -> None:
@@ -80,8 +78,6 @@ def validate(spec: RunSpec) -> RunSpec:
     if spec.estimator not in ('taylor', 'exact'):
         raise SpecError(f'--estimator={spec.estimator!r}: expected taylor or exact')
     _check_positive('--force', spec.force_N)
-    if spec.force_N > MAX_CLAMP_FORCE_N:
-        raise SpecError(f'--force={spec.force_N!r}: above the maximum {MAX_CLAMP_FORCE_N} N')
     if not (math.isfinite(spec.eta) and 0 < spec.eta <= 1):
         raise SpecError(f'--eta={spec.eta!r}: must lie in (0, 1]')
     _check_positive('--duration', spec.duration_s)
@@ -97,6 +93,9 @@ def validate(spec: RunSpec) -> RunSpec:
         raise SpecError(f'--params {where}: {exc}') from None
     except OSError as exc:
         raise SpecError(f'--params={spec.params_path!r}: cannot read: {exc.strerror}') from None
+    if spec.force_N > params.max_clamp_force_N:
+        raise SpecError(f'--force={spec.force_N!r}: above max_clamp_force_N '
+                        f'{params.max_clamp_force_N:g} N of the parameter file')
     try:
         profile = spec.friction()
     except (ValueError, OSError) as exc:
@@ -127,9 +126,12 @@ def load_voltage_profile(path: str) -> Callable[[float], float]:
     return voltage
 
 
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The scenario options of ``ewb-sim run`` (also used by ``ewb-bringup``)."""
+def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False) -> None:
+    """The scenario options of ``ewb-sim run`` (also used by ``ewb-bringup``, where ``--mu``,
+    ``--mu-profile``, ``--eta`` and ``--force`` may name a value per corner: text, parsed
+    later)."""
     d = RunSpec()
+    num = str if per_corner else float
     parser.add_argument('--controller', choices=CONTROLLERS, default=d.controller,
                         help='control law: adaptive SMC (eq 45/50/69), fixed SMC (eq 44), '
                         'full-model SMC (eq 22, needs the full state and ~50 kHz), '
@@ -137,16 +139,18 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--reference', choices=('step', 'modified'), default=d.reference,
                         help='step demand, or the 0.2 s modified reference of section 6.3 '
                         '(asmc/smc) [%(default)s]')
-    parser.add_argument('--force', type=float, default=d.force_N, metavar='N',
-                        help=f'clamp-force demand in N, applied at t=0, at most '
-                        f'{MAX_CLAMP_FORCE_N:g} [%(default)s]')
+    parser.add_argument('--force', type=num, default=None if per_corner else d.force_N,
+                        metavar='N',
+                        help='clamp-force demand in N, applied at t=0, at most the parameter '
+                        'file\'s max_clamp_force_N [%(default)s]')
     mu = parser.add_mutually_exclusive_group()
-    mu.add_argument('--mu', type=float, default=None, metavar='X',
+    mu.add_argument('--mu', type=num, default=None, metavar='X',
                     help='constant plant pad friction mu_p [0.35]')
     mu.add_argument('--mu-profile', default=None, metavar='SPEC',
                     help='time-varying mu_p: sine:MEAN,AMP,HZ | step:BEFORE,AFTER,T_S | '
                     'csv:PATH (columns t,pad_mu)')
-    parser.add_argument('--eta', type=float, default=d.eta, metavar='X',
+    parser.add_argument('--eta', type=num, default=None if per_corner else d.eta,
+                        metavar='X',
                         help='plant screw efficiency eta_p; the controller keeps the design '
                         'value of the parameter file [%(default)s]')
     parser.add_argument('--estimator', choices=('taylor', 'exact'), default=d.estimator,
@@ -170,8 +174,11 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
         mu = repr(args.mu)
     else:
         mu = RunSpec.mu_profile
-    spec = RunSpec(controller=args.controller, reference=args.reference, force_N=args.force,
-                   mu_profile=mu, eta=args.eta, estimator=args.estimator,
+    d = RunSpec()
+    spec = RunSpec(controller=args.controller, reference=args.reference,
+                   force_N=d.force_N if args.force is None else args.force,
+                   mu_profile=mu, eta=d.eta if args.eta is None else args.eta,
+                   estimator=args.estimator,
                    duration_s=args.duration, rate_hz=args.rate, params_path=args.params,
                    supply_limit_V=args.supply_limit,
                    voltage_profile=getattr(args, 'voltage_profile', None))

@@ -11,7 +11,7 @@ matplotlib.use('Agg')  # headless: no display on CI or a robot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ewb_controller.sim.metrics import Trace  # noqa: E402
+from ewb_sim.metrics import Trace  # noqa: E402
 
 __all__ = ['plot_run', 'plot_family', 'plot_sliding_variable']
 

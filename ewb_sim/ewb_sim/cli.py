@@ -9,7 +9,7 @@ import argparse
 import sys
 from typing import Sequence
 
-from ewb_controller.sim.spec import (SpecError, add_run_arguments, out_dir_ok, run_spec,
+from ewb_sim.spec import (SpecError, add_run_arguments, out_dir_ok, run_spec,
                                      spec_from_args)
 
 __all__ = ['main', 'build_parser']
@@ -66,13 +66,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = out_dir_ok(args.out)
         if args.command == 'reproduce':
             out.mkdir(parents=True, exist_ok=True)
-            from ewb_controller.sim.reproduce import main_reproduce
+            from ewb_sim.reproduce import main_reproduce
             return main_reproduce(out, args.json)
         spec = spec_from_args(args)
     except SpecError as exc:
         parser.error(str(exc))   # exit code 2, before anything is written
-    from ewb_controller.sim.io import write_metrics_json, write_trace_csv
-    from ewb_controller.sim.metrics import compute_metrics
+    from ewb_sim.io import write_metrics_json, write_trace_csv
+    from ewb_sim.metrics import compute_metrics
     trace = run_spec(spec)
     metrics = compute_metrics(trace)
     out.mkdir(parents=True, exist_ok=True)
@@ -83,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _print_metrics(metrics)
     print(f'metrics: {out / "metrics.json"}')
     if not args.no_plot:
-        from ewb_controller.sim.plots import plot_run
+        from ewb_sim.plots import plot_run
         plot_run(trace, out / 'plot.png', f'{spec.controller}, mu_p = {spec.mu_profile}')
         print(f'plot: {out / "plot.png"}')
     return 0

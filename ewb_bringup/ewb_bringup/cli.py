@@ -1,0 +1,75 @@
+"""``ewb-bringup``: run a scenario through the ROS 2 nodes, as separate processes.
+
+Exit codes: 0 success, 1 a node failed or the run did not complete, 2 invalid options (nothing
+started, nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from ewb_bringup.run import Scenario, run_scenario
+from ewb_bringup.scenario import corner_list, corner_specs
+from ewb_sim.spec import SpecError, add_run_arguments, out_dir_ok
+
+__all__ = ['main', 'build_parser']
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='ewb-bringup', description='Run a scenario through the ROS 2 nodes (separate '
+        'processes) and write its metrics.json and trace.csv from what came over the topics.',
+        epilog='Per-corner values: --mu fl=0.6,fr=0.6,rl=0.3,rr=0.3 (a corner not named gets '
+        'the default); a plain value applies to every corner.')
+    add_run_arguments(parser, per_corner=True)
+    parser.add_argument('--corners', default='', metavar='LIST',
+                        help='corner namespaces, e.g. fl,fr,rl,rr (default: one corner, no '
+                        'namespace: the topics are /ewb/...)')
+    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep',
+                        help='lockstep: deterministic, simulated time; realtime: wall-clock '
+                        'schedule [%(default)s]')
+    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.add_argument('--record', default=None, metavar='DIR',
+                        help='keep the recording of every topic as this bag directory '
+                        '(rosbag2 layout, MCAP; must not exist)')
+    parser.add_argument('--timeout', type=float, default=600.0, metavar='S',
+                        help='give up (exit 1) after this much wall time [%(default)s]')
+    return parser
+
+
+def _say(msg: str) -> None:
+    print(f'ewb-bringup: {msg}', file=sys.stderr, flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        out = out_dir_ok(args.out)
+        corners = corner_list(args.corners)
+        specs = corner_specs(args, corners, {'mu': float, 'mu_profile': str, 'eta': float,
+                                             'force': float})
+        for ns, spec in specs.items():
+            if spec.controller == 'full-smc':
+                raise SpecError('--controller=full-smc: needs the full state at ~50 kHz; '
+                                'offline only (ewb-sim run)')
+            if spec.voltage_profile is not None:
+                raise SpecError('--voltage-profile: offline only (ewb-sim run)')
+    except SpecError as exc:
+        parser.error(str(exc))
+    if args.record is not None and Path(args.record).exists():
+        parser.error(f'--record={args.record!r}: exists already (a bag is never overwritten)')
+    demand = {ns: f'step:{float(spec.force_N)!r}' for ns, spec in specs.items()}
+    sc = Scenario(specs, args.mode, demand)
+    record = Path(args.record) if args.record is not None else None
+
+    def progress(_: dict[str, Any]) -> None:
+        pass
+    return run_scenario(sc, out, args.timeout, record, _say, progress)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

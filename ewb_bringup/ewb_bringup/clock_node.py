@@ -1,0 +1,84 @@
+"""Clock authority for several corners in lockstep (``ewb-clock``; ``ros2 run ewb_bringup
+clock``).
+
+Each corner's plant publishes its simulated time on ``<corner>/ewb/clock``; this node publishes
+``/clock`` as the smallest of them, so the graph's one time base advances only when every corner
+has got there. The corners stay independent (each plant advances when its own controller has
+answered, so each corner's run equals its own offline run); what the shared time gates is what
+every sim-time node reads, the demand players among them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+from ewb_msgs_py import cdr, interface as ifc
+from ewb_runtime.node import EwbNode
+from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.process import running
+
+__all__ = ['ClockConfig', 'ClockNode', 'main']
+
+
+@dataclasses.dataclass(frozen=True)
+class ClockConfig:
+    corners: str = dataclasses.field(default=','.join(ifc.CORNERS), metadata=param(
+        'Comma-separated corner namespaces whose ewb/clock are combined.'))
+
+    def __post_init__(self) -> None:
+        if not [c for c in self.corners.split(',') if c.strip()]:
+            raise ValueError(f'corners={self.corners!r}: name at least one corner')
+
+
+class ClockNode(EwbNode):
+    def __init__(self) -> None:
+        super().__init__('ewb_clock', specs_of(ClockConfig))
+        cfg = config_from_values(ClockConfig, self.values)
+        self.corners = [c.strip() for c in cfg.corners.split(',') if c.strip()]
+        self.times: dict[str, int] = {}
+        self.published_ns = -1
+        self.counts['published'] = 0
+        self.pub = self.create_publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
+        for c in self.corners:
+            self.subscribe_hot(ifc.Clock, ifc.topic_in(c, ifc.CORNER_CLOCK), ifc.CLOCK_QOS,
+                               lambda data, info, c=c: self.on_corner(c, data))
+
+    def validate(self, v: dict[str, Any]) -> None:
+        config_from_values(ClockConfig, v)
+
+    def on_corner(self, corner: str, data: bytes) -> None:
+        try:
+            self.times[corner] = max(self.times.get(corner, -1), cdr.decode_clock(data))
+        except ValueError:
+            pass
+
+    def ok_message(self) -> str:
+        return f'/clock at {max(self.published_ns, 0) * 1e-9:.3f} s'
+
+    def status_values(self) -> dict[str, Any]:
+        return {f'{c}_s': self.times.get(c, -1) * 1e-9 for c in self.corners}
+
+    def serve(self) -> None:
+        last = time.monotonic()
+        while running():
+            self.loop.spin_once(0.05)
+            if len(self.times) < len(self.corners):
+                continue
+            now_ns = min(self.times.values())
+            # Say it again now and then: /clock readers are best effort.
+            if now_ns > self.published_ns or time.monotonic() - last > 0.05:
+                self.pub.publish(cdr.encode_clock(now_ns))
+                self.published_ns = now_ns
+                self.counts['published'] += 1
+                last = time.monotonic()
+
+
+def main(args: list[str] | None = None) -> None:
+    from ewb_runtime.process import run_node_process
+    run_node_process(ClockNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,258 @@
+"""Run a scenario through the ROS nodes: start, supervise, stop, then write the outputs.
+
+Order of events, and what happens when something breaks:
+
+1. Every node starts at once, each corner's plant, controller and demand player in the corner's
+   namespace, one recorder for all corners (it is the collector: the control topics are written
+   to a bag as they arrive, never held in this process), and in lockstep with several corners
+   the clock authority. A node that dies before the run starts stops everything at once.
+2. When the graph is connected (every reader matched) the plants are started.
+3. While the run lasts, a node that dies (any exit) is a fault: the survivors are stopped at
+   once, plants first - before anything is written - and the launcher exits 1 naming the node
+   and its exit status or signal.
+4. At the end (every plant said ``finished``) the nodes stop in order: plants (their end-of-run
+   marker tells the controllers the silence is no fault), controllers, demand players and
+   clock, the recorder last (the bag holds every node's final status).
+5. The outputs - ``metrics.json``, ``trace.csv`` (``trace_<corner>.csv`` with several corners),
+   ``timing.json`` - are computed from the bag, exactly as ``ewb-bag metrics`` does.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from ewb_bringup.processes import NodeProcesses, describe_exit, find_executable
+from ewb_msgs_py import interface as ifc
+from ewb_sim.spec import RunSpec
+
+__all__ = ['Scenario', 'run_scenario', 'REALTIME_PRIORITY']
+
+#: SCHED_FIFO priority asked for the plants' and controllers' loops in realtime mode.
+REALTIME_PRIORITY = 50
+TIMING_KEYS_INT = ('late', 'steps', 'published', 'overrun_steps', 'refused_voltage',
+                   'foreign_voltage', 'stale_voltage', 'clipped_commands', 'guarded_periods',
+                   'failsafe_entries', 'failsafe_periods')
+TIMING_KEYS_FLOAT = ('run_wall_s', 'rtt_p50_us', 'rtt_p99_us', 'rtt_max_us')
+
+
+class Scenario:
+    """What to run: corners (namespaces, ``''`` for none) and each corner's RunSpec."""
+
+    def __init__(self, specs: dict[str, RunSpec], mode: str, demand: dict[str, str]) -> None:
+        self.specs = specs
+        self.mode = mode
+        self.demand = demand          #: per corner: the demand player's profile spec
+        self.corners = list(specs)
+
+
+def _ros_args(ns: str, params: dict[str, Any]) -> list[str]:
+    args = ['--ros-args', '--log-level', 'warn']
+    if ns:
+        args += ['-r', f'__ns:=/{ns}']
+    for k, v in params.items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        elif isinstance(v, float):
+            v = repr(v)
+        elif isinstance(v, str) and (v[:1].isdigit() or not v):
+            v = f'"{v}"'          # a number-like string stays a string; rcl needs '""' for ''
+        args += ['-p', f'{k}:={v}']
+    return args
+
+
+def node_commands(sc: Scenario, record_dir: Path) -> dict[str, list[str]]:
+    rt = sc.mode == 'realtime'
+    several = len(sc.corners) > 1
+    out: dict[str, list[str]] = {}
+    for ns in sc.corners:
+        spec = sc.specs[ns]
+        tag = f'{ns}_' if ns else ''
+        common = {'params_file': spec.params_path} if spec.params_path else {}
+        prio = {'realtime_priority': REALTIME_PRIORITY} if rt else {}
+        out[f'{tag}plant'] = [str(find_executable('ewb_plant', 'plant')), *_ros_args(ns, {
+            **common, **prio, 'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
+            'rate_hz': float(spec.rate_hz), 'mode': sc.mode,
+            'duration_s': float(spec.duration_s), 'autostart': False,
+            'clock': 'corner' if several else 'global'})]
+        out[f'{tag}controller'] = [str(find_executable('ewb_controller', 'controller')),
+                                   *_ros_args(ns, {
+                                       **common, **prio, 'controller': spec.controller,
+                                       'estimator': spec.estimator,
+                                       'reference': spec.reference, 'mode': sc.mode,
+                                       'rate_hz': float(spec.rate_hz)})]
+        out[f'{tag}demand'] = [str(find_executable('ewb_controller', 'demand')),
+                               *_ros_args(ns, {
+                                   'profile': sc.demand[ns], 'mode': sc.mode,
+                                   # Lockstep: the control-rate grid; realtime: 50 Hz is plenty.
+                                   'rate_hz': float(spec.rate_hz) if not rt else 50.0})]
+    if several and not rt:
+        out['clock'] = [str(find_executable('ewb_bringup', 'clock')),
+                        *_ros_args('', {'corners': ','.join(sc.corners)})]
+    rec: dict[str, Any] = {'output': str(record_dir), 'corners': ','.join(c for c in sc.corners)}
+    if rt:
+        rec['realtime_priority'] = REALTIME_PRIORITY - 10    # the loop first, then the bag
+    out['recorder'] = [str(find_executable('ewb_recorder', 'recorder')), *_ros_args('', rec)]
+    return out
+
+
+class _Failure(Exception):
+    pass
+
+
+def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
+                 say: Callable[[str], None], progress: Callable[[dict[str, Any]], None]
+                 ) -> int:
+    """Run ``sc``; outputs into ``out``. Returns the exit code (0, or 1 on any failure)."""
+    import rclpy
+    from ewb_bringup.watch import GraphWatch
+    out.mkdir(parents=True, exist_ok=True)
+    bag = record if record is not None else out / f'.bag-{time.time_ns()}'
+    procs = NodeProcesses(out)
+    status, died = 0, False
+    rclpy.init()
+    watch = None
+    t_begin = time.monotonic()
+    try:
+        watch = GraphWatch()
+        commands = node_commands(sc, bag)
+        for name, argv in commands.items():
+            procs.start(name, argv)
+        deadline = time.monotonic() + timeout_s
+        _wait_connected(sc, watch, procs, deadline)
+        for ns in sc.corners:
+            watch.start(ifc.topic_in(ns, 'ewb_plant'))
+        t_run = time.monotonic()
+        plants = [ifc.topic_in(ns, 'ewb_plant') for ns in sc.corners]
+        while not all(_said(watch, p, 'finished') for p in plants):
+            watch.poll(0.02)
+            _check_dead(procs, 'during the run')
+            if time.monotonic() > deadline:
+                raise _Failure(f'timed out after {timeout_s:g} s')
+            progress({'wall_s': time.monotonic() - t_run, 'plants': {
+                p: watch.latest[p].values for p in plants if p in watch.latest}})
+    except _Failure as exc:
+        say(str(exc))
+        status, died = 1, True
+    except (RuntimeError, FileNotFoundError) as exc:
+        say(str(exc))
+        status = 1
+    finally:
+        plants_names = [n for n in procs.procs if n.endswith('plant')]
+        codes = procs.stop([plants_names,
+                            [n for n in procs.procs if n not in plants_names
+                             and n != 'recorder']])
+        t_stopped = time.monotonic()
+        finals = dict(watch.latest) if watch is not None else {}
+        if watch is not None:
+            watch.close()
+        rclpy.try_shutdown()
+    bad = {n: c for n, c in codes.items() if c not in (0, -2)}
+    if bad and not died:
+        for n, c in bad.items():
+            say(f'node {n} ended abnormally: {describe_exit(c)} (log: {procs.log_path(n)})')
+        status = 1
+    if (bag / 'metadata.yaml').is_file():
+        _write_outputs(sc, bag, out, finals, say)
+    elif status == 0:
+        say(f'no bag was written at {bag} (recorder log: {procs.log_path("recorder")})')
+        status = 1
+    if record is None:
+        shutil.rmtree(bag, ignore_errors=True)
+    (out / 'overhead.json').write_text(json.dumps({
+        'total_wall_s': time.monotonic() - t_begin,
+        'stop_s': t_stopped - t_begin}, indent=2) + '\n')
+    return status
+
+
+def _said(watch: Any, node: str, message: str) -> bool:
+    st = watch.latest.get(node)
+    return st is not None and st.message == message
+
+
+def _check_dead(procs: NodeProcesses, when: str) -> None:
+    dead = procs.dead()
+    if dead:
+        raise _Failure('; '.join(
+            f'node {n} died {when}: {describe_exit(c)} (log: {procs.log_path(n)})'
+            for n, c in dead))
+
+
+def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: float) -> None:
+    """Until every reader of the run is matched: controller and recorder on each plant topic,
+    plant and recorder on the commands, controller and recorder on the demand."""
+    needs = []
+    for ns in sc.corners:
+        t = lambda name, ns=ns: ifc.topic_in(ns, name)  # noqa: E731
+        needs += [(t(ifc.ENCODER), 'sub', 2), (t(ifc.MOTOR_VOLTAGE), 'sub', 2),
+                  (t(ifc.MOTOR_VOLTAGE), 'pub', 1), (t(ifc.CLAMP_FORCE_DEMAND), 'pub', 1),
+                  (t(ifc.CLAMP_FORCE_DEMAND), 'sub', 2), (t(ifc.CLAMP_FORCE), 'sub', 1),
+                  (t(ifc.PAD_MU_ESTIMATE), 'sub', 1)]
+    while True:
+        _check_dead(procs, 'before the run')
+        missing = [(topic, kind) for topic, kind, n in needs
+                   if (watch.subscribers(topic) if kind == 'sub'
+                       else watch.publishers(topic)) < n]
+        if not missing:
+            break
+        if time.monotonic() > deadline:
+            raise _Failure(f'nodes did not connect: {missing[:3]}')
+        watch.poll(0.02)
+
+
+def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
+                   say: Callable[[str], None]) -> None:
+    from ewb_recorder.bag import read_raw
+    from ewb_sim.io import write_metrics_json, write_trace_csv
+    from ewb_sim.metrics import compute_metrics
+    from ewb_sim.trace import TraceAssembler
+    asm = TraceAssembler()
+    for topic, _, data in read_raw(bag):
+        asm.add(topic, data)
+    steps = {ns: sc.specs[ns].scenario().steps for ns in sc.corners}
+    metrics_all, timing_all = {}, {}
+    several = len(sc.corners) > 1
+    for ns in sc.corners:
+        trace = asm.traces(steps[ns]).get(ns)
+        plant = finals.get(ifc.topic_in(ns, 'ewb_plant'))
+        timing: dict[str, Any] = {'periods': 0, 'missing_commands': 0}
+        if plant is not None:
+            timing.update({k: int(plant.values[k]) for k in TIMING_KEYS_INT
+                           if k in plant.values})
+            timing.update({k: float(plant.values[k]) for k in TIMING_KEYS_FLOAT
+                           if k in plant.values and plant.values[k] != 'nan'})
+        if trace is None or not len(trace.t):
+            say(f'{ns or "corner"}: no complete control period in the bag')
+            continue
+        metrics = compute_metrics(trace)
+        n = len(trace.t)
+        answered = int(sum(math.isfinite(v) for v in trace.voltage_V))
+        timing.update(periods=n, missing_commands=n - answered)
+        if timing.get('steps'):
+            timing['late_share'] = timing.get('late', 0) / timing['steps']
+        suffix = f'_{ns}' if several else ''
+        write_trace_csv(out / f'trace{suffix}.csv', trace)
+        metrics_all[ns] = metrics
+        timing_all[ns] = timing
+        spec = sc.specs[ns]
+        print(f'ewb-bringup: {sc.mode}, {ns + ": " if ns else ""}controller={spec.controller}, '
+              f'mu={spec.mu_profile}, {n} periods')
+        for key, value in metrics.items():
+            print(f'  {key:<22} {value:.6g}' if isinstance(value, float)
+                  else f'  {key:<22} {value}')
+        print(f'  {"missing_periods":<22} {timing["missing_commands"]}')
+        if sc.mode == 'realtime' and 'late_share' in timing:
+            print(f'  {"late_share":<22} {timing["late_share"]:.4f}')
+    if several:
+        write_metrics_json(out / 'metrics.json', metrics_all)
+        (out / 'timing.json').write_text(json.dumps(timing_all, indent=2) + '\n')
+    elif metrics_all:
+        write_metrics_json(out / 'metrics.json', metrics_all[sc.corners[0]])
+        (out / 'timing.json').write_text(json.dumps(timing_all[sc.corners[0]], indent=2) + '\n')
+    print(f'metrics: {out / "metrics.json"}')
+    sys.stdout.flush()

@@ -1,0 +1,190 @@
+"""``EwbNode``: what every EWB node does, once - parameters, hot subscriptions, diagnostics.
+
+A node subclasses it, passes its configuration dataclasses (their fields with
+:func:`ewb_runtime.parameters.param` metadata become its ROS parameters), subscribes its hot
+inputs through :meth:`EwbNode.subscribe_hot` with one named handler each, and implements
+:meth:`EwbNode.serve` (the loop, run in the main thread). Diagnostics: one status named by the
+node's fully qualified name, ``hardware_id`` from the ``corner_id`` parameter, counters as
+values, the level and message from a :class:`~ewb_runtime.status.StatusBoard`; published every
+second from a steady-clock timer (sim time may stand still) and at once when the level rises.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from typing import Any, Iterable
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+
+from ewb_msgs_py import interface as ifc
+from ewb_runtime.parameters import ParamSpec, declare_parameters, fmt_value, param, specs_of
+from ewb_runtime.process import running
+from ewb_runtime.status import Level, StatusBoard
+from ewb_runtime.take_loop import Handler, TakeLoop
+
+__all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name']
+
+STATUS_PERIOD_S = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class CommonConfig:
+    corner_id: str = dataclasses.field(default='', metadata=param(
+        'hardware_id of this node\'s diagnostics; empty: the namespace, or ewb_corner_module '
+        'without one.'))
+    realtime_priority: int = dataclasses.field(default=0, metadata=param(
+        'SCHED_FIFO priority of the loop thread (its middleware threads one below); 0: normal '
+        'scheduling. Needs root or CAP_SYS_NICE.', range=(0, 98)))
+    status_clear_s: float = dataclasses.field(default=2.0, metadata=param(
+        'A WARN/ERROR clears this long after its cause is gone, s.', range=(0.0, 3600.0)))
+
+
+def _fqn(name: str, namespace: str) -> str:
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+def resolve_name(name: str, namespace: str) -> str:
+    """A node name as a fully qualified one: relative names resolve in ``namespace``."""
+    if not name or name.startswith('/'):
+        return name
+    return _fqn(name, namespace)
+
+
+class EwbNode(Node):
+    """Base of the EWB nodes; see the module docstring."""
+
+    def __init__(self, default_name: str, specs: Iterable[ParamSpec]) -> None:
+        super().__init__(default_name)
+        self.values = declare_parameters(self, [*specs_of(CommonConfig), *specs],
+                                         self.validate, self._apply)
+        self.loop = TakeLoop(self)
+        self.identity = self.get_fully_qualified_name()
+        ns = self.get_namespace().strip('/')
+        self.hardware_id = self.values['corner_id'] or ns or 'ewb_corner_module'
+        self.status = StatusBoard(self.values['status_clear_s'])
+        # The loop thread and the executor thread (timers, services) both report.
+        self._status_lock = threading.RLock()
+        self.counts: dict[str, int] = {}
+        self.stopped = False
+        self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
+                                              ifc.DIAGNOSTICS_QOS)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=self.steady)
+
+    # -- parameters (overridden by the nodes) ---------------------------------------------------
+    def validate(self, values: dict[str, Any]) -> None:
+        """Raise ValueError to refuse a set of values (at start or at a runtime change)."""
+
+    def apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
+        """An accepted runtime change."""
+
+    def _apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
+        self.values.update(changed)
+        self.apply(values, changed)
+        self.get_logger().info(f'parameters changed: {changed}')
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def subscribe_hot(self, msg_type: Any, topic: str, qos: Any, handler: Handler,
+                      raw: bool = True) -> Any:
+        """A subscription served by the node's take loop (not by its executor)."""
+        return self.loop.subscribe(msg_type, topic, qos, handler, raw)
+
+    def check_writers(self, topic: str, bound: str, key: str) -> None:
+        """A second writer on an input topic is an ERROR naming every writer's node; ``bound``
+        is the node whose samples are obeyed (empty: none bound yet)."""
+        infos = self.get_publishers_info_by_topic(topic)
+        nodes = sorted({_fqn(i.node_name, i.node_namespace) for i in infos})
+        others = [n for n in nodes if n != bound]
+        if len(infos) > 1 and (others or len(nodes) == 1):
+            twice = ' (twice the same name)' if len(nodes) == 1 else ''
+            self.set_state(key, Level.ERROR,
+                           f'{len(infos)} writers on {topic}: {", ".join(nodes)}{twice}; only '
+                           f'{bound or "the first"} is obeyed, the others are dropped')
+        else:
+            self.resolve_state(key, f'one writer on {topic} again')
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counts[key] = self.counts.get(key, 0) + n
+
+    # -- diagnostics ----------------------------------------------------------------------------
+    def now_s(self) -> float:
+        """Steady-clock seconds, the time base of the status board."""
+        return time.monotonic()
+
+    def event(self, key: str, level: Level, message: str, counter: str | None = None) -> None:
+        """Report something that happened (a refused sample...): counted, logged, published."""
+        if counter:
+            self.count(counter)
+        with self._status_lock:
+            rose = self.status.event(key, level, message, self.now_s())
+        self.get_logger().warn(message, throttle_duration_sec=1.0)
+        if rose:
+            self.publish_status()
+
+    def set_state(self, key: str, level: Level, message: str) -> None:
+        """A condition that holds until :meth:`resolve_state`; published at once if new."""
+        with self._status_lock:
+            changed = self.status.set(key, level, message, self.now_s())
+        if changed:
+            self.publish_status()
+            log = self.get_logger()
+            (log.error if level >= Level.ERROR else log.warn)(message)
+
+    def resolve_state(self, key: str, message: str) -> None:
+        with self._status_lock:
+            resolved = self.status.resolve(key, message, self.now_s())
+        if resolved:
+            self.publish_status()
+            self.get_logger().info(message)
+
+    def ok_message(self) -> str:
+        """The message while nothing is wrong."""
+        return 'running'
+
+    def status_values(self) -> dict[str, Any]:
+        """Values published with every status besides the counters."""
+        return {}
+
+    def publish_status(self, level: Level | None = None, message: str | None = None) -> None:
+        if level is None or message is None:
+            with self._status_lock:
+                level, message = self.status.summary(self.now_s(), self.ok_message())
+        values: dict[str, Any] = dict(self.counts)
+        values.update(self.status_values())
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=level.as_byte(), name=self.identity, message=message,
+                              hardware_id=self.hardware_id)
+        st.values = [KeyValue(key=k, value=fmt_value(v)) for k, v in values.items()]
+        arr.status = [st]
+        self.pub_diag.publish(arr)
+
+    # -- the loop -------------------------------------------------------------------------------
+    def serve(self) -> None:
+        """The node's loop (main thread); returns when :func:`running` turns false."""
+        while running():
+            self.loop.spin_once(0.1)
+
+    def stop_message(self) -> str:
+        return 'stopped'
+
+    def run(self) -> None:
+        failed = True
+        try:
+            self.serve()
+            failed = False
+        finally:
+            self.stopped = True
+            if not failed:
+                # The last word, as a stop (never as a fault): final counters for whoever
+                # checks a recording against them.
+                self.publish_status(Level.OK, self.stop_message())
+            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
+
+    def close(self) -> None:
+        """Release resources before the node is destroyed (process exit)."""

@@ -1,0 +1,177 @@
+"""ROS parameters declared once, from a dataclass (one source of truth for every default).
+
+A configuration is a frozen dataclass whose fields carry their description, range and whether
+they may change at runtime as plain field metadata (``field(metadata={'doc': ..., 'range': ...,
+'runtime': ...})``, or :func:`param` to spell it; plain dicts keep the physics and the laws
+free of any import from here); its ``__post_init__``
+checks every field and raises ``ValueError`` naming the field and value. The node declares one
+ROS parameter per field from it, and every candidate set of values (at start and at each
+change) is turned back into the dataclass, so the dataclass' checks are the node's checks: a
+refused change leaves the old values in force and the reason goes back to the caller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from typing import Any, Callable, Iterable, Mapping
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.node import Node
+
+__all__ = ['param', 'ParamSpec', 'specs_of', 'declare_parameters', 'config_from_values',
+           'fmt_value']
+
+
+def param(doc: str, *, range: tuple[float, float] | None = None,
+          choices: tuple[str, ...] | None = None, runtime: bool = False,
+          number_or_string: bool = False) -> dict[str, Any]:
+    """Metadata of a configuration field that is also a ROS parameter."""
+    return {'doc': doc, 'range': range, 'choices': choices, 'runtime': runtime,
+            'number_or_string': number_or_string}
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """One ROS parameter: default, description, range, read-only."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = True
+    range: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None
+    #: Accept a number or a string (``-p pad_mu:=0.6`` arrives as a double); the value is
+    #: handed on as a string.
+    number_or_string: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(name=self.name, read_only=self.read_only,
+                                dynamic_typing=self.number_or_string)
+        d.description = self.description
+        if self.choices:
+            d.description += f' One of: {", ".join(self.choices)}.'
+        if self.range is not None and not isinstance(self.default, bool):
+            lo, hi = self.range
+            if isinstance(self.default, int):
+                d.type = ParameterType.PARAMETER_INTEGER
+                d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+            else:
+                d.type = ParameterType.PARAMETER_DOUBLE
+                d.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                             to_value=float(hi), step=0.0)]
+        return d
+
+    def normalise(self, value: Any) -> Any:
+        """The value as the configuration expects it (numbers for a string field as text)."""
+        if (self.number_or_string and isinstance(value, (int, float))
+                and not isinstance(value, bool)):
+            return repr(float(value))
+        if isinstance(self.default, float) and isinstance(value, int) \
+                and not isinstance(value, bool):
+            return float(value)
+        return value
+
+    def check(self, value: Any) -> None:
+        if self.choices and value not in self.choices:
+            raise ValueError(f'{self.name}={value!r}: expected one of {", ".join(self.choices)}')
+        if self.number_or_string and not isinstance(value, str):
+            raise ValueError(f'{self.name}={value!r}: expected a number or a string')
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f'{self.name}={value!r}: must be finite')
+
+
+def specs_of(cls: type, only: Iterable[str] | None = None,
+             runtime: Iterable[str] = ()) -> list[ParamSpec]:
+    """A ParamSpec per field of ``cls`` that carries a ``doc`` in its metadata.
+
+    ``runtime`` names fields that may change at runtime besides those whose metadata says so.
+    """
+    wanted = None if only is None else set(only)
+    also_runtime = set(runtime)
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        if 'doc' not in meta or (wanted is not None and f.name not in wanted):
+            continue
+        if f.default is dataclasses.MISSING:
+            raise TypeError(f'{cls.__name__}.{f.name}: a parameter needs a default')
+        default = f.default
+        if hints.get(f.name) is float and isinstance(default, int):
+            default = float(default)
+        out.append(ParamSpec(f.name, default, meta['doc'],
+                             read_only=not (meta.get('runtime') or f.name in also_runtime),
+                             range=meta.get('range'), choices=meta.get('choices'),
+                             number_or_string=meta.get('number_or_string', False)))
+    return out
+
+
+def config_from_values(cls: type, values: Mapping[str, Any], **extra: Any) -> Any:
+    """Build ``cls`` from parameter values (fields without a parameter keep their default)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {k: v for k, v in values.items() if k in names}
+    kwargs.update(extra)
+    return cls(**kwargs)
+
+
+def declare_parameters(node: Node, specs: Iterable[ParamSpec],
+                       validate: Callable[[dict[str, Any]], None],
+                       apply: Callable[[dict[str, Any], dict[str, Any]], None] | None = None
+                       ) -> dict[str, Any]:
+    """Declare ``specs`` and install one callback that validates, then applies, changes.
+
+    ``validate(candidate)`` gets the full set of values with the change applied and raises
+    ``ValueError`` to refuse it. ``apply(candidate, changed)`` runs only for an accepted change.
+    Returns the initial values (also validated; a ``ValueError`` there stops the node).
+    """
+    specs = list(specs)
+    by_name = {s.name: s for s in specs}
+    for s in specs:
+        node.declare_parameter(s.name, s.default, s.descriptor())
+    values = {s.name: s.normalise(node.get_parameter(s.name).value) for s in specs}
+    for s in specs:
+        s.check(values[s.name])
+    validate(dict(values))
+
+    def on_set(params: list[Any]) -> SetParametersResult:
+        candidate = dict(values)
+        changed = {}
+        for p in params:
+            spec = by_name.get(p.name)
+            if spec is None:
+                continue
+            value = spec.normalise(p.value)
+            try:
+                spec.check(value)
+            except ValueError as exc:
+                return _refuse(node, str(exc))
+            candidate[p.name] = value
+            changed[p.name] = value
+        if not changed:
+            return SetParametersResult(successful=True)
+        try:
+            validate(candidate)
+        except ValueError as exc:
+            return _refuse(node, str(exc))
+        values.update(changed)
+        if apply is not None:
+            apply(dict(candidate), changed)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
+    return values
+
+
+def _refuse(node: Node, reason: str) -> SetParametersResult:
+    node.get_logger().warn(f'parameter change refused: {reason}')
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def fmt_value(v: Any) -> str:
+    """A diagnostics value as text: floats at full precision, everything else as str."""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else str(v)
+    return str(v)

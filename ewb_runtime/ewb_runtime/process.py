@@ -1,0 +1,106 @@
+"""The process around a node: init, spin, an orderly stop on SIGINT/SIGTERM, parent death.
+
+rclpy's own signal handler shuts the context down at once, under a loop thread that may be
+inside a take or a publish (seen here as a segfault at exit). Here a signal only sets
+:data:`STOP`; the loops return, then the executor, the node and the context go in order.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+from typing import Any, Callable
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from ewb_runtime.signals import PARENT_PID_ENV, STOP, install_stop_signals, stop_with_parent
+
+__all__ = ['STOP', 'PARENT_PID_ENV', 'running', 'run_node_process', 'install_stop_signals',
+           'stop_with_parent', 'StartupRefused']
+
+
+class StartupRefused(Exception):
+    """The node cannot start with the input it was given (a parameter, a file): exit code 2."""
+
+
+def running() -> bool:
+    return not STOP.is_set() and rclpy.ok()
+
+
+def run_node_process(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
+    """``main()`` of a node process; ``make_node()`` builds it, ``node.run()`` is its loop.
+
+    A ``ValueError``/``OSError``/``ParameterException`` while the node is being built, or a
+    :class:`StartupRefused`, is the user's input, not a crash: one line on stderr naming it,
+    exit code 2, nothing published.
+    """
+    from rclpy.signals import SignalHandlerOptions
+    install_stop_signals()           # a no-op if the entry point did it already
+    stop_with_parent()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node: Any = None
+    refused: BaseException | None = None
+    try:
+        try:
+            node = make_node()
+        except (ValueError, OSError, ParameterException, StartupRefused) as exc:
+            refused = exc
+        else:
+            _spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if refused is not None:
+        name = os.path.basename(sys.argv[0])
+        print(f'{name}: refused to start: {_one_line(refused)}', file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    if isinstance(exc, OSError) and exc.filename is not None:
+        text = f'{exc.filename}: {exc.strerror}'
+    return ' '.join(text.split())
+
+
+def _spin(node: Any) -> None:
+    """Spin ``node`` on an executor thread while ``node.run()`` runs in this one (Jazzy form)."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    closing = threading.Event()
+    spinner = threading.Thread(target=_spin_quietly, args=(executor, closing), daemon=True,
+                               name='ewb-executor')
+    spinner.start()
+    try:
+        run = getattr(node, 'run', None)
+        if run is not None:
+            run()
+        while running():
+            STOP.wait(0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        closing.set()
+        executor.shutdown(timeout_sec=1.0)
+        # A thread still inside the C++ wait at interpreter exit aborts the process.
+        spinner.join(timeout=2.0)
+
+
+def _spin_quietly(executor: SingleThreadedExecutor, closing: threading.Event) -> None:
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # noqa: BLE001 - entities destroyed under the executor end the spin
+        if rclpy.ok() and not closing.is_set():
+            raise

@@ -1,0 +1,71 @@
+"""Stop signals of a node process (standard library only: installed before anything heavy is
+imported, so a stop that arrives during start-up is an orderly stop, not a traceback)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from typing import Any
+
+__all__ = ['STOP', 'PARENT_PID_ENV', 'install_stop_signals', 'stop_with_parent']
+
+#: Set by SIGINT/SIGTERM in a node process; every loop checks it.
+STOP = threading.Event()
+
+#: A launcher that sets this to its own pid gets the node stopped (SIGTERM) when it dies.
+PARENT_PID_ENV = 'EWB_PARENT_PID'
+
+_installed = False
+
+
+def install_stop_signals() -> None:
+    """SIGINT/SIGTERM set :data:`STOP`, by way of a pipe and a watcher thread.
+
+    A Python signal handler runs in the main thread between two bytecodes - possibly inside
+    ``STOP.wait()`` with the event's lock held - so calling ``STOP.set()`` there can deadlock on
+    that same lock (seen: nodes hung for good on SIGTERM). The handler only writes a byte.
+    """
+    global _installed
+    if _installed:
+        return
+    _installed = True
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+
+    def watch() -> None:
+        os.read(read_fd, 1)
+        STOP.set()
+
+    threading.Thread(target=watch, name='ewb-stop-signal', daemon=True).start()
+
+    def on_signal(_signum: int, _frame: Any) -> None:
+        try:
+            os.write(write_fd, b'\0')
+        except OSError:            # pipe full: a stop is already on its way
+            pass
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+
+
+def stop_with_parent() -> None:
+    """Ask the kernel for SIGTERM when the launcher named by :data:`PARENT_PID_ENV` dies.
+
+    The launcher puts each node in its own session (so a terminal Ctrl-C reaches the launcher
+    alone, which then stops the nodes in order); a launcher that is SIGKILLed would otherwise
+    leave the nodes running, still publishing on the domain. Linux only; elsewhere a no-op.
+    """
+    parent = os.environ.get(PARENT_PID_ENV)
+    if not parent:
+        return
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError, ValueError):
+        return
+    # The launcher may have died between our fork and the prctl: no signal would come then.
+    if str(os.getppid()) != parent:
+        STOP.set()

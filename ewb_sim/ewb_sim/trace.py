@@ -1,0 +1,134 @@
+"""A run's trace from the messages a ROS run leaves (a bag, or what a collector took).
+
+Row k of a corner pairs the encoder sample at t_k with the command answering it and with the
+plant's report of the step that followed (applied voltage, its energy, the mu it used), exactly
+as :func:`ewb_sim.runner.simulate` records it. Input is serialized CDR in arrival order, per
+resolved topic name; rows are completed once the plant has published ``WINDOW`` samples past
+them (an answer may arrive after the next sample in realtime), so memory stays bounded however
+long the run. Plain Python and numpy: no rclpy.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+import numpy as np
+
+from ewb_msgs_py import cdr
+from ewb_msgs_py.names import (CLAMP_FORCE, CLAMP_FORCE_DEMAND, ENCODER, MOTOR_VOLTAGE, PAD_MU,
+                               PAD_MU_ESTIMATE, PLANT_MOTOR, corner_of_topic, relative_topic)
+from ewb_sim.metrics import TRACE_COLUMNS, Trace
+
+__all__ = ['TraceAssembler', 'traces_from_messages', 'WINDOW']
+
+#: A row is final once the plant is this many samples past it.
+WINDOW = 64
+
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+class _Corner:
+    def __init__(self) -> None:
+        self.encoder: dict[int, tuple[float, float]] = {}
+        self.force: dict[int, float] = {}
+        self.mu: dict[int, float] = {}
+        self.motor: dict[int, tuple[float, float, float]] = {}
+        self.volt: dict[int, float] = {}
+        self.mu_hat: dict[int, float] = {}
+        self.demands: list[tuple[int, float]] = []
+        self.order: list[int] = []           # encoder stamps not yet turned into rows
+        self.t0: int | None = None
+        self.demand = math.nan
+        self.rows: list[tuple[float, ...]] = []
+        self.energy: list[float] = []
+        self.answered = 0
+
+    def row(self, k_stamp: int, next_stamp: int) -> None:
+        theta, omega = self.encoder.pop(k_stamp)
+        while self.demands and self.demands[0][0] <= k_stamp:
+            self.demand = self.demands.pop(0)[1]
+        current, _, _ = self.motor.pop(k_stamp, _NAN3)
+        _, applied, step_energy = self.motor.get(next_stamp, _NAN3)
+        volt = self.volt.pop(k_stamp, math.nan)
+        self.answered += math.isfinite(volt)
+        t0 = self.t0 if self.t0 is not None else k_stamp
+        self.rows.append(((k_stamp - t0) * 1e-9, self.demand, self.force.pop(k_stamp, math.nan),
+                          applied if math.isfinite(applied) else volt, theta, omega, current,
+                          self.mu.get(next_stamp, math.nan), self.mu_hat.pop(k_stamp, math.nan)))
+        self.energy.append(step_energy)
+        self.mu.pop(k_stamp, None)
+
+
+class TraceAssembler:
+    """Feed ``(topic, cdr bytes)`` in arrival order; :meth:`traces` gives one Trace per corner."""
+
+    def __init__(self, window: int = WINDOW) -> None:
+        self.window = window
+        self.corners: dict[str, _Corner] = {}
+
+    def add(self, topic: str, data: bytes) -> None:
+        try:
+            rel = relative_topic(topic)
+        except KeyError:
+            return
+        c = self.corners.get(corner_of_topic(topic))
+        if c is None:
+            c = self.corners[corner_of_topic(topic)] = _Corner()
+        if rel == ENCODER:
+            t, _, names, pos, vel = cdr.decode_encoder(data)
+            if not pos or not vel or t in c.encoder:
+                return                                  # the end-of-run marker, a repeat
+            if c.t0 is None:
+                c.t0 = t
+            c.encoder[t] = (pos[0], vel[0])
+            c.order.append(t)
+            while len(c.order) > self.window + 1:
+                c.row(c.order.pop(0), c.order[0])
+        elif rel == CLAMP_FORCE:
+            t, _, fz, _ = cdr.decode_wrench(data)
+            c.force[t] = fz
+        elif rel == PAD_MU:
+            t, _, x, _, _ = cdr.decode_vector3(data)
+            c.mu[t] = x
+        elif rel == PLANT_MOTOR:
+            t, _, x, y, z = cdr.decode_vector3(data)
+            c.motor[t] = (x, y, z)
+        elif rel == MOTOR_VOLTAGE:
+            t, _, x, _, _ = cdr.decode_vector3(data)
+            c.volt.setdefault(t, x)                     # the answer, not a later repeat
+        elif rel == PAD_MU_ESTIMATE:
+            t, _, x, _, _ = cdr.decode_vector3(data)
+            c.mu_hat[t] = x
+        elif rel == CLAMP_FORCE_DEMAND:
+            t, _, fz, _ = cdr.decode_wrench(data)
+            if c.demands and t < c.demands[-1][0]:
+                return
+            c.demands.append((t, fz))
+
+    def traces(self, steps: int | None = None) -> dict[str, Trace]:
+        """The finished trace of every corner (``''`` without namespace); ``steps`` caps rows.
+
+        The last encoder sample has no following step, so it makes no row.
+        """
+        out = {}
+        for name, c in self.corners.items():
+            while len(c.order) > 1 and (steps is None or len(c.rows) < steps):
+                c.row(c.order.pop(0), c.order[0])
+            rows = c.rows[:steps] if steps is not None else c.rows
+            energy = c.energy[:len(rows)]
+            out[name] = Trace.from_rows(rows or np.zeros((0, len(TRACE_COLUMNS))), energy)
+        return out
+
+    def answered(self, corner: str = '') -> int:
+        c = self.corners.get(corner)
+        return c.answered if c else 0
+
+
+def traces_from_messages(messages: Iterable[tuple[str, bytes]],
+                         steps: int | None = None) -> dict[str, Trace]:
+    """One Trace per corner from ``(resolved topic, cdr bytes)`` in arrival order."""
+    asm = TraceAssembler()
+    for topic, data in messages:
+        asm.add(topic, data)
+    return asm.traces(steps)
