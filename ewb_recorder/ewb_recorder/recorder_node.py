@@ -219,6 +219,10 @@ class RecorderNode(EwbNode):
             raise SystemExit(1) from None
         finally:
             if not self.failed:
+                # Whatever was delivered before the stop belongs in the bag.
+                for _ in range(10000):
+                    if self.loop.spin_once(0.0) == 0:
+                        break
                 self.writer.close()
                 self.get_logger().info(f'bag closed: {sum(self.recorded.values())} messages')
 

@@ -30,6 +30,8 @@ from ewb_runtime.take_loop import Handler, TakeLoop
 __all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name']
 
 STATUS_PERIOD_S = 1.0
+#: How long a stopping node waits for its readers to acknowledge what it wrote, s.
+FLUSH_TIMEOUT_S = 3.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,7 +186,23 @@ class EwbNode(Node):
                 # The last word, as a stop (never as a fault): final counters for whoever
                 # checks a recording against them.
                 self.publish_status(Level.OK, self.stop_message())
-            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
+            self.flush_outputs(FLUSH_TIMEOUT_S)
+
+    def flush_outputs(self, timeout_s: float) -> None:
+        """Wait (bounded) until every reliable reader has acknowledged what this node wrote.
+
+        A writer's unacknowledged samples die with its process: a recorder that a loaded
+        machine has starved would otherwise lose the end of a run.
+        """
+        deadline = time.monotonic() + timeout_s
+        for pub in list(self.publishers):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            try:
+                pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            except Exception:  # noqa: BLE001 - a publisher being destroyed at exit
+                pass
 
     def close(self) -> None:
         """Release resources before the node is destroyed (process exit)."""

@@ -2,10 +2,13 @@
 
 Row k of a corner pairs the encoder sample at t_k with the command answering it and with the
 plant's report of the step that followed (applied voltage, its energy, the mu it used), exactly
-as :func:`ewb_sim.runner.simulate` records it. Input is serialized CDR in arrival order, per
-resolved topic name; rows are completed once the plant has published ``WINDOW`` samples past
-them (an answer may arrive after the next sample in realtime), so memory stays bounded however
-long the run. Plain Python and numpy: no rclpy.
+as :func:`ewb_sim.runner.simulate` records it. Input is serialized CDR per resolved topic name,
+in the order a recorder logged it - which is not causal order: a recorder starved of CPU logs
+each topic's samples when its own DDS thread gets to them (seen: a command logged 274 ms after
+the sample that followed it, four corners on two cores). Rows are therefore paired by stamp and
+completed only once ``WINDOW`` later encoder samples have been logged (the control QoS keeps 5 s
+of history, so nothing older can still arrive); memory stays bounded however long the run.
+Plain Python and numpy: no rclpy.
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ from ewb_sim.metrics import TRACE_COLUMNS, Trace
 
 __all__ = ['TraceAssembler', 'traces_from_messages', 'WINDOW']
 
-#: A row is final once the plant is this many samples past it.
-WINDOW = 64
+#: A row is final once this many later encoder samples have been logged (5 s at 1 kHz, the
+#: depth of the control topics' history).
+WINDOW = 5000
 
 _NAN3 = (math.nan, math.nan, math.nan)
 
@@ -72,6 +76,8 @@ class TraceAssembler:
             rel = relative_topic(topic)
         except KeyError:
             return
+        if rel.startswith('/'):
+            return                                      # /diagnostics, /clock: no corner's
         c = self.corners.get(corner_of_topic(topic))
         if c is None:
             c = self.corners[corner_of_topic(topic)] = _Corner()
