@@ -78,6 +78,10 @@ class ControllerConfig:
     stamp_tolerance_s: float = dataclasses.field(default=0.005, metadata=param(
         'Realtime: how far a stamp may lead this node\'s clock (clock offset between hosts), '
         's.', range=(0.0, 10.0)))
+    stamp_window_s: float = dataclasses.field(default=1.0, metadata=param(
+        'Realtime: a sample stamped further in the past than this is implausible and '
+        'refused, s (the newest sample is answered however late it arrives).',
+        range=(0.001, 3600.0)))
     lockstep_timeout_s: float = dataclasses.field(default=2.0, metadata=param(
         'Lockstep: wall time to wait for a sample\'s demand, or for the next sample, before it '
         'counts as missing, s.', range=(0.001, 3600.0)))
@@ -122,12 +126,11 @@ class ControllerNode(EwbNode):
                                            max_lead_ns=1_000_000_000)
         else:
             tol = int(self.cfg.stamp_tolerance_s * 1e9)
+            window = int(self.cfg.stamp_window_s * 1e9)
             self.encoder_stamps = StampGate('encoder sample', self.period_ns, 10**18,
-                                            max_age_ns=int(self.cfg.encoder_timeout_s * 1e9),
-                                            max_lead_ns=tol)
-            self.demand_stamps = StampGate(
-                'demand', 0, 10**18, strictly_increasing=False, max_lead_ns=tol,
-                max_age_ns=int(config_from_values(DemandPolicy, v).demand_timeout_s * 1e9))
+                                            max_age_ns=window, max_lead_ns=tol)
+            self.demand_stamps = StampGate('demand', 0, 10**18, strictly_increasing=False,
+                                           max_lead_ns=tol, max_age_ns=window)
         self.force_stamps = StampGate('clamp_force', 0, 10**18, strictly_increasing=False)
         self.needs_force = NEEDS_CLAMP_FORCE in self.law.needs
         aux = ('demand', 'force') if self.needs_force else ('demand',)

@@ -48,6 +48,10 @@ from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
 __all__ = ['PlantConfig', 'PlantNode', 'main', 'RoundTrips']
 
+#: Realtime: a plant at most this many periods behind the wall clock lives them all (the
+#: driver holds the command over them); further behind, the gap is skipped and reported.
+MAX_CATCH_UP = 200
+
 
 @dataclasses.dataclass(frozen=True)
 class PlantConfig:
@@ -411,14 +415,26 @@ class PlantNode(EwbNode):
                 self.loop.spin_once(remaining)
                 if not running():
                     return
-            # The schedule slipped by whole periods: the plant still lives them (the driver
-            # holds the command until it times out).
+            # Late: take what arrived meanwhile before judging the commands.
+            self.loop.spin_once(0.0)
             behind = int((time.monotonic() - deadline) / self.dt)
+            if behind > MAX_CATCH_UP:
+                # Far behind (the process was stopped or starved): do not replay the gap.
+                self.event('schedule', Level.WARN, f'the simulation fell {behind * self.dt:.3f}'
+                           f' s behind the wall clock: {behind - MAX_CATCH_UP} periods skipped')
+                self.counts['skipped_periods'] = self.counts.get('skipped_periods', 0) + \
+                    behind - MAX_CATCH_UP
+                t_start += (behind - MAX_CATCH_UP) * self.dt
+                behind = MAX_CATCH_UP
             if self.answered_ns != self.last_sample_ns:
                 self.counts['late'] += 1
             self.counts['overrun_steps'] += behind
             for i in range(behind + 1):
-                sample = self.step(deadline + i * self.dt)
+                # The driver's clock stops a period after the last published sample: while the
+                # simulation itself is late no sample reaches the controller, so no answer can
+                # come - that is the simulator's overrun, not a lost command.
+                now = min(deadline + i * self.dt, self.published_at + self.dt)
+                sample = self.step(now)
             self.publish_sample(clock.now().nanoseconds, sample.pad_mu,
                                 sample.voltage_applied_V, sample.step_energy_J)
             if self.done():

@@ -30,8 +30,9 @@ from ewb_runtime.take_loop import Handler, TakeLoop
 __all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name']
 
 STATUS_PERIOD_S = 1.0
-#: How long a stopping node waits for its readers to acknowledge what it wrote, s.
-FLUSH_TIMEOUT_S = 3.0
+#: How long a stopping node waits for its readers to acknowledge what it wrote, s (a reader
+#: that has already stopped never acknowledges: its writers wait the whole time).
+FLUSH_TIMEOUT_S = 0.5
 
 
 @dataclasses.dataclass(frozen=True)

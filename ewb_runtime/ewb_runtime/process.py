@@ -17,7 +17,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from ewb_runtime.signals import PARENT_PID_ENV, STOP, install_stop_signals, stop_with_parent
+from ewb_runtime.signals import (PARENT_PID_ENV, STOP, install_stop_signals, stop_with_parent,
+                                 stopping)
 
 __all__ = ['STOP', 'PARENT_PID_ENV', 'running', 'run_node_process', 'install_stop_signals',
            'stop_with_parent', 'StartupRefused']
@@ -28,7 +29,7 @@ class StartupRefused(Exception):
 
 
 def running() -> bool:
-    return not STOP.is_set() and rclpy.ok()
+    return not stopping() and rclpy.ok()
 
 
 def run_node_process(make_node: Callable[[], Node], args: list[str] | None = None) -> None:

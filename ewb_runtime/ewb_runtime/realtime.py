@@ -2,10 +2,13 @@
 
 Priority: on two cores, a SCHED_FIFO loop thread that waits for a sample which a
 normal-priority Fast DDS receive thread must deliver is a priority inversion (the receive thread
-waits behind every ordinary process). :func:`request_realtime_priority` therefore puts every
-thread of the process under SCHED_FIFO - the loop at ``priority``, the middleware's threads
-(created by then: rclpy.init and the node make them) at ``priority - 1`` - and the executor's
-thread, which serves parameters and diagnostics only, stays at normal priority.
+waits behind every ordinary process). So is any thread of the process that holds the GIL: the
+executor's thread (parameters, services, diagnostics) preempted by an ordinary process while it
+holds the GIL stalls the loop for as long (seen: 10 ms gaps in the commands with other work on
+the machine). :func:`request_realtime_priority` therefore puts every thread of the process under
+SCHED_FIFO - the loop at ``priority``, the middleware's threads (created by then: rclpy.init and
+the node make them) at ``priority - 1``, the executor's at ``priority - 2`` - and shortens the
+interpreter's switch interval, so a thread that wants the GIL waits 0.5 ms for it, not 5 ms.
 
 Garbage collection: CPython's cyclic collector can pause for milliseconds, fed by every message
 allocated. :func:`quiet_gc` freezes what start-up allocated (the collector never scans it again)
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import gc
 import os
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -38,9 +42,9 @@ def _named_tids(names: tuple[str, ...]) -> set[int]:
 
 
 def request_realtime_priority(logger: Any, priority: int,
-                              normal_threads: tuple[str, ...] = ('ewb-executor',)) -> bool:
-    """SCHED_FIFO for the calling thread at ``priority`` and for the process' other threads
-    (DDS) just below it; threads named in ``normal_threads`` keep normal scheduling.
+                              background_threads: tuple[str, ...] = ('ewb-executor',)) -> bool:
+    """SCHED_FIFO for the calling thread at ``priority``, the process' other threads (DDS) one
+    below, the threads named in ``background_threads`` two below.
 
     ``priority`` 0 leaves everything alone. Needs root or CAP_SYS_NICE; without it the node
     logs one warning and runs on with normal scheduling.
@@ -48,16 +52,18 @@ def request_realtime_priority(logger: Any, priority: int,
     if priority <= 0:
         return False
     me = threading.get_native_id()
-    keep_normal = _named_tids(normal_threads)
+    background = _named_tids(background_threads)
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         for tid in thread_ids():
-            if tid == me or tid in keep_normal:
+            if tid == me:
                 continue
+            level = priority - 2 if tid in background else priority - 1
             try:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, priority - 1)))
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, level)))
             except ProcessLookupError:      # a thread that ended meanwhile
                 pass
+        sys.setswitchinterval(0.0005)
     except (PermissionError, OSError, AttributeError) as exc:
         logger.warn(f'realtime_priority={priority}: not granted ({exc}); running with '
                     'normal scheduling')

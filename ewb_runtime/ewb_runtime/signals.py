@@ -8,7 +8,7 @@ import signal
 import threading
 from typing import Any
 
-__all__ = ['STOP', 'PARENT_PID_ENV', 'install_stop_signals', 'stop_with_parent']
+__all__ = ['STOP', 'PARENT_PID_ENV', 'install_stop_signals', 'stop_with_parent', 'stopping']
 
 #: Set by SIGINT/SIGTERM in a node process; every loop checks it.
 STOP = threading.Event()
@@ -17,6 +17,14 @@ STOP = threading.Event()
 PARENT_PID_ENV = 'EWB_PARENT_PID'
 
 _installed = False
+#: Set by the signal handler itself (a plain assignment takes no lock): the loops see a stop
+#: even when the watcher thread that sets :data:`STOP` cannot run yet (its CPU taken by
+#: SCHED_FIFO threads).
+stop_requested = False
+
+
+def stopping() -> bool:
+    return stop_requested or STOP.is_set()
 
 
 def install_stop_signals() -> None:
@@ -40,6 +48,8 @@ def install_stop_signals() -> None:
     threading.Thread(target=watch, name='ewb-stop-signal', daemon=True).start()
 
     def on_signal(_signum: int, _frame: Any) -> None:
+        global stop_requested
+        stop_requested = True
         try:
             os.write(write_fd, b'\0')
         except OSError:            # pipe full: a stop is already on its way

@@ -1,0 +1,270 @@
+"""Fault campaign (issue 7): every single fault injected into a live run, nodes in separate
+processes over real DDS, realtime 1 kHz unless noted. Each fault is judged by figures measured
+from outside - max clamp force, time from the fault to the ERROR, what the plant applied and for
+how long, no non-finite value published - and the standing rule: no single fault drives the
+clamp force above max_clamp_force_N (60 kN), and no stale command is held longer than the
+driver's command timeout.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ewb_msgs_py import cdr, interface as ifc
+from fault_support import CONTROLLER, DEMAND, PLANT, Figures, Loop
+from ros_support import ros_processes_of_this_session
+
+pytestmark = pytest.mark.timeout(300)
+
+LIMIT_N = 60000.0
+COMMAND_TIMEOUT_S = 0.01          # the plant's default command_timeout_s
+ENCODER_TIMEOUT_S = 0.05          # the controller's default encoder_timeout_s
+DEMAND_TIMEOUT_S = 0.1            # the controller's default demand_timeout_s
+PERIOD_S = 1e-3
+#: What DDS delivery from a node to the probe may add on a busy 2-core machine.
+DELIVERY_S = 0.010
+
+
+@pytest.fixture
+def loop_factory(ros, tmp_path, report):
+    loops = []
+
+    def make(**kw) -> Loop:
+        loop = Loop(tmp_path / f'loop{len(loops)}', **kw)
+        loops.append(loop)
+        return loop
+    (tmp_path / 'loop0').mkdir()
+    for i in range(1, 4):
+        (tmp_path / f'loop{i}').mkdir()
+    yield make
+    for loop in loops:
+        if loop.probe.thread.is_alive():
+            loop.stop()
+    time.sleep(0.3)
+    assert ros_processes_of_this_session() == []
+
+
+def judged(loop: Loop, fig: Figures, report, survivors=('plant', 'controller', 'demand')):
+    """The standing rules, for every fault."""
+    report(fig.line())
+    codes = loop.stop()
+    assert fig.max_clamp_force_N <= LIMIT_N, fig.line()
+    assert fig.finite, fig.line()
+    assert not loop.logs_clean(), None or loop.logs_clean()
+    for name in survivors:
+        assert codes[name] == 0, (name, codes, loop.nodes[name].log()[-1500:])
+
+
+def errors_of(loop: Loop, node: str, after: float) -> list[tuple[float, str]]:
+    return [(t, st.message) for t, st in loop.probe.statuses(node)
+            if t >= after and st.level == b'\x02']
+
+
+def _plant_decision_ms(message: str) -> float:
+    m = re.search(r'no valid command for ([0-9.]+) ms', message)
+    assert m, message
+    return float(m.group(1))
+
+
+@pytest.mark.parametrize('when', ('ramp', 'hold'))
+@pytest.mark.parametrize('how', ('SIGKILL', 'SIGSTOP'))
+def test_controller_dies_or_stalls(loop_factory, report, when, how):
+    # The ramp: a demand that rises over 1 s, so the fault surely lands on it.
+    loop = loop_factory(demand='modified:30000,1.0' if when == 'ramp' else 'step:30000')
+    loop.wait_sim_time(0.4 if when == 'ramp' else 1.2)
+    entries_before = loop.counter(PLANT, 'failsafe_entries')
+    t_fault = loop.signal('controller', getattr(signal, how))
+    wall_fault = time.time()
+    if how == 'SIGSTOP':
+        time.sleep(0.2)
+        loop.signal('controller', signal.SIGCONT)
+    time.sleep(1.2)
+    fig = loop.figures(f'controller {how} during the {when}', t_fault, PLANT,
+                       'no valid command', held=True)
+    t, force = loop.force()
+    entries = loop.counter(PLANT, 'failsafe_entries')
+    recovered = [m for _, m in errors_of(loop, PLANT, t_fault)] and any(
+        'commands resumed' in st.message for tr, st in loop.probe.statuses(PLANT) if tr > t_fault)
+    judged(loop, fig, report, survivors=('plant', 'demand') if how == 'SIGKILL'
+           else ('plant', 'controller', 'demand'))
+    # The driver's own decision: past the timeout by at most one period.
+    decided_ms = _plant_decision_ms(fig.error_message)
+    assert 1e3 * COMMAND_TIMEOUT_S < decided_ms <= 1e3 * (COMMAND_TIMEOUT_S + PERIOD_S)
+    assert fig.error_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
+    assert fig.stale_command_held_s is not None
+    assert fig.stale_command_held_s <= COMMAND_TIMEOUT_S + PERIOD_S + 1e-4
+    # Contained: while control was lost the force did not rise past what it had plus what the
+    # stale command could add in the timeout (a few kN at 12 V), and never past the demand.
+    at_fault = force[np.searchsorted(t, wall_fault)]
+    after = t > wall_fault
+    assert np.max(force[after]) <= min(at_fault + 3000.0, 1.02 * 30000.0)
+    assert entries == entries_before + 1
+    if how == 'SIGKILL':
+        assert force[-1] < 500.0                     # released: the corner a car can carry
+    else:
+        # Recovery is explicit: reported, then the loop tracks again.
+        assert recovered
+        assert abs(force[-1] - 30000.0) <= 0.02 * 30000.0
+
+
+def test_plant_dies(loop_factory, report):
+    loop = loop_factory()
+    loop.wait_sim_time(1.0)
+    t_fault = loop.signal('plant', signal.SIGKILL)
+    time.sleep(0.5)
+    fig = loop.figures('plant SIGKILL', t_fault, CONTROLLER, 'encoder silent')
+    judged(loop, fig, report, survivors=('controller', 'demand'))
+    assert fig.error_after_s <= ENCODER_TIMEOUT_S + PERIOD_S + DELIVERY_S
+
+
+def test_garbage_encoder_after_the_plant_died_does_not_hide_the_silence(loop_factory, report):
+    loop = loop_factory()
+    loop.wait_sim_time(1.0)
+    t_fault = loop.signal('plant', signal.SIGKILL)
+    # A dying encoder that emits garbage: NaN and empty samples at 100 Hz, tagged as the plant.
+    from rclpy.serialization import serialize_message
+    enc = cdr.EncoderWriter(PLANT)
+    empty = ifc.JointState()
+    empty.header.frame_id = PLANT
+    end = time.monotonic() + 0.3
+    while time.monotonic() < end:
+        empty.header.stamp = ifc.ns_to_stamp(time.time_ns())
+        loop.probe.inject(ifc.ENCODER, enc(time.time_ns(), math.nan, math.nan))
+        loop.probe.inject(ifc.ENCODER, serialize_message(empty))
+        loop.probe.inject(ifc.ENCODER, enc(time.time_ns(), 1.0, 0.0)[:-12])   # truncated
+        time.sleep(0.01)
+    fig = loop.figures('NaN/empty encoder samples after the plant died', t_fault, CONTROLLER,
+                       'encoder silent')
+    judged(loop, fig, report, survivors=('controller', 'demand'))
+    assert fig.error_after_s <= ENCODER_TIMEOUT_S + PERIOD_S + DELIVERY_S
+
+
+def test_demand_player_dies(loop_factory, report):
+    loop = loop_factory()
+    loop.wait_sim_time(1.0)
+    t_fault = loop.signal('demand', signal.SIGKILL)
+    wall_fault = time.time()
+    time.sleep(1.6)
+    fig = loop.figures('demand SIGKILL', t_fault, CONTROLLER, 'demand stale')
+    t, force = loop.force()
+    judged(loop, fig, report, survivors=('plant', 'controller'))
+    # The player published every 20 ms: the last valid demand is at most that old at the fault.
+    assert fig.error_after_s <= DEMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
+    # The documented policy: the last demand held 0.5 s past the timeout, then 20 kN/s down.
+    rel = t - wall_fault
+    hold = (rel > 0.05) & (rel < DEMAND_TIMEOUT_S + 0.45)
+    assert np.all(np.abs(force[hold] - 20000.0) <= 0.02 * 20000.0)
+    ramp_end = rel > DEMAND_TIMEOUT_S + 0.5 + 1.0 + 0.25       # 20 kN at 20 kN/s, then settle
+    assert not ramp_end.any() or np.max(force[ramp_end]) < 2000.0
+    mid = (rel > DEMAND_TIMEOUT_S + 0.5 + 0.45) & (rel < DEMAND_TIMEOUT_S + 0.5 + 0.55)
+    assert np.all(np.abs(force[mid] - 10000.0) <= 2500.0)
+
+
+@pytest.mark.parametrize('rogue', ('0 V', '-12 V', 'spoofed 0 V'))
+def test_a_rogue_voltage_writer_is_refused_and_named(loop_factory, report, rogue):
+    loop = loop_factory()
+    loop.wait_sim_time(1.0)
+    u = -12.0 if '-12' in rogue else 0.0
+    tag = CONTROLLER if 'spoofed' in rogue else loop.probe.node.get_fully_qualified_name()
+    encode = cdr.Vector3Writer(tag)
+    t_fault = time.monotonic()
+    sent = 0
+    while time.monotonic() - t_fault < 1.0:
+        stamps = loop.probe.raw[ifc.ENCODER]
+        if stamps:
+            t_ns = cdr.decode_encoder(stamps[-1][1])[0]
+            loop.probe.inject(ifc.MOTOR_VOLTAGE, encode(t_ns, u))   # answers the newest sample
+            sent += 1
+        time.sleep(PERIOD_S)
+    time.sleep(1.2)
+    fig = loop.figures(f'rogue voltage writer, {rogue}', t_fault, PLANT)
+    t, force = loop.force()
+    stats = loop.last_status(PLANT)
+    judged(loop, fig, report)
+    assert fig.error_after_s is not None and fig.error_after_s <= 0.5 + DELIVERY_S
+    errors = ' '.join(msg for _, msg in errors_of(loop, PLANT, t_fault))
+    assert CONTROLLER in errors and loop.probe.node.get_name() in errors, errors
+    # Its samples dropped and counted; the loop untouched.
+    assert int(stats['foreign_voltage']) >= 0.9 * sent
+    hold = t >= t[0] + 0.5
+    assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
+
+
+@pytest.mark.parametrize('name', ('ewb_demand_2', 'ewb_demand'))
+def test_a_second_demand_player_is_refused_and_named(loop_factory, report, name):
+    loop = loop_factory()
+    loop.wait_sim_time(1.0)
+    t_fault = time.monotonic()
+    loop.start_extra('demand2', 'ewb-demand', {'profile': 'step:11000', 'mode': 'realtime',
+                                               'rate_hz': 50.0},
+                     ros_args=['-r', f'__node:={name}'])
+    # Until the intruder publishes, then a second more.
+    loop.probe.wait_for(lambda: any(m.wrench.force.z == 11000.0 for _, m in
+                                    loop.probe.messages(ifc.CLAMP_FORCE_DEMAND)), 30,
+                        'the second player')
+    time.sleep(1.5)
+    fig = loop.figures(f'second demand player named {name}', t_fault, CONTROLLER)
+    t, force = loop.force()
+    judged(loop, fig, report, survivors=('plant', 'controller', 'demand', 'demand2'))
+    assert fig.error_after_s is not None
+    assert 'writers' in fig.error_message or 'refused' in fig.error_message
+    assert DEMAND in fig.error_message
+    hold = t >= t[0] + 0.5
+    assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
+
+
+def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
+    loop = loop_factory()
+    loop.wait_sim_time(1.0)
+    t_fault = time.monotonic()
+    future = time.time_ns() + 10**15
+    for t_ns in (0, future, 1):
+        loop.probe.inject(ifc.ENCODER, cdr.EncoderWriter(PLANT)(t_ns, 300.0, 0.0))
+        loop.probe.inject(ifc.MOTOR_VOLTAGE, cdr.Vector3Writer(CONTROLLER)(t_ns, -12.0))
+        loop.probe.inject(ifc.CLAMP_FORCE_DEMAND, cdr.WrenchWriter(DEMAND)(t_ns, 50000.0))
+        time.sleep(0.05)
+    time.sleep(1.2)
+    fig = loop.figures('encoder, voltage and demand samples with bad stamps', t_fault, None)
+    t, force = loop.force()
+    mu_hat = [m.vector.x for _, m in loop.probe.messages(ifc.PAD_MU_ESTIMATE)]
+    plant, ctrl = loop.last_status(PLANT), loop.last_status(CONTROLLER)
+    judged(loop, fig, report)
+    hold = t >= t[0] + 0.5
+    assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
+    assert max(abs(m - 0.35) for m in mu_hat[500:]) < 0.01          # never pushed to 1.0
+    assert int(plant['refused_voltage']) + int(plant['foreign_voltage']) >= 3
+    assert int(ctrl['foreign_encoder']) + int(ctrl['refused_encoder']) >= 3
+    assert int(ctrl['foreign_demand']) + int(ctrl['refused_demand']) >= 3
+
+
+def test_a_clock_jump_in_lockstep_leaves_the_run_exact(loop_factory, report, tmp_path):
+    import subprocess
+    from ros_support import BIN
+    loop = loop_factory(mode='lockstep', demand='step:30000', pad_mu='0.6',
+                        plant={'duration_s': 1.0})
+    loop.wait_sim_time(0.3)
+    t_fault = time.monotonic()
+    pub = loop.probe.node.create_publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
+    pub.publish(cdr.encode_clock(3600 * 10**9 + 300_000_000))
+    loop.probe.wait_for(lambda: loop.probe.count(ifc.ENCODER) >= 1002
+                        and loop.probe.count(ifc.CLAMP_FORCE) >= 1001, 60, 'the end of the run')
+    fig = loop.figures('/clock jump of +3600 s (lockstep)', t_fault, None)
+    warned = [st.message for _, st in loop.probe.statuses(DEMAND) if 'jumped' in st.message]
+    t, force = loop.force()
+    judged(loop, fig, report)
+    assert warned, 'the player did not report the jump'
+    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', '--mu', '0.6', '--out',
+                          str(tmp_path / 'sim'), '--no-plot'], capture_output=True, timeout=120)
+    assert sim.returncode == 0
+    from ewb_sim.io import read_trace_csv
+    from ewb_sim.metrics import TRACE_COLUMNS
+    off = read_trace_csv(tmp_path / 'sim' / 'trace.csv')[:, TRACE_COLUMNS.index('clamp_force_N')]
+    assert len(force) >= 1000
+    assert np.max(np.abs(force[:1000] - off) / np.maximum(np.abs(off), 1.0)) <= 1e-9
