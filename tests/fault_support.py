@@ -53,21 +53,26 @@ class Loop:
     def __init__(self, tmp_path: Path, mode: str = 'realtime', demand: str = 'step:20000',
                  pad_mu: str = '0.35', plant: dict[str, Any] | None = None,
                  controller: dict[str, Any] | None = None,
-                 demand_params: dict[str, Any] | None = None) -> None:
+                 demand_params: dict[str, Any] | None = None,
+                 env: dict[str, dict[str, str]] | None = None,
+                 prefix: dict[str, list[str]] | None = None) -> None:
+        """``env``/``prefix`` per node name: extra environment, and a command run before the
+        node's (e.g. ``ip netns exec NS``)."""
         self.mode = mode
         self.tmp_path = tmp_path
         self.probe = Probe(TOPICS)
         rt = {'realtime_priority': PRIORITY} if mode == 'realtime' else {}
-        self.nodes = {
-            'plant': NodeProcess('plant', 'ewb-plant', {
-                'pad_mu': pad_mu, 'mode': mode, **rt, **(plant or {})}, tmp_path),
-            'controller': NodeProcess('controller', 'ewb-controller', {
-                'mode': mode, **rt, **(controller or {})}, tmp_path),
-            'demand': NodeProcess('demand', 'ewb-demand', {
-                'profile': demand, 'mode': mode,
-                'rate_hz': 50.0 if mode == 'realtime' else 1000.0, **(demand_params or {})},
-                tmp_path),
+        env, prefix = env or {}, prefix or {}
+        params = {
+            'plant': ('ewb-plant', {'pad_mu': pad_mu, 'mode': mode, **rt, **(plant or {})}),
+            'controller': ('ewb-controller', {'mode': mode, **rt, **(controller or {})}),
+            'demand': ('ewb-demand', {'profile': demand, 'mode': mode,
+                                      'rate_hz': 50.0 if mode == 'realtime' else 1000.0,
+                                      **(demand_params or {})}),
         }
+        self.nodes = {name: NodeProcess(name, exe, p, tmp_path, extra_env=env.get(name),
+                                        prefix=prefix.get(name))
+                      for name, (exe, p) in params.items()}
         self.extra: list[NodeProcess] = []
 
     # -- running --------------------------------------------------------------------------------

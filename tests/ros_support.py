@@ -78,10 +78,11 @@ class NodeProcess:
 
     def __init__(self, name: str, executable: str, params: dict[str, Any],
                  log_dir: Path, extra_env: dict[str, str] | None = None,
-                 argv0: str | None = None, ros_args: list[str] | None = None) -> None:
+                 argv0: str | None = None, ros_args: list[str] | None = None,
+                 prefix: list[str] | None = None) -> None:
         self.name = name
-        args = [argv0 or str(BIN / executable), '--ros-args', '--log-level', 'info',
-                *(ros_args or [])]
+        args = [*(prefix or []), argv0 or str(BIN / executable), '--ros-args', '--log-level',
+                'info', *(ros_args or [])]
         for key, value in params.items():
             if isinstance(value, bool):
                 value = 'true' if value else 'false'

@@ -268,3 +268,92 @@ def test_a_clock_jump_in_lockstep_leaves_the_run_exact(loop_factory, report, tmp
     off = read_trace_csv(tmp_path / 'sim' / 'trace.csv')[:, TRACE_COLUMNS.index('clamp_force_N')]
     assert len(force) >= 1000
     assert np.max(np.abs(force[:1000] - off) / np.maximum(np.abs(off), 1.0)) <= 1e-9
+
+
+# -- the demand link across two network namespaces -----------------------------------------------
+@pytest.fixture
+def demand_netns():
+    """A network namespace for the demand player, joined to this one by a veth pair."""
+    import os
+    import shutil
+    import subprocess
+    if os.geteuid() != 0 or not shutil.which('ip') or not shutil.which('nft'):
+        pytest.skip('needs root, iproute2 and nftables (make setup installs nftables as root)')
+    tag = os.getpid() % 10000
+    ns, host_if, ns_if = f'ewbns{tag}', f'ewbh{tag}', f'ewbn{tag}'
+    subnet = f'10.{200 + tag % 50}.{tag % 250}'
+    host_ip, ns_ip = f'{subnet}.1', f'{subnet}.2'
+
+    def sh(*cmd: str) -> None:
+        subprocess.run(cmd, check=True, capture_output=True, timeout=30)
+    try:
+        sh('ip', 'netns', 'add', ns)
+    except subprocess.CalledProcessError as exc:
+        pytest.skip(f'cannot create a network namespace: {exc.stderr.decode().strip()}')
+    try:
+        sh('ip', 'link', 'add', host_if, 'type', 'veth', 'peer', 'name', ns_if)
+        sh('ip', 'link', 'set', ns_if, 'netns', ns)
+        sh('ip', 'addr', 'add', f'{host_ip}/24', 'dev', host_if)
+        sh('ip', 'link', 'set', host_if, 'up')
+        sh('ip', 'netns', 'exec', ns, 'ip', 'addr', 'add', f'{ns_ip}/24', 'dev', ns_if)
+        sh('ip', 'netns', 'exec', ns, 'ip', 'link', 'set', ns_if, 'up')
+        sh('ip', 'netns', 'exec', ns, 'ip', 'link', 'set', 'lo', 'up')
+        sh('ip', 'netns', 'exec', ns, 'nft', 'add', 'table', 'inet', 'ewb')
+        sh('ip', 'netns', 'exec', ns, 'nft', 'add', 'chain', 'inet', 'ewb', 'out',
+           '{ type filter hook output priority 0 ; }')
+        yield ns, host_ip, ns_ip, sh
+    finally:
+        subprocess.run(['ip', 'netns', 'del', ns], capture_output=True, timeout=30)
+        subprocess.run(['ip', 'link', 'del', host_if], capture_output=True, timeout=30)
+
+
+def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, report,
+                                                                demand_netns):
+    """30 % random loss on the demand link, then a 500 ms partition: the loop holds its force,
+    and the partition is an ERROR on /diagnostics while it lasts."""
+    ns, host_ip, ns_ip, sh = demand_netns
+    # The player in the namespace must not use shared memory (/dev/shm is shared across network
+    # namespaces: the partition would not cut it); the controller keeps it for the plant and
+    # reaches the player over UDP, a unicast peer (no multicast leaves this host).
+    loop = Loop(tmp_path, env={'controller': {'ROS_STATIC_PEERS': ns_ip},
+                               'demand': {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
+                                          'ROS_STATIC_PEERS': host_ip}},
+                prefix={'demand': ['ip', 'netns', 'exec', ns]})
+    loop.wait_sim_time(1.0)
+    rule = ('meta', 'l4proto', 'udp', 'numgen', 'random', 'mod', '10', '<', '3', 'drop')
+    sh('ip', 'netns', 'exec', ns, 'nft', 'add', 'rule', 'inet', 'ewb', 'out', *rule)
+    wall_loss = time.time()
+    time.sleep(3.0)
+    sh('ip', 'netns', 'exec', ns, 'nft', 'flush', 'chain', 'inet', 'ewb', 'out')
+    time.sleep(0.5)
+    sh('ip', 'netns', 'exec', ns, 'nft', 'add', 'rule', 'inet', 'ewb', 'out', 'drop')
+    t_part, wall_part = time.monotonic(), time.time()
+    time.sleep(0.5)
+    sh('ip', 'netns', 'exec', ns, 'nft', 'flush', 'chain', 'inet', 'ewb', 'out')
+    t_heal = time.monotonic()
+    time.sleep(1.5)
+    fig = loop.figures('demand link: 30 % loss for 3 s, then a 500 ms partition', t_part,
+                       CONTROLLER, 'demand stale')
+    t, force = loop.force()
+    resumed = [t for t, st in loop.probe.statuses(CONTROLLER)
+               if 'valid demands resumed' in st.message and t > t_heal]
+    stale_during_loss = loop.counter(CONTROLLER, 'demand_timeouts', before=t_part) \
+        - loop.counter(CONTROLLER, 'demand_timeouts', before=t_part - 3.4)
+    timeline = [(round(t - t_part, 3), st.level, st.message[:90]) for t, st in
+                loop.probe.statuses(CONTROLLER) if t > t_part - 4]
+    plant_timeline = [(round(t - t_part, 3), st.level, st.message[:90]) for t, st in
+                      loop.probe.statuses(PLANT) if t > t_part - 4 and st.level != b'\x00']
+    judged(loop, fig, report)
+    report(f'  demand link at 30 % loss: {stale_during_loss} stale episodes in 3 s; the '
+           f'partition: ERROR {1e3 * fig.error_after_s:.0f} ms after it began'
+           if fig.error_after_s is not None else '  the partition raised no ERROR')
+    lossy = (t > wall_loss) & (t < wall_part)
+    assert np.max(np.abs(force[lossy] - 20000.0)) <= 0.02 * 20000.0, (timeline, plant_timeline)
+    # The partition is visible while it lasts, and its end is reported.
+    assert fig.error_after_s is not None, timeline
+    assert fig.error_after_s <= DEMAND_TIMEOUT_S + 0.02 + DELIVERY_S + 0.05, timeline
+    assert fig.error_after_s < t_heal - t_part
+    assert resumed
+    # Held: a 500 ms gap is inside the hold, so the clamp force did not move.
+    held = (t > wall_part) & (t < wall_part + 0.6)
+    assert np.max(np.abs(force[held] - 20000.0)) <= 0.02 * 20000.0

@@ -166,10 +166,15 @@ class ControllerNode(EwbNode):
             # The PI baseline's force sensor; the encoder-only laws never subscribe to it.
             sub = self.subscribe_hot(ifc.WrenchStamped, ifc.CLAMP_FORCE, q, self.on_force)
             watched.append((sub.topic_name, self.force_gate, 'force_writers'))
-        self.create_timer(0.5, lambda: [self.check_writers(t, g.bound or g.expected, k)
-                                        for t, g, k in watched], clock=self.steady)
+        self.watched = watched
+        self.create_timer(0.5, self.check_inputs, clock=self.steady)
         self.get_logger().info(f'EWB controller: {self.law.name}, {self.mode}, '
                                f'estimator={smc.estimator}, reference={smc.reference}')
+
+    def check_inputs(self) -> None:
+        """One writer per input topic (a second one is an ERROR naming both)."""
+        for topic, gate, key in self.watched:
+            self.check_writers(topic, gate.bound or gate.expected, key)
 
     # -- parameters -----------------------------------------------------------------------------
     def validate(self, v: dict[str, Any]) -> None:

@@ -239,4 +239,4 @@ def decode_clock(data: bytes | memoryview) -> int:
         raise ValueError(f'CDR Clock of {len(data)} bytes is truncated')
     e = _endian(data)
     sec, nsec = struct.unpack_from(e + 'iI', data, _BODY)
-    return sec * 1_000_000_000 + nsec
+    return int(sec) * 1_000_000_000 + int(nsec)

@@ -11,12 +11,16 @@ import dataclasses
 from collections import OrderedDict
 
 import numpy as np
-from scipy.linalg import expm
-
 from ewb_plant.model import full_model
 from ewb_plant.params import EWBParams
 
-__all__ = ['DiscreteStep', 'zoh_discretize', 'ZohCache']
+__all__ = ['DiscreteStep', 'zoh_discretize', 'ZohCache', 'warm_up']
+
+
+def warm_up() -> None:
+    """Import the matrix exponential now. scipy.linalg costs ~0.25 s to import; a node imports
+    it lazily so that it is on the ROS graph that much sooner, and warms up before its run."""
+    import scipy.linalg  # noqa: F401
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +40,7 @@ def zoh_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> DiscreteStep:
     state integral over the step (needed for the exact input energy ``int u i dt``) comes out
     of the same computation.
     """
+    from scipy.linalg import expm
     if not dt > 0.0:
         raise ValueError(f'dt={dt!r}: must be > 0')
     n = A.shape[0]

@@ -39,14 +39,14 @@ class StateSpace:
 
     @property
     def nstates(self) -> int:
-        return self.A.shape[0]
+        return int(self.A.shape[0])
 
     def dynamics(self, t: float, x: np.ndarray, u: float) -> np.ndarray:
         """State derivative, with the ``f(t, x, ...)`` signature ``solve_ivp`` accepts."""
         x = np.asarray(x, dtype=float)
         if x.shape != (self.nstates,):
             raise ValueError(f'state must have length {self.nstates}, got shape {x.shape}')
-        return self.A @ x + self.B[:, 0] * u
+        return np.asarray(self.A @ x + self.B[:, 0] * u)
 
     def output(self, t: float, x: np.ndarray, u: float) -> float:
         x = np.asarray(x, dtype=float)

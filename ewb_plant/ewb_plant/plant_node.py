@@ -132,10 +132,11 @@ class PlantNode(EwbNode):
         self.finished = False
         self.end_sent = False
         self.t_run_start = 0.0
+        self.run_wall_s = 0.0
         self.next_clock_ns = 0
         self.round_trips = RoundTrips()
         # Stamps of the samples published lately: a command must answer one of them.
-        self.recent = collections.deque(maxlen=256)
+        self.recent: collections.deque[int] = collections.deque(maxlen=256)
         self.last_command_ns = -1
         self.answered_ns = -1          # lockstep: the sample whose answer arrived
         self.answer_V = 0.0
@@ -221,7 +222,7 @@ class PlantNode(EwbNode):
             'pad_mu': self.sim.pad_mu_profile(self.step_index * self.dt),
             'driver': self.driver.mode.value, 'command_source': self.gate.bound or '',
             'run_wall_s': round((time.monotonic() - self.t_run_start) if self.started
-                                and not self.finished else self.counts.get('run_wall_s', 0), 6)}
+                                and not self.finished else self.run_wall_s, 6)}
         if rt.n:
             out.update(rtt_p50_us=rt.percentile_us(50), rtt_p99_us=rt.percentile_us(99),
                        rtt_max_us=round(rt.max_s * 1e6, 1))
@@ -319,6 +320,8 @@ class PlantNode(EwbNode):
                 and self.sub_voltage.get_publisher_count() > 0)
 
     def wait_for_start(self) -> bool:
+        from ewb_plant.discretize import warm_up
+        warm_up()
         ready_since = None
         while running():
             if self.started:
@@ -365,7 +368,7 @@ class PlantNode(EwbNode):
 
     def finish(self) -> None:
         self.finished = True
-        self.counts['run_wall_s'] = round(time.monotonic() - self.t_run_start, 6)
+        self.run_wall_s = time.monotonic() - self.t_run_start
         self.get_logger().info(f'finished after {self.step_index} steps')
         self.end_of_run()
         self.publish_status()

@@ -17,6 +17,9 @@ import math
 
 __all__ = ['SourceGate', 'StampGate', 'in_range']
 
+#: Foreign writers remembered by name (the most frequent are kept).
+MAX_FOREIGN = 64
+
 
 class SourceGate:
     """Admit samples of one writer, named by its source tag.
@@ -42,6 +45,10 @@ class SourceGate:
         if self.bound is None:
             self.bound = source
         if source != self.bound:
+            if source not in self.foreign and len(self.foreign) >= MAX_FOREIGN:
+                # Bounded memory whatever a rogue writer names itself.
+                keep = self.foreign.most_common(MAX_FOREIGN // 2)
+                self.foreign = collections.Counter(dict(keep))
             self.foreign[source] += 1
             return (f'{self.what} from {source or "an untagged writer"!r} refused: bound to '
                     f'{self.bound!r} (one writer per command topic)')

@@ -38,7 +38,7 @@ FLUSH_TIMEOUT_S = 0.5
 @dataclasses.dataclass(frozen=True)
 class CommonConfig:
     corner_id: str = dataclasses.field(default='', metadata=param(
-        'hardware_id of this node\'s diagnostics; empty: the namespace, or ewb_corner_module '
+        "hardware_id of this node's diagnostics; empty: the namespace, or ewb_corner_module "
         'without one.'))
     realtime_priority: int = dataclasses.field(default=0, metadata=param(
         'SCHED_FIFO priority of the loop thread (its middleware threads one below); 0: normal '

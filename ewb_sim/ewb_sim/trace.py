@@ -13,7 +13,9 @@ Plain Python and numpy: no rclpy.
 
 from __future__ import annotations
 
+import collections
 import math
+from pathlib import Path
 from typing import Iterable
 
 import numpy as np
@@ -23,7 +25,7 @@ from ewb_msgs_py.names import (CLAMP_FORCE, CLAMP_FORCE_DEMAND, ENCODER, MOTOR_V
                                PAD_MU_ESTIMATE, PLANT_MOTOR, corner_of_topic, relative_topic)
 from ewb_sim.metrics import TRACE_COLUMNS, Trace
 
-__all__ = ['TraceAssembler', 'traces_from_messages', 'WINDOW']
+__all__ = ['TraceAssembler', 'traces_from_messages', 'WINDOW', 'MemorySink', 'SpoolSink']
 
 #: A row is final once this many later encoder samples have been logged (5 s at 1 kHz, the
 #: depth of the control topics' history).
@@ -32,44 +34,111 @@ WINDOW = 5000
 _NAN3 = (math.nan, math.nan, math.nan)
 
 
-class _Corner:
+class MemorySink:
+    """Completed rows kept in memory (short runs, tests)."""
+
     def __init__(self) -> None:
+        self.rows: list[tuple[float, ...]] = []
+        self.energy: list[float] = []
+
+    def append(self, row: tuple[float, ...], energy: float) -> None:
+        self.rows.append(row)
+        self.energy.append(energy)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def trace(self, steps: int | None) -> Trace:
+        rows = self.rows[:steps] if steps is not None else self.rows
+        return Trace.from_rows(rows or np.zeros((0, len(TRACE_COLUMNS))),
+                               self.energy[:len(rows)])
+
+
+class SpoolSink:
+    """Completed rows appended to a binary file (float64, the trace columns then the step's
+    energy) and read back memory-mapped: a run of any length costs no memory while it lasts."""
+
+    WIDTH = len(TRACE_COLUMNS) + 1
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._fh = open(self.path, 'wb')
+        self._buf: list[tuple[float, ...]] = []
+        self.n = 0
+
+    def append(self, row: tuple[float, ...], energy: float) -> None:
+        self._buf.append((*row, energy))
+        self.n += 1
+        if len(self._buf) >= 4096:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._buf:
+            self._fh.write(np.asarray(self._buf, dtype=np.float64).tobytes())
+            self._buf.clear()
+
+    def __len__(self) -> int:
+        return self.n
+
+    def trace(self, steps: int | None) -> Trace:
+        self._flush()
+        self._fh.flush()
+        n = self.n if steps is None else min(self.n, steps)
+        if n == 0:
+            return Trace.from_rows(np.zeros((0, len(TRACE_COLUMNS))), [])
+        data = np.memmap(self.path, dtype=np.float64, mode='r', shape=(self.n, self.WIDTH))[:n]
+        cols = {name: data[:, i] for i, name in enumerate(TRACE_COLUMNS)}
+        return Trace(energy_J=data[:, -1], **cols)
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+class _Corner:
+    def __init__(self, sink: MemorySink | SpoolSink) -> None:
         self.encoder: dict[int, tuple[float, float]] = {}
         self.force: dict[int, float] = {}
         self.mu: dict[int, float] = {}
         self.motor: dict[int, tuple[float, float, float]] = {}
         self.volt: dict[int, float] = {}
         self.mu_hat: dict[int, float] = {}
-        self.demands: list[tuple[int, float]] = []
-        self.order: list[int] = []           # encoder stamps not yet turned into rows
+        self.demands: collections.deque[tuple[int, float]] = collections.deque()
+        self.order: collections.deque[int] = collections.deque()   # stamps not yet rows
         self.t0: int | None = None
         self.demand = math.nan
-        self.rows: list[tuple[float, ...]] = []
-        self.energy: list[float] = []
+        self.sink = sink
         self.answered = 0
 
     def row(self, k_stamp: int, next_stamp: int) -> None:
         theta, omega = self.encoder.pop(k_stamp)
         while self.demands and self.demands[0][0] <= k_stamp:
-            self.demand = self.demands.pop(0)[1]
+            self.demand = self.demands.popleft()[1]
         current, _, _ = self.motor.pop(k_stamp, _NAN3)
         _, applied, step_energy = self.motor.get(next_stamp, _NAN3)
         volt = self.volt.pop(k_stamp, math.nan)
         self.answered += math.isfinite(volt)
         t0 = self.t0 if self.t0 is not None else k_stamp
-        self.rows.append(((k_stamp - t0) * 1e-9, self.demand, self.force.pop(k_stamp, math.nan),
+        self.sink.append(((k_stamp - t0) * 1e-9, self.demand,
+                          self.force.pop(k_stamp, math.nan),
                           applied if math.isfinite(applied) else volt, theta, omega, current,
-                          self.mu.get(next_stamp, math.nan), self.mu_hat.pop(k_stamp, math.nan)))
-        self.energy.append(step_energy)
+                          self.mu.get(next_stamp, math.nan), self.mu_hat.pop(k_stamp, math.nan)),
+                         step_energy)
         self.mu.pop(k_stamp, None)
 
 
 class TraceAssembler:
     """Feed ``(topic, cdr bytes)`` in arrival order; :meth:`traces` gives one Trace per corner."""
 
-    def __init__(self, window: int = WINDOW) -> None:
+    def __init__(self, window: int = WINDOW, spool_dir: Path | None = None) -> None:
+        """``spool_dir``: rows go to a file per corner there (long runs), else to memory."""
         self.window = window
+        self.spool_dir = spool_dir
         self.corners: dict[str, _Corner] = {}
+
+    def _sink(self, corner: str) -> MemorySink | SpoolSink:
+        if self.spool_dir is None:
+            return MemorySink()
+        return SpoolSink(self.spool_dir / f'.trace_{corner or "corner"}.f64')
 
     def add(self, topic: str, data: bytes) -> None:
         try:
@@ -78,9 +147,10 @@ class TraceAssembler:
             return
         if rel.startswith('/'):
             return                                      # /diagnostics, /clock: no corner's
-        c = self.corners.get(corner_of_topic(topic))
+        name = corner_of_topic(topic)
+        c = self.corners.get(name)
         if c is None:
-            c = self.corners[corner_of_topic(topic)] = _Corner()
+            c = self.corners[name] = _Corner(self._sink(name))
         if rel == ENCODER:
             t, _, names, pos, vel = cdr.decode_encoder(data)
             if not pos or not vel or t in c.encoder:
@@ -90,7 +160,7 @@ class TraceAssembler:
             c.encoder[t] = (pos[0], vel[0])
             c.order.append(t)
             while len(c.order) > self.window + 1:
-                c.row(c.order.pop(0), c.order[0])
+                c.row(c.order.popleft(), c.order[0])
         elif rel == CLAMP_FORCE:
             t, _, fz, _ = cdr.decode_wrench(data)
             c.force[t] = fz
@@ -119,11 +189,9 @@ class TraceAssembler:
         """
         out = {}
         for name, c in self.corners.items():
-            while len(c.order) > 1 and (steps is None or len(c.rows) < steps):
-                c.row(c.order.pop(0), c.order[0])
-            rows = c.rows[:steps] if steps is not None else c.rows
-            energy = c.energy[:len(rows)]
-            out[name] = Trace.from_rows(rows or np.zeros((0, len(TRACE_COLUMNS))), energy)
+            while len(c.order) > 1 and (steps is None or len(c.sink) < steps):
+                c.row(c.order.popleft(), c.order[0])
+            out[name] = c.sink.trace(steps)
         return out
 
     def answered(self, corner: str = '') -> int:

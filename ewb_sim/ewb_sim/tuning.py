@@ -11,6 +11,7 @@ import functools
 import math
 
 from ewb_controller.asmc import ReducedSMC, SMCConfig
+from ewb_controller.base import Controller
 from ewb_controller.pi_baseline import PIConfig, PIStateFeedback
 from ewb_plant.params import EWBParams
 from ewb_plant.simulator import EWBSimulator
@@ -30,7 +31,7 @@ def energy_matched_bandwidth(params: EWBParams, pair_damping: float = 0.7,
     mu = params.pad_mu_nominal
     period = 1.0 / rate_hz
 
-    def energy(ctrl: object) -> float:
+    def energy(ctrl: Controller) -> float:
         trace = simulate(EWBSimulator(params, mu), ctrl, constant_demand(demand_N), scenario)
         return float(compute_metrics(trace)['input_energy_J'])
 
