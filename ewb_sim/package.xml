@@ -14,6 +14,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- ewb-sim sweep also needs dask, distributed and pyarrow: there is no rosdep key for
+       them, so none is declared here; requirements.txt installs them (pinned) into the venv. -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

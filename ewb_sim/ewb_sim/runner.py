@@ -62,10 +62,14 @@ def simulate(plant: EWBSimulator, controller: Controller, demand: Callable[[floa
         peak_demand = max(peak_demand, abs(d))
         x = plant.state
         force = plant.clamp_force_N
+        # What the law reads: the encoder (exact, or as the actuator effects make it) and, with
+        # a supply model, the measured supply it saturates at; the trace keeps the truth.
+        theta_m, omega_m = plant.measurement()
         meas = Measurement(
-            motor_angle_rad=float(x[2]), motor_rate_rad_s=float(x[3]),
+            motor_angle_rad=theta_m, motor_rate_rad_s=omega_m,
             clamp_force_N=force if NEEDS_CLAMP_FORCE in controller.needs else math.nan,
-            full_state=x.copy() if NEEDS_FULL_STATE in controller.needs else None)
+            full_state=x.copy() if NEEDS_FULL_STATE in controller.needs else None,
+            supply_voltage_V=plant.supply_voltage_V if plant.has_supply_model else math.nan)
         out = controller.update(t, meas, d)
         sample = plant.step(out.voltage_V, dt)
         rows.append((t, d, force, sample.voltage_applied_V, float(x[2]), float(x[3]),
