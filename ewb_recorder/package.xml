@@ -3,7 +3,7 @@
 <package format="3">
   <name>ewb_recorder</name>
   <version>0.2.0</version>
-  <description>Recorder node writing rosbag2-layout MCAP bags of the EWB topics of every corner, and ewb-bag (info, metrics, plot, export, repair).</description>
+  <description>Recorder node writing rosbag2-layout MCAP bags of the EWB topics of every corner (continuous, or event-triggered snapshots), ewb-live (a Foxglove WebSocket live view), and ewb-bag (info, metrics, plot, export, repair).</description>
   <maintainer email="ewb-corner-module@example.com">EWB corner module team</maintainer>
   <license>Apache-2.0</license>
 
@@ -15,6 +15,10 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <!-- ewb-live: the foxglove-sdk PyPI package. rosdep has no key for it; requirements.txt
+       installs it (pinned, with constraints.txt). -->
+  <test_depend>python3-websockets</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>python3-pytest</test_depend>
 

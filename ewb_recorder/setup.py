@@ -17,7 +17,8 @@ setup(
     zip_safe=False,
     maintainer='EWB corner module team',
     maintainer_email='ewb-corner-module@example.com',
-    description='EWB recorder (rosbag2-layout MCAP) and bag tools',
+    description=('EWB recorder (rosbag2-layout MCAP, continuous or snapshots), live view '
+                 '(Foxglove WebSocket) and bag tools'),
     license='Apache-2.0',
     # Each twice: `ewb-X` for a venv's bin/, `X` for `ros2 run ewb_recorder X`.
     entry_points={'console_scripts': [
@@ -25,5 +26,7 @@ setup(
         'recorder = ewb_recorder.entry:recorder',
         'ewb-bag = ewb_recorder.cli:main',
         'bag = ewb_recorder.cli:main',
+        'ewb-live = ewb_recorder.entry:live',
+        'live = ewb_recorder.entry:live',
     ]},
 )

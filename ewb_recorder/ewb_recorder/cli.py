@@ -25,10 +25,13 @@ def _load(bag: Path) -> dict[str, list[tuple[int, int, Any]]]:
 
 
 def cmd_info(bag: Path) -> int:
-    import yaml
-    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    start = meta['starting_time']['nanoseconds_since_epoch']
-    dur = meta['duration']['nanoseconds']
+    from ewb_recorder.bag import check_bag
+    meta = check_bag(bag)
+    try:
+        start = int(meta['starting_time']['nanoseconds_since_epoch'])
+        dur = int(meta['duration']['nanoseconds'])
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f'{bag}: metadata.yaml has no starting time or duration') from None
     print(f'bag:       {bag}')
     print(f'storage:   {meta["storage_identifier"]}, files {meta["relative_file_paths"]}')
     print(f'messages:  {meta["message_count"]}')
@@ -46,10 +49,26 @@ def cmd_info(bag: Path) -> int:
     return 0
 
 
+def _check_types(bag: Path) -> None:
+    """Every EWB topic in the bag has the suite's type (a foreign bag may reuse our names)."""
+    from ewb_msgs_py.names import CORNER_TOPICS, relative_topic
+    from ewb_recorder.bag import topic_types
+    for topic, type_name in topic_types(bag).items():
+        try:
+            rel = relative_topic(topic)
+        except KeyError:
+            continue
+        expected = CORNER_TOPICS.get(rel)
+        if expected is not None and type_name != expected:
+            raise ValueError(f'{bag}: {topic} is {type_name}, not the EWB {expected}')
+
+
 def _traces(bag: Path, corner: str | None = None) -> dict[str, Any]:
     """The trace of every corner in the bag (``''``: the topics without a namespace)."""
-    from ewb_recorder.bag import read_raw
+    from ewb_recorder.bag import check_bag, read_raw
     from ewb_sim.trace import TraceAssembler
+    check_bag(bag)
+    _check_types(bag)
     asm = TraceAssembler()
     for topic, _, data in read_raw(bag):
         asm.add(topic, data)
@@ -111,6 +130,8 @@ def _flatten(msg: Any, prefix: str = '') -> dict[str, Any]:
 
 
 def cmd_export(bag: Path, out_dir: Path) -> int:
+    from ewb_recorder.bag import check_bag
+    check_bag(bag)
     out_dir.mkdir(parents=True, exist_ok=True)
     for topic, msgs in sorted(_load(bag).items()):
         rows = [{'log_time_ns': log, 'publish_time_ns': pub, **_flatten(m)}
@@ -128,7 +149,11 @@ def cmd_export(bag: Path, out_dir: Path) -> int:
 def cmd_repair(bag: Path) -> int:
     from ewb_recorder.bag import repair
     n = repair(bag)
-    print(f'ewb-bag repair: {bag}: recovered {n} messages; summary and metadata.yaml rebuilt')
+    if n is None:
+        print(f'ewb-bag repair: {bag}: intact, nothing to repair (nothing was changed)')
+    else:
+        print(f'ewb-bag repair: {bag}: recovered {n} messages; summary and metadata.yaml '
+              'rebuilt, damaged files kept as *.damaged')
     return 0
 
 
@@ -159,13 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from ewb_recorder.bag import BagError
     bag: Path = args.bag
-    if not bag.is_dir():
-        parser.error(f'bag={str(bag)!r}: not a bag directory')
-    if args.command != 'repair' and not (bag / 'metadata.yaml').is_file():
-        print(f'ewb-bag: {bag}: no metadata.yaml (an interrupted recording? run '
-              f'`ewb-bag repair {bag}`)', file=sys.stderr)
-        return 1
     try:
         if args.command == 'info':
             return cmd_info(bag)
@@ -176,8 +196,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == 'export':
             return cmd_export(bag, args.csv)
         return cmd_repair(bag)
-    except (OSError, ValueError, RuntimeError) as exc:
-        print(f'ewb-bag: {exc}', file=sys.stderr)
+    except (BagError, OSError, ValueError, RuntimeError) as exc:
+        text = f'{exc.filename}: {exc.strerror}' if isinstance(exc, OSError) and \
+            exc.filename else str(exc)
+        print(f'ewb-bag: {" ".join(text.split())}', file=sys.stderr)
         return 1
 
 

@@ -1,0 +1,463 @@
+"""Snapshot recording and pause/resume (issue 11, part 2): the ring, the trigger, the recorder.
+
+* the ring and the trigger logic in plain Python (no rclpy);
+* a realtime run through ewb-bringup (which keeps a continuous bag) with an encoder silence
+  injected by freezing the plant: a snapshot recorder writes exactly one bag holding
+  ``snapshot_s`` before and ``post_event_s`` after the controller's ERROR, byte-identical to
+  the continuous bag over that window; a second snapshot recorder with a small byte bound
+  stays within it for the 60 s;
+* the ~/snapshot service, pause/resume of the continuous mode, bad parameters.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ewb_msgs_py import cdr, interface as ifc
+from ewb_recorder.snapshot import (ENTRY_OVERHEAD_BYTES, LevelTrigger, SnapshotRing,
+                                   Snapshotter, parse_levels)
+from ros_support import (BIN, NodeProcess, Probe, ros_processes_of_this_session,
+                         status_values)
+
+MS = 1_000_000
+S = 1_000_000_000
+ENCODER = ifc.topic_in('', ifc.ENCODER)
+
+
+# -- the ring and the trigger (plain Python) ----------------------------------------------------
+
+@pytest.mark.parametrize('margin_s', (0.0, 0.5))
+def test_the_ring_keeps_exactly_the_last_seconds(margin_s):
+    ring = SnapshotRing(2.0, 1 << 30, margin_s)
+    for k in range(5001):                         # 5 s at 1 kHz
+        ring.append(k * MS, k * MS, '/t', b'x' * 50)
+    kept = [e[0] for e in ring]
+    first = 3000 - int(margin_s * 1000)           # [t_newest - 2 s - margin, t_newest]
+    assert kept == [k * MS for k in range(first, 5001)]
+    assert ring.bytes == len(kept) * (50 + ENTRY_OVERHEAD_BYTES)
+    # An event at 4.5 s seen only now (its message taken after newer ones): with a margin of
+    # at least the delay its 2 s are whole, without one they are not.
+    late = [e[0] for e in ring.window(2500 * MS, 4500 * MS)]
+    assert late[0] == (2500 if margin_s >= 0.5 else 3000) * MS
+
+
+def test_the_byte_bound_is_hard_and_drops_the_oldest_first():
+    bound = 64 * 1024
+    ring = SnapshotRing(3600.0, bound)
+    sizes = [(k * 37) % 300 + 1 for k in range(5000)]
+    for k, n in enumerate(sizes):
+        ring.append(k * MS, k * MS, '/t', bytes([k % 256]) * n)
+        assert ring.bytes <= bound
+    assert ring.peak_bytes <= bound
+    kept = [e[0] // MS for e in ring]
+    assert kept == list(range(kept[0], 5000))                 # a suffix, in order
+    # ...and as long a suffix as fits: one more entry would not have.
+    need = sum(sizes[i] + ENTRY_OVERHEAD_BYTES for i in range(kept[0] - 1, 5000))
+    assert need > bound
+    assert ring.evicted_for_bytes == kept[0]
+
+
+@pytest.mark.parametrize('seconds, max_bytes, post, field', [
+    (-1.0, 1000, 1.0, 'snapshot_s'), (0.0, 1000, 1.0, 'snapshot_s'),
+    (float('nan'), 1000, 1.0, 'snapshot_s'), (1.0, 0, 1.0, 'snapshot_max_bytes'),
+    (1.0, -5, 1.0, 'snapshot_max_bytes'), (1.0, 1000, -0.5, 'post_event_s')])
+def test_bad_ring_parameters_are_refused_naming_the_field(seconds, max_bytes, post, field):
+    with pytest.raises(ValueError, match=field):
+        Snapshotter(seconds, max_bytes, post)
+
+
+def test_a_status_triggers_when_it_rises_into_a_level_not_while_it_stays():
+    trig = LevelTrigger(parse_levels('ERROR'), names=(), ignore={'/ewb_recorder'})
+    seen = [trig.observe(name, level) for name, level in [
+        ('/ewb_controller', 0), ('/ewb_controller', 2), ('/ewb_controller', 2),   # held: once
+        ('/ewb_plant', 1), ('/ewb_plant', 2),                                      # WARN->ERROR
+        ('/ewb_controller', 1), ('/ewb_controller', 2),                            # again
+        ('/ewb_recorder', 2)]]                                                     # own: never
+    assert seen == [False, True, False, False, True, False, True, False]
+    only = LevelTrigger(parse_levels('WARN,ERROR'), names={'/fl/ewb_controller'})
+    assert [only.observe(n, lv) for n, lv in [('/fr/ewb_controller', 2),
+                                              ('/fl/ewb_controller', 1),
+                                              ('/fl/ewb_controller', 2)]] == [False, True, False]
+    with pytest.raises(ValueError, match='trigger_levels'):
+        parse_levels('ERROR,BANANA')
+
+
+def test_a_snapshot_holds_its_whole_window_and_later_events_join_it():
+    snap = Snapshotter(1.0, 1 << 30, 0.5, margin_s=0.0)
+    done = None
+    for k in range(3000):
+        t = k * MS
+        snap.ring.append(t, t, '/t', b'p')
+        if k == 2000:
+            first = snap.event(t, 'ERROR /a: x')
+        if k == 2300:
+            assert snap.event(t, 'ERROR /b: y') is first            # joins, no second one
+        done = snap.due(t)
+        if done is not None:
+            break
+    assert k == 2500                                                 # due at event + 0.5 s
+    assert done is first and done.causes == ['ERROR /a: x', 'ERROR /b: y']
+    # [event - 1 s, event + 0.5 s]: 1.5 s of a 1 s ring, nothing missing, nothing extra.
+    assert [e[0] for e in done.entries] == [k * MS for k in range(1000, 2501)]
+    assert not done.truncated
+    assert snap.pending is None and snap.due(10 * S) is None
+
+
+def test_a_window_cut_by_the_byte_bound_is_reported_truncated():
+    snap = Snapshotter(10.0, 100 * (10 + ENTRY_OVERHEAD_BYTES), 0.0, margin_s=0.0)
+    for k in range(500):
+        snap.ring.append(k * MS, k * MS, '/t', b'0123456789')
+    snap.event(499 * MS, 'service call', trigger='service', post=False)
+    done = snap.due(499 * MS)
+    assert len(done.entries) == 100 and done.truncated
+
+
+# -- the recorder node --------------------------------------------------------------------------
+
+def _read_bag(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
+    from ewb_recorder.bag import read_raw
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    for topic, log_ns, data in read_raw(bag):
+        out.setdefault(topic, []).append((log_ns, bytes(data)))
+    return out
+
+
+def _custom(bag: Path) -> dict[str, str]:
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return meta['custom_data']
+
+
+def _contiguous_in(part: list[bytes], whole: list[bytes]) -> bool:
+    if not part:
+        return False
+    try:
+        i = whole.index(part[0])
+    except ValueError:
+        return False
+    return whole[i:i + len(part)] == part
+
+
+def _by_writer(diagnostics: list[tuple[int, bytes]]) -> dict[str, list[bytes]]:
+    from rclpy.serialization import deserialize_message
+    out: dict[str, list[bytes]] = {}
+    for _, data in diagnostics:
+        arr = deserialize_message(data, ifc.DiagnosticArray)
+        out.setdefault(arr.status[0].name, []).append(data)
+    return out
+
+
+def _start(node, service: str) -> None:
+    reply = _call(node, service)
+    assert reply.success, reply.message
+
+
+def _decoded(diagnostics: list[bytes]) -> list:
+    from rclpy.serialization import deserialize_message
+    return [deserialize_message(d, ifc.DiagnosticArray) for d in diagnostics]
+
+
+class _Recorder:
+    """An ewb-recorder under its own node name (ewb-bringup runs the usual one)."""
+
+    def __init__(self, name: str, log_dir: Path, params: dict[str, str]) -> None:
+        args = [str(BIN / 'ewb-recorder'), '--ros-args', '--log-level', 'info',
+                '-r', f'__node:={name}']
+        for k, v in params.items():
+            args += ['-p', f'{k}:={v}']
+        self.log_path = log_dir / f'{name}.log'
+        self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL,
+                                     stdout=open(self.log_path, 'w'), stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+
+    def rss_bytes(self) -> int:
+        for line in Path(f'/proc/{self.proc.pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) * 1024
+        return 0
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        return self.proc.returncode
+
+
+def _bringup_realtime(tmp_path: Path, duration_s: float, record: Path) -> subprocess.Popen:
+    return subprocess.Popen([str(BIN / 'ewb-bringup'), '--mode', 'realtime', '--duration',
+                             repr(duration_s), '--mu', '0.35', '--out', str(tmp_path / 'run'),
+                             '--record', str(record)], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _finish(run: subprocess.Popen, timeout: float) -> tuple[str, str]:
+    try:
+        return run.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        run.send_signal(signal.SIGINT)          # ewb-bringup stops its nodes itself
+        out, err = run.communicate(timeout=60)
+        raise AssertionError(f'ewb-bringup did not finish: {out[-2000:]} {err[-2000:]}')
+
+
+def test_encoder_silence_in_a_realtime_run_gives_one_snapshot_equal_to_the_recording(
+        ros, tmp_path, report):
+    """Acceptance: one snapshot bag holding snapshot_s before and post_event_s after the
+    ERROR, opened by rosbags and ewb-bag, byte-identical to the continuous recording of the
+    same run over that window.
+
+    The loop is started here (as ewb-bringup starts it, realtime priorities included) so that
+    the controller's ``encoder_timeout_s`` can be 0.25 s and its ``demand_timeout_s`` 2 s (the
+    demand is a constant step): on a shared two-core machine (other sessions' tests running)
+    stalls of the loop of 50-300 ms, and of the demand player (normal priority) up to ~0.6 s,
+    were seen to happen by themselves, and each would rightly be an ERROR and a snapshot of
+    its own. The injected silence (the plant frozen for 0.8 s) is the only one that long.
+    """
+    from rosbags.highlevel import AnyReader
+    before_s, after_s = 3.0, 1.5
+    snaps, bag = tmp_path / 'snapshots', tmp_path / 'continuous'
+    probe = Probe((ifc.DIAGNOSTICS,))
+    # The controller's ERROR is the injected fault's; the plant's fail-safe that follows it
+    # (its commands stop meanwhile) is not what this recorder is asked to keep.
+    # Both recorders under SCHED_FIFO below the loop, as ewb-bringup runs its recorder: a
+    # starved receive thread stamps late, in bursts, and the window is by receive time.
+    rec = _Recorder('ewb_snapshot_recorder', tmp_path, {
+        'output': str(snaps), 'mode': 'snapshot', 'snapshot_s': repr(before_s),
+        'post_event_s': repr(after_s), 'trigger_names': '/ewb_controller',
+        'realtime_priority': '40'})
+    cont = _Recorder('ewb_recorder', tmp_path, {'output': str(bag), 'realtime_priority': '40'})
+    node = probe.node
+    probe.wait_for(lambda: node.count_subscribers(ENCODER) >= 2, 30, 'the recorders')
+    loop = [NodeProcess('plant', 'ewb-plant', {'mode': 'realtime', 'duration_s': 10.0,
+                                               'realtime_priority': 50, 'autostart': False},
+                        tmp_path),
+            NodeProcess('controller', 'ewb-controller', {
+                'mode': 'realtime', 'realtime_priority': 50, 'encoder_timeout_s': 0.25,
+                'demand_timeout_s': 2.0},
+                tmp_path),
+            NodeProcess('demand', 'ewb-demand', {'profile': 'step:30000', 'mode': 'realtime',
+                                                 'rate_hz': 50.0}, tmp_path)]
+    try:
+        # Every topic's writer and readers discovered before the start (a reader matched
+        # late gets the transient-local history at once, stamped with the late arrival).
+        topics = [ifc.topic_in('', t) for t in ifc.CORNER_TOPICS if t != ifc.SUPPLY_VOLTAGE]
+        probe.wait_for(lambda: all(node.count_publishers(t) >= 1
+                                   and node.count_subscribers(t) >= 2 for t in topics),
+                       60, 'the graph')
+        time.sleep(1.0)
+        _start(node, '/ewb_plant/start')
+        probe.wait_for(lambda: any(float(status_values(st).get('sim_time_s', 0)) >= 4.0
+                                   for _, st in probe.statuses('/ewb_plant')), 60,
+                       '4 s into the run')
+        os.kill(loop[0].proc.pid, signal.SIGSTOP)     # the plant freezes: no encoder sample
+        time.sleep(0.8)
+        os.kill(loop[0].proc.pid, signal.SIGCONT)
+        probe.wait_for(lambda: any(st.message == 'finished'
+                                   for _, st in probe.statuses('/ewb_plant')), 60, 'the end')
+        time.sleep(2.0 + after_s)                     # any later snapshot has been written
+    finally:
+        codes = [n.stop() for n in loop] + [rec.stop(), cont.stop()]
+        probe.close()
+    assert codes == [0] * 5, [n.log()[-1000:] for n in loop]
+    # The run's own account of the fault, from the continuous bag (read 1000 deep).
+    from ewb_recorder.bag import read_messages
+    statuses = [st for topic, _, _, arr in read_messages(bag) if topic == ifc.DIAGNOSTICS
+                for st in arr.status]
+    silences = [st for st in statuses
+                if st.name == '/ewb_controller' and 'encoder silent' in st.message]
+    assert silences and float(status_values(silences[0])['silent_for_s']) > 0.25
+    # Exactly one snapshot, named for its cause, opened by rosbags and ewb-bag.
+    made = sorted(snaps.iterdir())
+    assert len(made) == 1, [_custom(m)['ewb_snapshot_cause'] for m in made]
+    shot = made[0]
+    assert shot.name.startswith('ewb_snapshot_') and shot.name.endswith('_error_ewb_controller')
+    custom = _custom(shot)
+    assert custom['ewb_snapshot_trigger'] == 'diagnostics'
+    assert custom['ewb_snapshot_cause'].startswith('ERROR /ewb_controller: encoder silent')
+    assert custom['ewb_snapshot_truncated'] == 'false'
+    assert custom['ewb_snapshot_complete'] == 'true'
+    event = int(custom['ewb_snapshot_event_ns'])
+    info = subprocess.run([str(BIN / 'ewb-bag'), 'info', str(shot)], capture_output=True,
+                          text=True, timeout=60)
+    assert info.returncode == 0 and ENCODER in info.stdout, info.stderr
+    with AnyReader([shot]) as reader:
+        n_rosbags = sum(1 for _ in reader.messages())
+    got = _read_bag(shot)
+    assert n_rosbags == sum(len(v) for v in got.values())
+    # The window: snapshot_s before the ERROR's arrival and post_event_s after it, whole.
+    # (A message comes every millisecond; 20 ms allow for a receive thread that was late.)
+    logs = sorted(t for msgs in got.values() for t, _ in msgs)
+    assert event - before_s * S <= logs[0] <= event - before_s * S + 20 * MS
+    assert event + after_s * S - 20 * MS <= logs[-1] <= event + after_s * S
+    encoder_s = [t for t, _ in got[ENCODER]]
+    assert max(b - a for a, b in zip(encoder_s, encoder_s[1:])) > 0.1 * S       # the silence
+    # Byte-identical to the continuous recording of the same run, topic by topic, contiguous.
+    whole = _read_bag(bag)
+    for topic, msgs in got.items():
+        if topic == ifc.DIAGNOSTICS:
+            continue
+        assert _contiguous_in([d for _, d in msgs], [d for _, d in whole[topic]]), topic
+    # /diagnostics has a writer per node: two readers may interleave the writers differently,
+    # each writer's own messages come in its order.
+    part, full = _by_writer(got[ifc.DIAGNOSTICS]), _by_writer(whole[ifc.DIAGNOSTICS])
+    assert {'/ewb_plant', '/ewb_controller', '/ewb_demand'} <= set(part)
+    for name, msgs in part.items():
+        if name in ('/ewb_snapshot_recorder', '/ewb_recorder'):
+            # A recorder's own status reaches it through its own participant, serialized apart
+            # from what the other readers get: the same message, other bytes in the CDR
+            # padding (rclpy leaves stale memory there, see ewb_msgs_py.cdr). Equal as
+            # messages.
+            assert _contiguous_in(_decoded(msgs), _decoded(full[name])), name
+        else:
+            assert _contiguous_in(msgs, full[name]), name
+    report(f'snapshot of an encoder silence: {len(logs)} messages over '
+           f'{(logs[-1] - logs[0]) * 1e-9:.3f} s ({before_s:g} s before, {after_s:g} s after '
+           f'the ERROR), byte-identical to the continuous bag')
+    assert ros_processes_of_this_session() == []
+
+
+def test_the_snapshot_ring_stays_within_its_byte_bound_over_a_60_s_run(ros, tmp_path, report):
+    """Acceptance: memory stays within the configured bound over a 60 s realtime run (the
+    ring's own account, and the process's resident memory once the ring is full)."""
+    bound = 2 << 20
+    small = tmp_path / 'small'
+    probe = Probe((ifc.DIAGNOSTICS,))
+    ring = _Recorder('ewb_small_ring', tmp_path, {
+        'output': str(small), 'mode': 'snapshot', 'snapshot_s': '30.0',
+        'snapshot_max_bytes': str(bound), 'trigger_levels': '""'})
+    run = _bringup_realtime(tmp_path, 60.0, tmp_path / 'continuous')
+    rss: list[tuple[float, int]] = []
+    try:
+        probe.wait_for(lambda: any(st.message == 'running'
+                                   for _, st in probe.statuses('/ewb_plant')), 90, 'the run')
+        t_running = time.monotonic()
+        while run.poll() is None:
+            rss.append((time.monotonic() - t_running, ring.rss_bytes()))
+            time.sleep(0.25)
+        out, err = _finish(run, 30)
+    finally:
+        if run.poll() is None:
+            run.kill()
+        code = ring.stop()
+        probe.close()
+    assert run.returncode == 0, out + err
+    assert code == 0, ring.log_path.read_text()[-2000:]
+    status = [status_values(st) for _, st in probe.statuses('/ewb_small_ring')]
+    peaks = [int(v['ring_peak_bytes']) for v in status if 'ring_peak_bytes' in v]
+    evicted = [int(v['ring_evicted_for_bytes']) for v in status
+               if 'ring_evicted_for_bytes' in v]
+    assert len(peaks) >= 50 and max(peaks) <= bound
+    assert max(evicted) > 0                                # the byte bound did the work
+    settled = [r for t, r in rss if t > 5.0]
+    assert len(settled) > 150
+    growth = max(settled) - settled[0]
+    report(f'snapshot ring bound {bound} B over a 60 s realtime run: peak {max(peaks)} B '
+           f'accounted, RSS {settled[0] / 2**20:.1f} MiB after 5 s, at most '
+           f'{growth / 1024:.0f} KiB more over the remaining {rss[-1][0] - 5:.0f} s')
+    assert growth <= bound
+    assert not list(small.iterdir())                      # no trigger level: no snapshot
+    assert ros_processes_of_this_session() == []
+
+
+def _call(node, service: str, timeout: float = 30.0):
+    import rclpy
+    from std_srvs.srv import Trigger
+    client = node.create_client(Trigger, service)
+    assert client.wait_for_service(timeout_sec=timeout), service
+    future = client.call_async(Trigger.Request())
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+    assert future.done(), f'{service} did not answer'
+    return future.result()
+
+
+def _stream(pub, encode, start: int, n: int, rate_hz: float = 1000.0) -> list[bytes]:
+    sent = []
+    t0 = time.monotonic()
+    for k in range(start, start + n):
+        data = encode(k * MS, 0.25 * k, 0.0)
+        pub.publish(data)
+        sent.append(data)
+        time.sleep(max(0.0, t0 + (k - start + 1) / rate_hz - time.monotonic()))
+    return sent
+
+
+def test_service_snapshot_and_pause_resume(ros, tmp_path):
+    import rclpy
+    node = rclpy.create_node('ewb_test_snapshot_caller')
+    encode = cdr.EncoderWriter('/ewb_test')
+    probe = Probe((ENCODER,))                 # the wire bytes as another reader sees them
+    try:
+        pub = probe.publisher(ENCODER)
+        # Snapshot mode: ~/snapshot writes the last snapshot_s at once and names the bag.
+        snaps = tmp_path / 'snaps'
+        rec = NodeProcess('rec_snapshot', 'ewb-recorder', {
+            'output': str(snaps), 'mode': 'snapshot', 'snapshot_s': 1.0,
+            'topics': ENCODER}, tmp_path)
+        probe.wait_for(lambda: pub.get_subscription_count() >= 2, 30, 'the recorder')
+        time.sleep(0.3)
+        _stream(pub, encode, 0, 2500)
+        reply = _call(node, '/ewb_recorder/snapshot')
+        assert reply.success, reply.message
+        shot = Path(reply.message)
+        assert shot.parent == snaps and shot.name.endswith('_service_call_snapshot')
+        assert _custom(shot)['ewb_snapshot_trigger'] == 'service'
+        assert rec.stop() == 0, rec.log()[-2000:]
+        got = _read_bag(shot)[ENCODER]
+        wire = [d for _, d in probe.raw[ENCODER]]
+        assert _contiguous_in([d for _, d in got], wire)
+        assert got[-1][1] == wire[-1]                           # up to the call
+        # The snapshot_s before the call, while messages came every millisecond.
+        called = int(_custom(shot)['ewb_snapshot_event_ns'])
+        assert called - S <= got[0][0] <= called - S + 5 * MS
+        # Continuous mode: what arrives while paused is not in the bag, the rest is.
+        bag = tmp_path / 'bag'
+        rec = NodeProcess('rec_continuous', 'ewb-recorder', {
+            'output': str(bag), 'topics': ENCODER}, tmp_path)
+        probe.wait_for(lambda: pub.get_subscription_count() >= 2, 30, 'the recorder')
+        time.sleep(0.3)
+        reply = _call(node, '/ewb_recorder/snapshot')
+        assert not reply.success and 'continuous' in reply.message
+        first = _stream(pub, encode, 10_000, 300)
+        time.sleep(0.3)
+        assert _call(node, '/ewb_recorder/pause').message == 'paused'
+        _stream(pub, encode, 20_000, 300)
+        time.sleep(0.3)
+        assert _call(node, '/ewb_recorder/resume').message == 'resumed'
+        third = _stream(pub, encode, 30_000, 300)
+        time.sleep(0.5)
+        assert rec.stop() == 0, rec.log()[-2000:]
+        kept = [d for _, d in _read_bag(bag)[ENCODER]]
+        wire = [d for _, d in probe.raw[ENCODER]]
+        # Everything but the 300 sent while paused (the recorder, matching late, also got the
+        # writer's transient-local history of the earlier stream).
+        assert kept == wire[:-600] + wire[-300:]
+        assert wire[-900] == first[0] and wire[-1] == third[-1]
+        assert _custom(bag)['ewb_paused_messages'] == '300'
+    finally:
+        probe.close()
+        node.destroy_node()
+    assert ros_processes_of_this_session() == []
+
+
+@pytest.mark.parametrize('param, value', [
+    ('snapshot_s', '-1.0'), ('post_event_s', '-0.5'), ('snapshot_max_bytes', '0'),
+    ('trigger_levels', 'BANANA'), ('mode', 'sometimes')])
+def test_bad_snapshot_parameters_are_refused_with_one_line(tmp_path, param, value):
+    r = subprocess.run([str(BIN / 'ewb-recorder'), '--ros-args', '--log-level', 'warn',
+                        '-p', f'output:={tmp_path / "out"}', '-p', 'mode:=snapshot',
+                        '-p', f'{param}:={value}'],
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and param in lines[0] and value.strip('"') in lines[0], r.stderr
+    assert 'Traceback' not in r.stderr
+    assert not (tmp_path / 'out').exists()
