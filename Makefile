@@ -11,11 +11,15 @@ PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ew
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
 	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
 
-.PHONY: setup demo test bench reproduce bags clean
+.PHONY: setup demo test bench reproduce bags clean campaign
 
 setup: $(STAMP)
 
 $(STAMP): requirements.txt constraints.txt $(PKG_FILES)
+	@# nftables for the fault campaign's network partition (needs root; skipped otherwise).
+	@if [ "$$(id -u)" = 0 ] && ! command -v nft >/dev/null && command -v apt-get >/dev/null; then \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -q nftables >/dev/null || \
+		echo "make setup: nftables not installed; the partition test will be skipped"; fi
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
@@ -34,8 +38,16 @@ test: setup
 
 bench: setup
 	$(PY) bench/bench_sim.py
+	$(PY) bench/bench_batch.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_ros.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_recorder.py
+
+# The robustness campaign of the README (issue 10): 1e5+ scenarios on a local Dask cluster.
+# Resumes where it stopped; out/campaign/summary.json and map_*.png hold the answer.
+campaign: setup
+	$(VENV)/bin/ewb-sim sweep --spec ewb_sim/ewb_sim/specs/campaign.yaml --out out/campaign
+	$(VENV)/bin/ewb-sim sweep --spec ewb_sim/ewb_sim/specs/campaign_calibrated.yaml \
+		--out out/campaign_calibrated
 
 reproduce: setup
 	$(VENV)/bin/ewb-sim reproduce --out out/reproduce

@@ -87,7 +87,7 @@ class NodeProcess:
             if isinstance(value, bool):
                 value = 'true' if value else 'false'
             elif isinstance(value, str):
-                value = f'"{value}"' if value and value[0].isdigit() else value
+                value = f'"{value}"' if not value or value[0].isdigit() else value
             args += ['-p', f'{key}:={value}']
         self.log_path = log_dir / f'{name}.log'
         env = dict(os.environ, **(extra_env or {}))

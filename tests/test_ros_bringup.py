@@ -141,3 +141,29 @@ def test_bringup_refuses_bad_options_before_starting_anything(tmp_path):
     assert r.returncode == 2 and 'full-smc' in r.stderr
     assert not (tmp_path / 'x').exists()
     assert ros_processes_of_this_session() == []
+
+
+def test_a_node_dying_before_the_run_stops_everything_at_once(tmp_path):
+    """A plant that dies while the graph is still connecting: reported at once, exit 1."""
+    proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mu', '0.35', '--mode', 'lockstep',
+                             '--out', str(tmp_path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        children = {}
+        deadline = time.monotonic() + 30
+        while 'plant' not in children and time.monotonic() < deadline:
+            children = node_children(proc.pid)
+            time.sleep(0.02)
+        assert 'plant' in children, children
+        t_kill = time.monotonic()
+        os.kill(children['plant'], signal.SIGKILL)
+        out, err = proc.communicate(timeout=60)
+        t_exit = time.monotonic()
+    finally:
+        _stop_bringup(proc)
+    assert proc.returncode == 1
+    assert 'node plant died before the run: killed by SIGKILL' in err, err
+    # Noticed and contained at once, not after a connection timeout.
+    assert t_exit - t_kill < 10.0
+    time.sleep(0.5)
+    assert ros_processes_of_this_session() == []

@@ -9,13 +9,17 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Sequence
 
+from ewb_bringup.progress import Progress
 from ewb_bringup.run import Scenario, run_scenario
 from ewb_bringup.scenario import corner_list, corner_specs
 from ewb_sim.spec import SpecError, add_run_arguments, out_dir_ok
 
-__all__ = ['main', 'build_parser']
+__all__ = ['main', 'build_parser', 'LIVE_PORT']
+
+#: The live view's port when ``--live`` names none (Foxglove's usual one).
+LIVE_PORT = 8765
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,6 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
                         '(rosbag2 layout, MCAP; must not exist)')
     parser.add_argument('--timeout', type=float, default=600.0, metavar='S',
                         help='give up (exit 1) after this much wall time [%(default)s]')
+    parser.add_argument('--live', nargs='?', const=LIVE_PORT, default=None, type=int,
+                        metavar='PORT', help='also serve every topic live to Foxglove '
+                        f'(ewb-live, a WebSocket server on PORT, default {LIVE_PORT}; '
+                        'connect with "Foxglove WebSocket" to ws://127.0.0.1:PORT)')
     return parser
 
 
@@ -51,7 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = out_dir_ok(args.out)
         corners = corner_list(args.corners)
         specs = corner_specs(args, corners, {'mu': float, 'mu_profile': str, 'eta': float,
-                                             'force': float})
+                                             'force': float, 'demand': str})
         for ns, spec in specs.items():
             if spec.controller == 'full-smc':
                 raise SpecError('--controller=full-smc: needs the full state at ~50 kHz; '
@@ -59,16 +67,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             if spec.voltage_profile is not None:
                 raise SpecError('--voltage-profile: offline only (ewb-sim run)')
     except SpecError as exc:
-        parser.error(str(exc))
+        exc.exit(parser.prog)
+    if args.live is not None and not 0 <= args.live <= 65535:
+        parser.error(f'--live={args.live}: a TCP port is 0..65535')
     if args.record is not None and Path(args.record).exists():
         parser.error(f'--record={args.record!r}: exists already (a bag is never overwritten)')
-    demand = {ns: f'step:{float(spec.force_N)!r}' for ns, spec in specs.items()}
+    demand = {ns: spec.demand_profile for ns, spec in specs.items()}
     sc = Scenario(specs, args.mode, demand)
     record = Path(args.record) if args.record is not None else None
 
-    def progress(_: dict[str, Any]) -> None:
-        pass
-    return run_scenario(sc, out, args.timeout, record, _say, progress)
+    # On a terminal: one line of simulated time, real-time factor, late periods; else quiet.
+    progress = Progress(sys.stdout, max(float(s.duration_s) for s in specs.values()))
+    try:
+        return run_scenario(sc, out, args.timeout, record, _say, progress, args.live)
+    finally:
+        progress.close()
 
 
 if __name__ == '__main__':

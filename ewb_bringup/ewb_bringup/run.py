@@ -10,9 +10,9 @@ Order of events, and what happens when something breaks:
 3. While the run lasts, a node that dies (any exit) is a fault: the survivors are stopped at
    once, plants first - before anything is written - and the launcher exits 1 naming the node
    and its exit status or signal.
-4. At the end (every plant said ``finished``) the nodes stop in order: plants (their end-of-run
-   marker tells the controllers the silence is no fault), controllers, demand players and
-   clock, the recorder last (the bag holds every node's final status).
+4. At the end (every plant said ``finished``; its end-of-run marker tells the controller the
+   silence to come is no fault) every node stops at once, the recorder last (the bag holds
+   every node's final status).
 5. The outputs - ``metrics.json``, ``trace.csv`` (``trace_<corner>.csv`` with several corners),
    ``timing.json`` - are computed from the bag, exactly as ``ewb-bag metrics`` does.
 """
@@ -66,24 +66,46 @@ def _ros_args(ns: str, params: dict[str, Any]) -> list[str]:
     return args
 
 
-def node_commands(sc: Scenario, record_dir: Path) -> dict[str, list[str]]:
+def _params_file(spec: RunSpec, out_dir: Path, name: str, plant: bool) -> dict[str, Any]:
+    """``params_file`` for a node: the spec's own file, or one written with the spec's
+    overrides (``--set``, ``--supply-limit``, and ``--kc`` for the plant only)."""
+    if not (spec.param_overrides or spec.supply_limit_V is not None
+            or (plant and spec.plant_caliper_stiffness_N_m is not None)):
+        return {'params_file': spec.params_path} if spec.params_path else {}
+    import yaml
+    params = spec.plant_params() if plant else spec.params()
+    values = {k: [list(row) for row in v] if isinstance(v, tuple) else v
+              for k, v in params.as_dict().items()}
+    path = out_dir / f'{name}_params.yaml'
+    path.write_text('# Written by ewb-bringup: the run\'s parameter file with its overrides.\n'
+                    + yaml.safe_dump(values, sort_keys=False))
+    return {'params_file': str(path)}
+
+
+def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
+                  out_dir: Path | None = None) -> dict[str, list[str]]:
     rt = sc.mode == 'realtime'
     several = len(sc.corners) > 1
     out: dict[str, list[str]] = {}
+    out_dir = out_dir if out_dir is not None else record_dir.parent
     for ns in sc.corners:
         spec = sc.specs[ns]
         tag = f'{ns}_' if ns else ''
-        common = {'params_file': spec.params_path} if spec.params_path else {}
         prio = {'realtime_priority': REALTIME_PRIORITY} if rt else {}
         out[f'{tag}plant'] = [str(find_executable('ewb_plant', 'plant')), *_ros_args(ns, {
-            **common, **prio, 'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
+            **_params_file(spec, out_dir, f'{tag}plant', True), **prio,
+            'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
             'rate_hz': float(spec.rate_hz), 'mode': sc.mode,
             'duration_s': float(spec.duration_s), 'autostart': False,
             'clock': 'corner' if several else 'global'})]
         out[f'{tag}controller'] = [str(find_executable('ewb_controller', 'controller')),
                                    *_ros_args(ns, {
-                                       **common, **prio, 'controller': spec.controller,
+                                       **_params_file(spec, out_dir, f'{tag}controller', False),
+                                       **prio, 'controller': spec.controller,
                                        'estimator': spec.estimator,
+                                       'sliding_law': spec.sliding_law,
+                                       'supply_measurement': spec.params().supply_emf_V > 0
+                                       or bool(spec.params().supply_emf_profile),
                                        'reference': spec.reference, 'mode': sc.mode,
                                        'rate_hz': float(spec.rate_hz)})]
         out[f'{tag}demand'] = [str(find_executable('ewb_controller', 'demand')),
@@ -94,6 +116,14 @@ def node_commands(sc: Scenario, record_dir: Path) -> dict[str, list[str]]:
     if several and not rt:
         out['clock'] = [str(find_executable('ewb_bringup', 'clock')),
                         *_ros_args('', {'corners': ','.join(sc.corners)})]
+    if live_port is not None:
+        live: dict[str, Any] = {'port': int(live_port), 'corners': ','.join(sc.corners),
+                                'mode': sc.mode}
+        if rt:
+            # Above ordinary processes (a starved reliable reader slows the writers' publishes),
+            # below the loop and the bag.
+            live['realtime_priority'] = REALTIME_PRIORITY - 20
+        out['live'] = [str(find_executable('ewb_recorder', 'live')), *_ros_args('', live)]
     rec: dict[str, Any] = {'output': str(record_dir), 'corners': ','.join(c for c in sc.corners)}
     if rt:
         rec['realtime_priority'] = REALTIME_PRIORITY - 10    # the loop first, then the bag
@@ -106,27 +136,38 @@ class _Failure(Exception):
 
 
 def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
-                 say: Callable[[str], None], progress: Callable[[dict[str, Any]], None]
-                 ) -> int:
-    """Run ``sc``; outputs into ``out``. Returns the exit code (0, or 1 on any failure)."""
+                 say: Callable[[str], None], progress: Callable[[dict[str, Any]], None],
+                 live_port: int | None = None) -> int:
+    """Run ``sc``; outputs into ``out``. Returns the exit code (0, or 1 on any failure).
+
+    ``progress`` gets the plants' latest diagnostics values about every 20 ms, and
+    ``{'done': True}`` once the run loop ends. ``live_port``: also start ``ewb-live`` there.
+    """
     import rclpy
     from ewb_bringup.watch import GraphWatch
     out.mkdir(parents=True, exist_ok=True)
     bag = record if record is not None else out / f'.bag-{time.time_ns()}'
     procs = NodeProcesses(out)
     status, died = 0, False
+    t_begin = time.monotonic()
+    phases: dict[str, float] = {}
+
+    def mark(name: str) -> None:
+        phases[name] = time.monotonic() - t_begin
     rclpy.init()
     watch = None
-    t_begin = time.monotonic()
     try:
         watch = GraphWatch()
-        commands = node_commands(sc, bag)
+        commands = node_commands(sc, bag, live_port, out)
         for name, argv in commands.items():
             procs.start(name, argv)
+        mark('started_processes_s')
         deadline = time.monotonic() + timeout_s
         _wait_connected(sc, watch, procs, deadline)
+        mark('connected_s')
         for ns in sc.corners:
             watch.start(ifc.topic_in(ns, 'ewb_plant'))
+        mark('run_started_s')
         t_run = time.monotonic()
         plants = [ifc.topic_in(ns, 'ewb_plant') for ns in sc.corners]
         while not all(_said(watch, p, 'finished') for p in plants):
@@ -143,11 +184,13 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         say(str(exc))
         status = 1
     finally:
-        plants_names = [n for n in procs.procs if n.endswith('plant')]
-        codes = procs.stop([plants_names,
-                            [n for n in procs.procs if n not in plants_names
-                             and n != 'recorder']])
-        t_stopped = time.monotonic()
+        mark('run_ended_s')
+        progress({'done': True})
+        # Every node at once, the recorder last: stopping together, plant and controller still
+        # hear each other while they flush what they wrote (a reader already gone never
+        # acknowledges, its writer would wait out its flush timeout).
+        codes = procs.stop([[n for n in procs.procs if n != 'recorder']])
+        mark('stopped_s')
         finals = dict(watch.latest) if watch is not None else {}
         if watch is not None:
             watch.close()
@@ -164,9 +207,13 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         status = 1
     if record is None:
         shutil.rmtree(bag, ignore_errors=True)
-    (out / 'overhead.json').write_text(json.dumps({
-        'total_wall_s': time.monotonic() - t_begin,
-        'stop_s': t_stopped - t_begin}, indent=2) + '\n')
+    mark('outputs_written_s')
+    # Where the wall time went (issue 9's scenario overhead): the run itself is
+    # run_ended - run_started; everything else is overhead.
+    phases['total_wall_s'] = time.monotonic() - t_begin
+    phases['overhead_s'] = phases['total_wall_s'] - (
+        phases.get('run_ended_s', 0.0) - phases.get('run_started_s', 0.0))
+    (out / 'overhead.json').write_text(json.dumps(phases, indent=2) + '\n')
     return status
 
 
@@ -211,7 +258,8 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     from ewb_sim.io import write_metrics_json, write_trace_csv
     from ewb_sim.metrics import compute_metrics
     from ewb_sim.trace import TraceAssembler
-    asm = TraceAssembler()
+    # Rows go to a spool file per corner, not to memory: a run of any length.
+    asm = TraceAssembler(spool_dir=out)
     for topic, _, data in read_raw(bag):
         asm.add(topic, data)
     steps = {ns: sc.specs[ns].scenario().steps for ns in sc.corners}
@@ -256,3 +304,5 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
         (out / 'timing.json').write_text(json.dumps(timing_all[sc.corners[0]], indent=2) + '\n')
     print(f'metrics: {out / "metrics.json"}')
     sys.stdout.flush()
+    for spool in out.glob('.trace_*.f64'):
+        spool.unlink()

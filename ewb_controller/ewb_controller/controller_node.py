@@ -82,6 +82,9 @@ class ControllerConfig:
         'Realtime: a sample stamped further in the past than this is implausible and '
         'refused, s (the newest sample is answered however late it arrives).',
         range=(0.001, 3600.0)))
+    supply_measurement: bool = dataclasses.field(default=False, metadata=param(
+        'Saturate at the supply voltage the plant measures (ewb/supply_voltage) instead of '
+        'U_max; for a plant with a supply model.'))
     lockstep_timeout_s: float = dataclasses.field(default=2.0, metadata=param(
         'Lockstep: wall time to wait for a sample\'s demand, or for the next sample, before it '
         'counts as missing, s.', range=(0.001, 3600.0)))
@@ -132,9 +135,13 @@ class ControllerNode(EwbNode):
             self.demand_stamps = StampGate('demand', 0, 10**18, strictly_increasing=False,
                                            max_lead_ns=tol, max_age_ns=window)
         self.force_stamps = StampGate('clamp_force', 0, 10**18, strictly_increasing=False)
+        self.supply_stamps = StampGate('supply_voltage', 0, 10**18, strictly_increasing=False)
         self.needs_force = NEEDS_CLAMP_FORCE in self.law.needs
-        aux = ('demand', 'force') if self.needs_force else ('demand',)
+        self.needs_supply = self.cfg.supply_measurement
+        aux = ('demand', *(('force',) if self.needs_force else ()),
+               *(('supply',) if self.needs_supply else ()))
         self.aligner = InputAligner(aux)
+        self.supply_V = math.nan
         self.watch = DemandWatch(config_from_values(DemandPolicy, v))
         self.force_N = math.nan
         self.pending: collections.deque[tuple[int, float, float, float]] = collections.deque(
@@ -166,6 +173,9 @@ class ControllerNode(EwbNode):
             # The PI baseline's force sensor; the encoder-only laws never subscribe to it.
             sub = self.subscribe_hot(ifc.WrenchStamped, ifc.CLAMP_FORCE, q, self.on_force)
             watched.append((sub.topic_name, self.force_gate, 'force_writers'))
+        if self.needs_supply:
+            sub = self.subscribe_hot(ifc.Vector3Stamped, ifc.SUPPLY_VOLTAGE, q, self.on_supply)
+            watched.append((sub.topic_name, self.force_gate, 'supply_writers'))
         self.watched = watched
         self.create_timer(0.5, self.check_inputs, clock=self.steady)
         self.get_logger().info(f'EWB controller: {self.law.name}, {self.mode}, '
@@ -297,10 +307,25 @@ class ControllerNode(EwbNode):
         else:
             self.force_N = value
 
+    def on_supply(self, data: bytes, info: dict[str, Any]) -> None:
+        try:
+            t_ns, source, volts, _, _ = cdr.decode_vector3(data)
+        except ValueError:
+            self.count('refused_supply')
+            return
+        if self.force_gate.bound not in (None, source) or not (
+                math.isfinite(volts) and volts >= 0.0) or self.supply_stamps.check(t_ns):
+            self.count('refused_supply')
+            return
+        if self.lockstep:
+            self.aligner.add('supply', t_ns, volts)
+        else:
+            self.supply_V = volts
+
     # -- answers --------------------------------------------------------------------------------
     def _demand_for(self, t_ns: int, aligned: bool) -> float:
         if self.lockstep:
-            t_s = t_ns * 1e-9
+            t_s = (t_ns // self.period_ns) * self.period_s
             if aligned:
                 self.watch.on_valid(self.aligner.at('demand', t_ns), t_s)
             value, state = self.watch.demand(t_s)
@@ -331,12 +356,18 @@ class ControllerNode(EwbNode):
             self.law = self.law.reconfigure(cfg)
         if self.first_encoder_ns is None:
             self.first_encoder_ns = t_ns
-        # Lockstep: t_k = k * period exactly, as the offline runner passes it.
-        t_s = t_ns * 1e-9 if self.lockstep else (t_ns - self.first_encoder_ns) * 1e-9
+        # Lockstep: t_k = k * period with k the sample's (validated, on-grid) index - the very
+        # float the offline runner passes; t_ns * 1e-9 differs in the last bit, enough to flip
+        # a quantised encoder count later on.
+        t_s = (t_ns // self.period_ns) * self.period_s if self.lockstep \
+            else (t_ns - self.first_encoder_ns) * 1e-9
         demand = self._demand_for(t_ns, aligned)
         if self.needs_force:
             self.force_N = self.aligner.at('force', t_ns) if self.lockstep else self.force_N
-        meas = Measurement(theta, omega, clamp_force_N=self.force_N)
+        if self.needs_supply and self.lockstep:
+            self.supply_V = self.aligner.at('supply', t_ns)
+        meas = Measurement(theta, omega, clamp_force_N=self.force_N,
+                           supply_voltage_V=self.supply_V)
         if self.needs_force and not math.isfinite(self.force_N):
             out = None
         else:

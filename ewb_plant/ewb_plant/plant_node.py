@@ -38,10 +38,10 @@ from std_srvs.srv import Trigger
 from ewb_msgs_py import cdr, interface as ifc
 from ewb_plant.driver import DriverConfig, DriverMode, MotorDriver
 from ewb_plant.friction import parse_mu_profile
-from ewb_plant.params import ParameterError, check_pad_mu, load_params
+from ewb_plant.params import EFFECT_KEYS, EWBParams, ParameterError, check_pad_mu, load_params
 from ewb_plant.simulator import EWBSimulator
 from ewb_runtime.node import EwbNode, Level, resolve_name
-from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.guards import SourceGate
 from ewb_runtime.process import running
 from ewb_runtime.realtime import quiet_gc, request_realtime_priority
@@ -85,6 +85,37 @@ class PlantConfig:
         'it, s.', range=(0.001, 3600.0)))
 
 
+def effect_specs() -> list[ParamSpec]:
+    """The actuator effects of the parameter file (issue 10) as node parameters: each one set
+    to other than its default overrides the file (tables as YAML text, ``[[x, y], ...]``)."""
+    out = []
+    for f in dataclasses.fields(EWBParams):
+        if f.name not in EFFECT_KEYS:
+            continue
+        table = f.metadata.get('kind') is tuple
+        out.append(ParamSpec(f.name, '' if table else f.default,
+                             f'{f.metadata["doc"]} Overrides the parameter file when set.'))
+    return out
+
+
+def apply_effects(params: EWBParams, values: dict[str, Any]) -> EWBParams:
+    """``params`` with the effect parameters that were set (ParameterError naming one)."""
+    import yaml
+    changes: dict[str, Any] = {}
+    for spec in effect_specs():
+        value = values[spec.name]
+        if value == spec.default:
+            continue
+        if spec.default == '':
+            try:
+                value = yaml.safe_load(value)
+            except yaml.YAMLError:
+                raise ParameterError(spec.name, value, 'not a YAML list of [x, y] rows') \
+                    from None
+        changes[spec.name] = value
+    return params.replace(**changes) if changes else params
+
+
 class RoundTrips:
     """Encoder-published to command-received times, in a fixed histogram (bounded memory)."""
 
@@ -110,7 +141,8 @@ class RoundTrips:
 
 class PlantNode(EwbNode):
     def __init__(self) -> None:
-        super().__init__('ewb_plant', [*specs_of(PlantConfig), *specs_of(DriverConfig)])
+        super().__init__('ewb_plant', [*specs_of(PlantConfig), *specs_of(DriverConfig),
+                                       *effect_specs()])
         v = self.values
         self.cfg: PlantConfig = config_from_values(PlantConfig, v)
         self.params = self._params
@@ -151,6 +183,10 @@ class PlantNode(EwbNode):
         self.pub_force = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE, q)
         self.pub_mu = self.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU, q)
         self.pub_motor = self.create_publisher(ifc.Vector3Stamped, ifc.PLANT_MOTOR, q)
+        # The drive's measured supply, only when the supply is modelled (the controller then
+        # saturates at it instead of U_max).
+        self.pub_supply = (self.create_publisher(ifc.Vector3Stamped, ifc.SUPPLY_VOLTAGE, q)
+                           if self.sim.has_supply_model else None)
         self.pub_clock = None
         if self.mode == 'lockstep' and self.cfg.clock != 'none':
             topic = ifc.CLOCK if self.cfg.clock == 'global' else ifc.CORNER_CLOCK
@@ -163,14 +199,23 @@ class PlantNode(EwbNode):
         self.create_timer(0.5, lambda: self.check_writers(
             self.voltage_topic, self.gate.bound or self.command_source, 'writers'),
             clock=self.steady)
+        from ewb_plant.actuator import needs_substeps
+        if self.mode == 'realtime' and needs_substeps(self.params) and self.cfg.rate_hz > 200:
+            # Measured here: 0.5-1 ms per step with contact, a stiffness table, a current limit
+            # or a supply resistance (8 sub-steps of the nonlinear stage, in numpy).
+            self.get_logger().warn(
+                f'actuator effects {", ".join(self.params.effects_on)} need sub-steps (~0.5-1 '
+                f'ms per plant step): realtime at {self.cfg.rate_hz:g} Hz will fall behind; use '
+                'lockstep or a lower rate_hz')
         self.get_logger().info(
             f'EWB plant: {self.mode}, {self.cfg.rate_hz:g} Hz, mu_p={v["pad_mu"]}, '
-            f'eta_p={v["screw_efficiency"]}, commands from {self.command_source or "any"}')
+            f'eta_p={v["screw_efficiency"]}, commands from {self.command_source or "any"}, '
+            f'actuator effects: {", ".join(self.params.effects_on) or "none (the paper)"}')
 
     # -- parameters -----------------------------------------------------------------------------
     def validate(self, v: dict[str, Any]) -> None:
         if not hasattr(self, '_params'):
-            self._params = load_params(v['params_file'] or None)
+            self._params = apply_effects(load_params(v['params_file'] or None), v)
         config_from_values(PlantConfig, v)
         config_from_values(DriverConfig, v)
         try:
@@ -281,6 +326,9 @@ class PlantNode(EwbNode):
         self.pub_force.publish(self.encode_wrench(t_ns, force, mu_now * force))
         self.pub_mu.publish(self.encode_vector(t_ns, mu_now))
         self.pub_motor.publish(self.encode_vector(t_ns, float(x[4]), voltage, energy))
+        if self.pub_supply is not None:
+            self.pub_supply.publish(self.encode_vector(
+                t_ns, self.sim.supply_voltage_V, self.params.motor_current_limit_A))
         self.counts['published'] += 1          # samples on each of the four plant topics
         if self.pub_clock is not None and (t_ns == 0 or t_ns >= self.next_clock_ns):
             self.pub_clock.publish(cdr.encode_clock(t_ns))

@@ -42,7 +42,12 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
     from rclpy.signals import SignalHandlerOptions
     install_stop_signals()           # a no-op if the entry point did it already
     stop_with_parent()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as exc:      # rcl's RCLError: e.g. an unparsable '-p name:=value'
+        name = os.path.basename(sys.argv[0])
+        print(f'{name}: refused to start: {_one_line(exc).split(", at ")[0]}', file=sys.stderr)
+        raise SystemExit(2) from None
     node: Any = None
     refused: BaseException | None = None
     try:

@@ -9,6 +9,7 @@ import argparse
 import sys
 from typing import Sequence
 
+from ewb_controller.asmc import SLIDING_LAWS
 from ewb_sim.spec import (SpecError, add_run_arguments, out_dir_ok, run_spec,
                                      spec_from_args)
 
@@ -24,6 +25,14 @@ _METRICS_HELP = """metrics.json (SI units):
   mu_true_final, mu_hat_final, mu_error_final (mu_hat - mu_p at the end)
   mu_rms_error          RMS of mu_hat - mu_p after t = 0.5 s
   diverged              |F_N| exceeded 3x the demand or the state became non-finite
+  settling_bound_s      12 V time-optimal settling of the step (exact ZOH model, LP; see
+                        ewb-sim bound), null unless a step at t=0 with a constant mu_p
+  settling_to_bound     settling_time_s / settling_bound_s
+  over the second half of the run:
+  tracking_rms_error_N, tracking_peak_error_N   RMS and largest |F_N - demand|
+  mu_max_abs_error      largest |mu_hat - mu_p|
+  demand_frequency_hz, amplitude_ratio, phase_lag_deg   for a periodic demand: its
+                        fundamental, |F_N|/|demand| and the lag of F_N (deg) at it
 trace.csv columns: t,demand_N,clamp_force_N,voltage_V,motor_angle_rad,motor_rate_rad_s,
   current_A,mu_true,mu_hat  (voltage_V is applied over [t, t + 1/rate))
 """
@@ -34,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog='ewb-sim', description='Offline simulation of the electronic wedge brake with the '
         'paper\'s controllers (no ROS).',
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest='command', required=True, metavar='{run,reproduce}')
+    sub = parser.add_subparsers(dest='command', required=True,
+                                metavar='{run,reproduce,bound,bode,sweep}')
     run = sub.add_parser('run', help='simulate one scenario; writes metrics.json, trace.csv, '
                          'plot.png', epilog=_METRICS_HELP,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -48,6 +58,19 @@ def build_parser() -> argparse.ArgumentParser:
                          'results.json and the figures')
     rep.add_argument('--out', required=True, metavar='DIR', help='output directory')
     rep.add_argument('--json', action='store_true', help='also print the numbers as JSON')
+    from ewb_sim.bode import add_bode_parser
+    from ewb_sim.bound import add_bound_parser
+    add_bound_parser(sub)
+    add_bode_parser(sub)
+    swp = sub.add_parser('sweep', help='robustness campaign: many scenarios batched on Dask; '
+                         'writes results.parquet, summary.json, map_*.png (resumes)')
+    swp.add_argument('--spec', required=True, metavar='SPEC.yaml',
+                     help='sweep spec: scenarios, seed, base, vary, criteria (README)')
+    swp.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    swp.add_argument('--scheduler', default=None, metavar='tcp://HOST:8786',
+                     help='a running Dask scheduler [an embedded LocalCluster]')
+    swp.add_argument('--workers', type=int, default=None, metavar='N',
+                     help='workers of the embedded LocalCluster [one per core]')
     return parser
 
 
@@ -62,24 +85,38 @@ def _print_metrics(metrics: dict) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == 'bound':
+        from ewb_sim.bound import main_bound
+        try:
+            return main_bound(args)
+        except ValueError as exc:
+            SpecError(str(exc)).exit(parser.prog)
     try:
         out = out_dir_ok(args.out)
+        if args.command == 'bode':
+            from ewb_sim.bode import main_bode
+            return main_bode(args, out)
+        if args.command == 'sweep':
+            from ewb_sim.sweep import main_sweep
+            return main_sweep(args)
         if args.command == 'reproduce':
             out.mkdir(parents=True, exist_ok=True)
             from ewb_sim.reproduce import main_reproduce
             return main_reproduce(out, args.json)
         spec = spec_from_args(args)
     except SpecError as exc:
-        parser.error(str(exc))   # exit code 2, before anything is written
+        exc.exit(parser.prog)     # exit code 2, before anything is written
     from ewb_sim.io import write_metrics_json, write_trace_csv
     from ewb_sim.metrics import compute_metrics
+    from ewb_sim.bound import bound_for_spec
     trace = run_spec(spec)
-    metrics = compute_metrics(trace)
+    metrics = compute_metrics(trace, bound_for_spec(spec))
     out.mkdir(parents=True, exist_ok=True)
     write_metrics_json(out / 'metrics.json', metrics)
     write_trace_csv(out / 'trace.csv', trace)
     print(f'ewb-sim run: controller={spec.controller} reference={spec.reference} '
-          f'force={spec.force_N:g} N mu={spec.mu_profile} eta={spec.eta:g}')
+          f'demand={spec.demand_profile} mu={spec.mu_profile} eta={spec.eta:g}'
+          + (f' sliding_law={spec.sliding_law}' if spec.sliding_law != 'paper' else ''))
     _print_metrics(metrics)
     print(f'metrics: {out / "metrics.json"}')
     if not args.no_plot:

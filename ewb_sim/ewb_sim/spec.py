@@ -6,15 +6,19 @@ import argparse
 import dataclasses
 import math
 import os
+import sys
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, NoReturn
 
 import numpy as np
+import yaml
 
+from ewb_controller.asmc import SLIDING_LAWS, SMCConfig
 from ewb_controller.base import Controller
+from ewb_controller.demand_profiles import PROFILE_GRAMMAR, parse_demand_profile, step_spec
 from ewb_controller.factory import CONTROLLERS, make_controller
 from ewb_sim.metrics import Trace
-from ewb_sim.runner import Scenario, constant_demand, simulate, simulate_open_loop
+from ewb_sim.runner import Scenario, simulate, simulate_open_loop
 from ewb_plant.friction import FrictionProfile, parse_mu_profile
 from ewb_plant.params import EWBParams, ParameterError, check_pad_mu, load_params
 from ewb_plant.simulator import EWBSimulator
@@ -26,6 +30,12 @@ __all__ = ['RunSpec', 'SpecError', 'add_run_arguments', 'spec_from_args', 'run_s
 
 class SpecError(ValueError):
     """A scenario option is invalid; the message names the option and the value."""
+
+    def exit(self, prog: str) -> NoReturn:
+        """One line on stderr naming the option (and the file), exit code 2 - no usage text:
+        the user's input was read and found wrong, the command line itself was fine."""
+        print(f'{prog}: error: {" ".join(str(self).split())}', file=sys.stderr)
+        raise SystemExit(2)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,11 +51,33 @@ class RunSpec:
     params_path: str | None = None
     supply_limit_V: float | None = None
     voltage_profile: str | None = None
+    #: Parameter-file keys set on top of the file (``--set KEY=VALUE``): plant and law.
+    param_overrides: tuple[tuple[str, Any], ...] = ()
+    #: The plant's caliper stiffness K_C,p (``--kc``); the law keeps the file's design value.
+    plant_caliper_stiffness_N_m: float | None = None
+    #: Demand profile (``--demand``, the demand player's grammar); None: ``force_N`` from t = 0.
+    demand: str | None = None
+    #: The SMC's sliding law (``--sliding-law``): the paper's, or the time-optimal one.
+    sliding_law: str = 'paper'
+
+    @property
+    def demand_profile(self) -> str:
+        """The demand as a profile spec (what the demand player of each corner plays)."""
+        return self.demand if self.demand is not None else step_spec(self.force_N)
 
     def params(self) -> EWBParams:
         params = load_params(self.params_path)
         if self.supply_limit_V is not None:
             params = params.replace(supply_voltage_max_V=self.supply_limit_V)
+        if self.param_overrides:
+            params = params.replace(**dict(self.param_overrides))
+        return params
+
+    def plant_params(self, params: EWBParams | None = None) -> EWBParams:
+        """The plant's parameters: the file's, with K_C,p where ``--kc`` sets one."""
+        params = self.params() if params is None else params
+        if self.plant_caliper_stiffness_N_m is not None:
+            params = params.replace(caliper_stiffness_N_m=self.plant_caliper_stiffness_N_m)
         return params
 
     def friction(self) -> FrictionProfile:
@@ -55,13 +87,13 @@ class RunSpec:
         return Scenario(self.duration_s, self.rate_hz)
 
     def make_plant(self, params: EWBParams | None = None) -> EWBSimulator:
-        return EWBSimulator(self.params() if params is None else params, self.friction(),
-                            self.eta)
+        return EWBSimulator(self.plant_params(params), self.friction(), self.eta)
 
     def make_controller(self, params: EWBParams | None = None) -> Controller:
         return make_controller(self.controller, self.params() if params is None else params,
                                period_s=1.0 / self.rate_hz, estimator=self.estimator,
-                               reference=self.reference)
+                               reference=self.reference,
+                               smc=SMCConfig(sliding_law=self.sliding_law))
 
 
 def _check_positive(name: str, value: float) -> None:
@@ -86,9 +118,18 @@ def validate(spec: RunSpec) -> RunSpec:
         raise SpecError(f'--duration={spec.duration_s!r}: shorter than one period')
     if spec.supply_limit_V is not None:
         _check_positive('--supply-limit', spec.supply_limit_V)
+    if spec.plant_caliper_stiffness_N_m is not None:
+        _check_positive('--kc', spec.plant_caliper_stiffness_N_m)
+    overridden = {k for k, _ in spec.param_overrides}
     try:
         params = spec.params()
+        plant = spec.plant_params(params)
     except ParameterError as exc:
+        if exc.field in overridden:
+            raise SpecError(f'--set {exc}') from None
+        if spec.plant_caliper_stiffness_N_m is not None and exc.field in (
+                'caliper_stiffness_N_m', 'pad_mu_nominal'):
+            raise SpecError(f'--kc={spec.plant_caliper_stiffness_N_m!r}: {exc.reason}') from None
         where = spec.params_path or 'nominal parameters'
         raise SpecError(f'--params {where}: {exc}') from None
     except OSError as exc:
@@ -102,13 +143,33 @@ def validate(spec: RunSpec) -> RunSpec:
         raise SpecError(f'--mu/--mu-profile: {exc}') from None
     for t in np.linspace(0.0, spec.duration_s, 201):
         try:
-            check_pad_mu(params, profile(float(t)), 'pad_mu')
+            check_pad_mu(plant, profile(float(t)), 'pad_mu')
         except ParameterError as exc:
             raise SpecError(f'--mu/--mu-profile={spec.mu_profile!r} at t={t:.3g} s: '
                             f'{exc}') from None
     if spec.voltage_profile is not None:
         load_voltage_profile(spec.voltage_profile)
+    if spec.sliding_law not in SLIDING_LAWS:
+        raise SpecError(f'--sliding-law={spec.sliding_law!r}: expected one of '
+                        f'{", ".join(SLIDING_LAWS)}')
+    _check_demand(spec, params.max_clamp_force_N)
     return spec
+
+
+def _check_demand(spec: RunSpec, max_force_N: float) -> None:
+    if spec.demand is None:
+        return
+    try:
+        demand = parse_demand_profile(spec.demand)
+    except ValueError as exc:
+        raise SpecError(f'--demand: {exc}') from None
+    # On the control grid: what the law will be asked for (the controller node refuses more).
+    t = np.arange(spec.scenario().steps) / spec.rate_hz
+    values = np.array([demand(float(x)) for x in t])
+    k = int(np.argmax(values))
+    if values[k] > max_force_N:
+        raise SpecError(f'--demand={spec.demand!r}: reaches {values[k]:g} N at t={t[k]:.6g} s, '
+                        f'above max_clamp_force_N {max_force_N:g} N of the parameter file')
 
 
 def load_voltage_profile(path: str) -> Callable[[float], float]:
@@ -132,6 +193,16 @@ def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False)
     later)."""
     d = RunSpec()
     num = str if per_corner else float
+    parser.add_argument('--kc', type=float, default=None, metavar='N_PER_M',
+                        help='plant caliper stiffness K_C,p; the controller keeps the parameter '
+                        'file\'s caliper_stiffness_N_m')
+    parser.add_argument('--set', action='append', default=None, metavar='KEY=VALUE',
+                        help='set a parameter-file key (YAML value), e.g. '
+                        'encoder_counts_per_rev=1024, pad_contact=true; repeatable')
+    parser.add_argument('--sliding-law', choices=SLIDING_LAWS, default=d.sliding_law,
+                        help='asmc/smc: the sliding law of the paper (eq 68/69/50), or the '
+                        'time-optimal one (braking-curve surface; not in the paper) '
+                        '[%(default)s]')
     parser.add_argument('--controller', choices=CONTROLLERS, default=d.controller,
                         help='control law: adaptive SMC (eq 45/50/69), fixed SMC (eq 44), '
                         'full-model SMC (eq 22, needs the full state and ~50 kHz), '
@@ -139,10 +210,14 @@ def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False)
     parser.add_argument('--reference', choices=('step', 'modified'), default=d.reference,
                         help='step demand, or the 0.2 s modified reference of section 6.3 '
                         '(asmc/smc) [%(default)s]')
-    parser.add_argument('--force', type=num, default=None if per_corner else d.force_N,
+    demand = parser.add_mutually_exclusive_group()
+    demand.add_argument('--force', type=num, default=None if per_corner else d.force_N,
                         metavar='N',
                         help='clamp-force demand in N, applied at t=0, at most the parameter '
-                        'file\'s max_clamp_force_N [%(default)s]')
+                        'file\'s max_clamp_force_N (short for --demand step:N) [%(default)s]')
+    demand.add_argument('--demand', default=None, metavar='SPEC',
+                        help=f'clamp-force demand profile: {PROFILE_GRAMMAR} (N, s, Hz; '
+                        'csv columns t,clamp_force_N), as the demand player plays it')
     mu = parser.add_mutually_exclusive_group()
     mu.add_argument('--mu', type=num, default=None, metavar='X',
                     help='constant plant pad friction mu_p [0.35]')
@@ -167,6 +242,23 @@ def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False)
                         help='override the supply limit U_max of the parameter file')
 
 
+def parse_set_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--set``: VALUE is YAML (``1024``, ``true``, ``[[0, 1.6e7]]``)."""
+    key, sep, value = text.partition('=')
+    if not sep or not key.strip():
+        raise SpecError(f'--set {text!r}: expected KEY=VALUE (a parameter-file key)')
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError:
+        raise SpecError(f'--set {text!r}: the value is not valid YAML') from None
+    if isinstance(parsed, str):
+        try:
+            parsed = float(parsed)     # YAML 1.1 reads '2.0e7' as a string
+        except ValueError:
+            pass
+    return key.strip(), parsed
+
+
 def spec_from_args(args: argparse.Namespace) -> RunSpec:
     if args.mu_profile is not None:
         mu = args.mu_profile
@@ -181,7 +273,12 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
                    estimator=args.estimator,
                    duration_s=args.duration, rate_hz=args.rate, params_path=args.params,
                    supply_limit_V=args.supply_limit,
-                   voltage_profile=getattr(args, 'voltage_profile', None))
+                   voltage_profile=getattr(args, 'voltage_profile', None),
+                   param_overrides=tuple(parse_set_option(t)
+                                         for t in getattr(args, 'set', None) or ()),
+                   plant_caliper_stiffness_N_m=getattr(args, 'kc', None),
+                   demand=getattr(args, 'demand', None),
+                   sliding_law=getattr(args, 'sliding_law', None) or d.sliding_law)
     return validate(spec)
 
 
@@ -192,8 +289,8 @@ def run_spec(spec: RunSpec) -> Trace:
     if spec.voltage_profile is not None:
         return simulate_open_loop(plant, load_voltage_profile(spec.voltage_profile),
                                   spec.scenario())
-    return simulate(plant, spec.make_controller(params), constant_demand(spec.force_N),
-                    spec.scenario())
+    return simulate(plant, spec.make_controller(params),
+                    parse_demand_profile(spec.demand_profile), spec.scenario())
 
 
 def out_dir_ok(path: str) -> Path:

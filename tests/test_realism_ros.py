@@ -1,0 +1,93 @@
+"""The realistic actuator through the ROS nodes (issue 10, section 1): the plant node exposes
+every effect as a parameter, publishes the measured supply, and a lockstep run with effects on
+is still equal to ``ewb-sim run`` at every step."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from ewb_msgs_py import interface as ifc
+from ewb_sim.io import read_trace_csv
+from ewb_sim.metrics import TRACE_COLUMNS
+from ros_support import BIN, NodeProcess, Probe, ros_processes_of_this_session
+
+pytestmark = pytest.mark.timeout(300)
+
+EFFECTS = {
+    'quantised encoder': ['--set', 'encoder_counts_per_rev=1024'],
+    'delay, noise, filtered rate': ['--set', 'encoder_counts_per_rev=4096',
+                                    '--set', 'measurement_delay_periods=2',
+                                    '--set', 'encoder_noise_rad=0.002',
+                                    '--set', 'encoder_rate_filter_hz=300'],
+    'weak supply, current limit, contact': ['--set', 'supply_emf_V=10.5',
+                                            '--set', 'supply_resistance_ohm=0.03',
+                                            '--set', 'motor_current_limit_A=40',
+                                            '--set', 'pad_contact=true',
+                                            '--set', 'pad_gap_m=1e-5'],
+}
+
+
+@pytest.mark.parametrize('effects', list(EFFECTS))
+def test_lockstep_with_effects_equals_the_offline_run(tmp_path, effects):
+    args = [*EFFECTS[effects], '--mu', '0.5', '--duration', '0.4']
+    r = subprocess.run([str(BIN / 'ewb-bringup'), *args, '--out', str(tmp_path / 'ros')],
+                       capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
+    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', *args, '--out', str(tmp_path / 'sim'),
+                          '--no-plot'], capture_output=True, text=True, timeout=120)
+    assert sim.returncode == 0, sim.stderr
+    ros = read_trace_csv(tmp_path / 'ros' / 'trace.csv')
+    off = read_trace_csv(tmp_path / 'sim' / 'trace.csv')
+    assert ros.shape == off.shape == (400, len(TRACE_COLUMNS))
+    # The ROS trace holds what the encoder published, the offline one the true state: compare
+    # what both hold alike.
+    for name in ('clamp_force_N', 'voltage_V', 'mu_hat', 'current_A', 'mu_true'):
+        i = TRACE_COLUMNS.index(name)
+        scale = np.maximum(np.abs(off[:, i]), 1e-6 * np.max(np.abs(off[:, i])))
+        assert np.max(np.abs(ros[:, i] - off[:, i]) / scale) <= 1e-9, (effects, name)
+    assert ros_processes_of_this_session() == []
+
+
+def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_path):
+    """-p encoder_counts_per_rev and a supply model: quantised angles on ewb/encoder, the
+    measured supply on ewb/supply_voltage, and the effects named in the log."""
+    probe = Probe((ifc.ENCODER, ifc.SUPPLY_VOLTAGE))
+    pub = probe.publisher(ifc.MOTOR_VOLTAGE)    # the plant starts once a controller is there
+    counts = 512
+    # 200 Hz: with supply resistance a plant step costs ~0.5 ms here (8 sub-steps of the
+    # nonlinear stage), too slow for a 1 kHz realtime plant (the node warns about it).
+    plant = NodeProcess('plant', 'ewb-plant', {'mode': 'realtime', 'rate_hz': 200.0,
+                                                'encoder_counts_per_rev': counts,
+                                                'supply_emf_V': 11.0,
+                                                'supply_resistance_ohm': 0.05,
+                                                'command_source': ''}, tmp_path)
+    # Drive it open loop with a constant 6 V answer to every sample (the probe is the
+    # controller here: command_source '' binds the first writer).
+    from ewb_msgs_py import cdr
+    enc = cdr.Vector3Writer(probe.node.get_fully_qualified_name())
+    try:
+        probe.wait_for(lambda: probe.count(ifc.ENCODER) > 0, 30, 'the first sample')
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            raw = probe.raw[ifc.ENCODER]
+            t_ns = cdr.decode_encoder(raw[-1][1])[0]
+            pub.publish(enc(t_ns, 6.0))
+            time.sleep(0.0005)
+        probe.wait_for(lambda: probe.count(ifc.SUPPLY_VOLTAGE) > 100, 10, 'supply samples')
+        log = plant.log()
+    finally:
+        code = plant.stop()
+        probe.close()
+    assert code == 0, plant.log()[-1500:]
+    step = 2 * math.pi / counts
+    angles = np.array([m.position[0] for _, m in probe.messages(ifc.ENCODER) if m.position])
+    assert np.ptp(angles) > 10 * step                       # it moved
+    assert np.allclose(angles / step, np.round(angles / step), atol=1e-9)
+    supply = np.array([m.vector.x for _, m in probe.messages(ifc.SUPPLY_VOLTAGE)])
+    assert np.all(supply <= 11.0) and np.min(supply) < 11.0       # sags under load
+    assert 'encoder_counts_per_rev' in log
