@@ -20,8 +20,9 @@ from typing import IO, Any
 
 __all__ = ['find_executable', 'NodeProcesses', 'describe_exit']
 
-#: How long a node gets for each stop signal before the next, stronger one.
-STOP_GRACE_S = (3.0, 2.0, 2.0)
+#: How long a node gets for each stop signal before the next, stronger one (SIGINT: longer than
+#: a node's output flush, ewb_runtime.node.FLUSH_TIMEOUT_S).
+STOP_GRACE_S = (5.0, 2.0, 2.0)
 PARENT_PID_ENV = 'EWB_PARENT_PID'      # ewb_runtime.process reads it
 
 

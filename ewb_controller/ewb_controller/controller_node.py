@@ -64,7 +64,7 @@ class ControllerConfig:
     mode: str = dataclasses.field(default='lockstep', metadata=param(
         'lockstep or realtime (see the module docstring).', choices=ifc.MODES))
     rate_hz: float = dataclasses.field(default=1000.0, metadata=param(
-        'Control rate, Hz: the law\'s period, and the stamp grid in lockstep.',
+        "Control rate, Hz: the law's period, and the stamp grid in lockstep.",
         range=(1.0, 100000.0)))
     encoder_timeout_s: float = dataclasses.field(default=0.05, metadata=param(
         'Realtime: encoder silence (since the last valid sample) longer than this is an '
@@ -76,7 +76,7 @@ class ControllerConfig:
         'Node whose demands are used (relative: in this namespace); empty binds the first '
         'writer.'))
     stamp_tolerance_s: float = dataclasses.field(default=0.005, metadata=param(
-        'Realtime: how far a stamp may lead this node\'s clock (clock offset between hosts), '
+        "Realtime: how far a stamp may lead this node's clock (clock offset between hosts), "
         's.', range=(0.0, 10.0)))
     stamp_window_s: float = dataclasses.field(default=1.0, metadata=param(
         'Realtime: a sample stamped further in the past than this is implausible and '
@@ -86,7 +86,7 @@ class ControllerConfig:
         'Saturate at the supply voltage the plant measures (ewb/supply_voltage) instead of '
         'U_max; for a plant with a supply model.'))
     lockstep_timeout_s: float = dataclasses.field(default=2.0, metadata=param(
-        'Lockstep: wall time to wait for a sample\'s demand, or for the next sample, before it '
+        "Lockstep: wall time to wait for a sample's demand, or for the next sample, before it "
         'counts as missing, s.', range=(0.001, 3600.0)))
 
 
@@ -177,7 +177,8 @@ class ControllerNode(EwbNode):
             sub = self.subscribe_hot(ifc.Vector3Stamped, ifc.SUPPLY_VOLTAGE, q, self.on_supply)
             watched.append((sub.topic_name, self.force_gate, 'supply_writers'))
         self.watched = watched
-        self.create_timer(0.5, self.check_inputs, clock=self.steady)
+        if self.lockstep:                # never in realtime: ewb_runtime.node.GRAPH_CHECK_NOTE
+            self.create_timer(0.5, self.check_inputs, clock=self.steady)
         self.get_logger().info(f'EWB controller: {self.law.name}, {self.mode}, '
                                f'estimator={smc.estimator}, reference={smc.reference}')
 
@@ -241,7 +242,7 @@ class ControllerNode(EwbNode):
             self.plant_ended = True
             self.resolve_state('encoder', 'the plant ended its run: encoder silence is no '
                                'fault now')
-            self.publish_status()
+            self.request_status()
             return
         if not position or not velocity:
             self._refuse('refused_encoder', 'refused an encoder sample without '
@@ -251,7 +252,7 @@ class ControllerNode(EwbNode):
         if not (in_range(theta, -self.theta_max, self.theta_max)
                 and in_range(omega, -self.omega_max, self.omega_max)):
             self._refuse('refused_encoder', f'refused encoder sample theta={theta!r} rad, '
-                         f'omega={omega!r} rad/s: not finite or outside the actuator\'s range '
+                         f"omega={omega!r} rad/s: not finite or outside the actuator's range "
                          f'(+-{self.theta_max:.0f} rad, +-{self.omega_max:.0f} rad/s)')
             return
         why = self.encoder_stamps.check(t_ns, None if self.lockstep else time.time_ns())

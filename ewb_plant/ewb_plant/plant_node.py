@@ -48,6 +48,8 @@ from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
 __all__ = ['PlantConfig', 'PlantNode', 'main', 'RoundTrips']
 
+#: Realtime: a boundary this late is reported with where the time went (issue 9's profiling).
+OVERRUN_REPORT_S = 0.005
 #: Realtime: a plant at most this many periods behind the wall clock lives them all (the
 #: driver holds the command over them); further behind, the gap is skipped and reported.
 MAX_CATCH_UP = 200
@@ -78,7 +80,7 @@ class PlantConfig:
     autostart: bool = dataclasses.field(default=True, metadata=param(
         'Start once a controller is connected; otherwise wait for the ~/start service.'))
     command_source: str = dataclasses.field(default='ewb_controller', metadata=param(
-        'Node whose commands are obeyed (a relative name resolves in this node\'s '
+        "Node whose commands are obeyed (a relative name resolves in this node's "
         'namespace); empty binds the first writer.'))
     lockstep_timeout_s: float = dataclasses.field(default=2.0, metadata=param(
         'Lockstep: wall time to wait for the answer to a sample before stepping without '
@@ -196,9 +198,10 @@ class PlantNode(EwbNode):
         self.voltage_topic = self.sub_voltage.topic_name
         self.create_service(Trigger, ifc.START_SERVICE, self._on_start)
         self.create_service(Trigger, ifc.CLEAR_FAILSAFE_SERVICE, self._on_clear_failsafe)
-        self.create_timer(0.5, lambda: self.check_writers(
-            self.voltage_topic, self.gate.bound or self.command_source, 'writers'),
-            clock=self.steady)
+        if self.mode == 'lockstep':       # never in realtime: GRAPH_CHECK_NOTE
+            self.create_timer(0.5, lambda: self.check_writers(
+                self.voltage_topic, self.gate.bound or self.command_source, 'writers'),
+                clock=self.steady)
         from ewb_plant.actuator import needs_substeps
         if self.mode == 'realtime' and needs_substeps(self.params) and self.cfg.rate_hz > 200:
             # Measured here: 0.5-1 ms per step with contact, a stiffness table, a current limit
@@ -417,9 +420,8 @@ class PlantNode(EwbNode):
     def finish(self) -> None:
         self.finished = True
         self.run_wall_s = time.monotonic() - self.t_run_start
-        self.get_logger().info(f'finished after {self.step_index} steps')
         self.end_of_run()
-        self.publish_status()
+        self._notify(('info', f'finished after {self.step_index} steps'), True)
 
     def run_lockstep(self) -> None:
         self.publish_sample(0, math.nan, 0.0, 0.0)
@@ -453,6 +455,15 @@ class PlantNode(EwbNode):
             if self.done():
                 self.finish()
 
+    def _report_overrun(self, late_s: float, deadline: float) -> None:
+        """Where a long overrun went: the last wait (inside DDS/rcl) or the handlers after it."""
+        entered, woke, returned = self.loop.last_spin
+        self.counts['long_overruns'] = self.counts.get('long_overruns', 0) + 1
+        self._notify(('warn', f'loop {late_s * 1e3:.1f} ms late: last wait asked '
+                      f'{(deadline - entered) * 1e3:.1f} ms, woke {(woke - deadline) * 1e3:+.1f} '
+                      f'ms from the deadline, handlers {(returned - woke) * 1e3:.1f} ms, since '
+                      f'then {(time.monotonic() - returned) * 1e3:.1f} ms'), False)
+
     def run_realtime(self) -> None:
         clock = self.get_clock()
         t_start = time.monotonic()
@@ -466,6 +477,9 @@ class PlantNode(EwbNode):
                 self.loop.spin_once(remaining)
                 if not running():
                     return
+            late_s = time.monotonic() - deadline
+            if late_s > OVERRUN_REPORT_S:
+                self._report_overrun(late_s, deadline)
             # Late: take what arrived meanwhile before judging the commands.
             self.loop.spin_once(0.0)
             behind = int((time.monotonic() - deadline) / self.dt)

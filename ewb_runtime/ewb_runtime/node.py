@@ -30,9 +30,18 @@ from ewb_runtime.take_loop import Handler, TakeLoop
 __all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name']
 
 STATUS_PERIOD_S = 1.0
-#: How long a stopping node waits for its readers to acknowledge what it wrote, s (a reader
-#: that has already stopped never acknowledges: its writers wait the whole time).
-FLUSH_TIMEOUT_S = 0.5
+#: Why the realtime nodes never query the graph: rclpy holds the GIL through
+#: get_publishers_info_by_topic, which waits on DDS discovery - measured here, a node joining
+#: the graph stalled a realtime plant 174 ms (188 periods overrun) and its controller 333 ms.
+#: In realtime a second writer is found by its samples instead (source tag and publication
+#: sequence, ewb_runtime.guards.SourceGate), which names it as well; lockstep has no deadline
+#: and also checks the graph, which names a writer that has sent nothing yet.
+GRAPH_CHECK_NOTE = 'graph queries hold the GIL during discovery'
+#: How long a stopping node waits for its readers to acknowledge what it wrote, s. Readers of
+#: nodes that stop in order unregister at once and are not waited for (measured: a plant and a
+#: controller stopping together exit in 0.6 s); a reader whose process was killed is waited
+#: for the whole time (3.1 s) - only after a fault.
+FLUSH_TIMEOUT_S = 3.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,12 +81,15 @@ class EwbNode(Node):
         self.status = StatusBoard(self.values['status_clear_s'])
         # The loop thread and the executor thread (timers, services) both report.
         self._status_lock = threading.RLock()
+        self._pending_logs: list[tuple[str, str]] = []
+        self._publish_pending = False
         self.counts: dict[str, int] = {}
         self.stopped = False
         self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
                                               ifc.DIAGNOSTICS_QOS)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=self.steady)
+        self._status_guard = self.create_guard_condition(self._flush_status)
 
     # -- parameters (overridden by the nodes) ---------------------------------------------------
     def validate(self, values: dict[str, Any]) -> None:
@@ -99,7 +111,10 @@ class EwbNode(Node):
 
     def check_writers(self, topic: str, bound: str, key: str) -> None:
         """A second writer on an input topic is an ERROR naming every writer's node; ``bound``
-        is the node whose samples are obeyed (empty: none bound yet)."""
+        is the node whose samples are obeyed (empty: none bound yet).
+
+        A graph query: lockstep only (see :data:`GRAPH_CHECK_NOTE`).
+        """
         infos = self.get_publishers_info_by_topic(topic)
         nodes = sorted({_fqn(i.node_name, i.node_namespace) for i in infos})
         others = [n for n in nodes if n != bound]
@@ -119,31 +134,58 @@ class EwbNode(Node):
         """Steady-clock seconds, the time base of the status board."""
         return time.monotonic()
 
+    # The loop thread only records what happened; building and publishing the status message
+    # and the log line (a /rosout publish) happen on the executor's thread, woken by a guard
+    # condition: measured, doing them in a 1 kHz loop cost a period now and then (a command
+    # 20 ms late after the first refused sample), which the driver's watchdog takes as a fault.
+    def _notify(self, log: tuple[str, str] | None, publish: bool) -> None:
+        with self._status_lock:
+            if log is not None and len(self._pending_logs) < 100:
+                self._pending_logs.append(log)
+            self._publish_pending = self._publish_pending or publish
+        self._status_guard.trigger()
+
+    def _flush_status(self) -> None:
+        with self._status_lock:
+            logs, self._pending_logs = self._pending_logs, []
+            publish, self._publish_pending = self._publish_pending, False
+        if publish:
+            self.publish_status()
+        logger = self.get_logger()
+        # One call line per severity: rclpy keys its logging state by the calling line and
+        # refuses a line whose severity changes.
+        for severity, text in logs:
+            if severity == 'warn':
+                logger.warn(text, throttle_duration_sec=1.0)
+            elif severity == 'error':
+                logger.error(text)
+            else:
+                logger.info(text)
+
+    def request_status(self) -> None:
+        """Publish the status soon (from the executor's thread)."""
+        self._notify(None, True)
+
     def event(self, key: str, level: Level, message: str, counter: str | None = None) -> None:
         """Report something that happened (a refused sample...): counted, logged, published."""
         if counter:
             self.count(counter)
         with self._status_lock:
             rose = self.status.event(key, level, message, self.now_s())
-        self.get_logger().warn(message, throttle_duration_sec=1.0)
-        if rose:
-            self.publish_status()
+        self._notify(('warn', message), rose)
 
     def set_state(self, key: str, level: Level, message: str) -> None:
         """A condition that holds until :meth:`resolve_state`; published at once if new."""
         with self._status_lock:
             changed = self.status.set(key, level, message, self.now_s())
         if changed:
-            self.publish_status()
-            log = self.get_logger()
-            (log.error if level >= Level.ERROR else log.warn)(message)
+            self._notify(('error' if level >= Level.ERROR else 'warn', message), True)
 
     def resolve_state(self, key: str, message: str) -> None:
         with self._status_lock:
             resolved = self.status.resolve(key, message, self.now_s())
         if resolved:
-            self.publish_status()
-            self.get_logger().info(message)
+            self._notify(('info', message), True)
 
     def ok_message(self) -> str:
         """The message while nothing is wrong."""
@@ -183,6 +225,7 @@ class EwbNode(Node):
             failed = False
         finally:
             self.stopped = True
+            self._flush_status()
             if not failed:
                 # The last word, as a stop (never as a fault): final counters for whoever
                 # checks a recording against them.

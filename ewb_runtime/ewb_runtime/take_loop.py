@@ -57,6 +57,9 @@ class TakeLoop:
         self.group = TakeGroup()
         self._subs: list[tuple[Subscription, Handler, bool]] = []
         self._wait_set: Any = None
+        #: Where the last spin_once spent its time (monotonic): entered, woke, returned - for
+        #: the loops' overrun reports.
+        self.last_spin = (0.0, 0.0, 0.0)
 
     def subscribe(self, msg_type: Any, topic: str, qos: Any, handler: Handler,
                   raw: bool = True) -> Subscription:
@@ -83,9 +86,12 @@ class TakeLoop:
         ws.clear_entities()
         for sub, _, _ in self._subs:
             ws.add_subscription(sub.handle)
+        entered = time.monotonic()
         ws.wait(max(0, int(timeout_s * 1e9)))
+        woke = time.monotonic()
         ready = ws.get_ready_entities('subscription')
         if not ready:
+            self.last_spin = (entered, woke, woke)
             return 0
         n = 0
         for sub, handler, raw in self._subs:
@@ -99,4 +105,5 @@ class TakeLoop:
                     break
                 handler(taken[0], taken[1])
                 n += 1
+        self.last_spin = (entered, woke, time.monotonic())
         return n
