@@ -11,7 +11,7 @@ PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ew
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
 	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
 
-.PHONY: setup demo test bench reproduce bags clean campaign
+.PHONY: setup demo test lint bench reproduce bags clean campaign
 
 setup: $(STAMP)
 
@@ -33,7 +33,20 @@ demo: setup
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/ewb-bringup --mode lockstep --mu 0.6 \
 		--force 30000 --out out/demo
 
-test: setup
+# Strict typing for the physics, the laws and the interface contract; the rest in mypy's default
+# mode; ruff on everything (configuration: mypy.ini, ruff.toml).
+STRICT := $(addprefix ewb_msgs_py/ewb_msgs_py/,names.py cdr.py interface.py) \
+	$(addprefix ewb_plant/ewb_plant/,params.py model.py discretize.py simulator.py friction.py \
+	time_table.py driver.py actuator.py) \
+	$(addprefix ewb_controller/ewb_controller/,base.py asmc.py estimator.py reference.py \
+	full_smc.py pi_baseline.py factory.py demand_profiles.py inputs.py)
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy --strict --follow-imports=silent $(STRICT)
+	$(VENV)/bin/mypy --follow-imports=silent ewb_runtime/ewb_runtime ewb_bringup/ewb_bringup \
+		ewb_sim/ewb_sim ewb_recorder/ewb_recorder ewb_plant/ewb_plant ewb_controller/ewb_controller
+
+test: setup lint
 	$(PY) -m pytest
 
 bench: setup

@@ -1,15 +1,41 @@
-"""Benchmark (not a test): the ROS closed loop against a bare rclpy echo, same run, same machine.
+"""Benchmark (not a test): the ROS loop against the middleware's own limits, same run, same
+machine (issue 9). Every row is reported next to its baseline and written to
+``out/bench/ros.json``.
 
-* bare echo: two processes ping-pong a JointState (the encoder) and answer with a
-  Vector3Stamped (the command), once through rclpy's default executor and once through the
-  suite's take loop; round-trip p50/p99/max;
-* realtime closed loop at 1 kHz (ewb-bringup): round trip encoder -> command measured by the
-  plant, share of late periods;
-* lockstep: simulated seconds per wall second.
+Rows
+----
+echo (baseline)
+    Two processes ping-pong a serialized JointState (the encoder) and answer with a
+    Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
+    through DDS goes here. Also through rclpy's default executor, for reference.
+lockstep
+    Simulated seconds per wall second of ``ewb-bringup`` (recorder on: it is the collector);
+    goal >= 0.8 of the echo's round trips per second (the echo is 1000 round trips per
+    simulated second at 1 kHz).
+realtime
+    ``ewb-bringup --mode realtime`` for ``--realtime-s`` (120 s by default) with the recorder:
+    share of late periods, the encoder -> command round trip measured by the plant (p50/p99/
+    max) against the echo's, and the number of ERRORs on /diagnostics (none is expected).
+four corners
+    Lockstep with ``--corners fl,fr,rl,rr``: simulated seconds per wall second.
+overhead
+    ``ewb-bringup`` wall time minus the run itself, for 0.2, 1 and 3 s scenarios, with the
+    phases from its ``overhead.json``.
+
+Where the time goes (py-spy and the phase timestamps; see the README's performance section for
+the measured table): the lockstep period is two DDS hops in series (plant -> controller ->
+plant), each a publish, a wake-up of the reader's wait set and a take, plus the law and the
+exact plant step in Python; everything else a period publishes (ground truth, estimates,
+/clock, the demand) runs beside that path on the second core. Start-up is one Python process
+per node (interpreter, rclpy and numpy imports, a DDS participant: ~0.5-0.8 s of CPU each) on
+two cores, then discovery; stop is each node's flush of its reliable writers and exit.
+
+Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -20,16 +46,18 @@ import time
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
+OUT = Path(__file__).resolve().parents[1] / 'out' / 'bench'
 
-ECHO = textwrap.dedent('''
-    import sys, time, json, rclpy
+ECHO = textwrap.dedent("""
+    import sys, time, json, threading, rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from ewb_msgs_py import interface as ifc
-    from ewb_msgs_py.runtime import TakeLoop
+    from ewb_msgs_py import cdr, interface as ifc
+    from ewb_runtime.take_loop import TakeLoop
     role, kind, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
     rclpy.init()
     node = rclpy.create_node('bench_echo_' + role)
     q = ifc.CONTROL_QOS
+    encode_cmd, encode_enc = cdr.Vector3Writer('/bench'), cdr.EncoderWriter('/bench')
     if role == 'server':
         pub = node.create_publisher(ifc.Vector3Stamped, 'bench/pong', q)
         if kind == 'executor':
@@ -40,14 +68,15 @@ ECHO = textwrap.dedent('''
             while time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.1)
         else:
-            sub = node.create_subscription(ifc.JointState, 'bench/ping', lambda m: None, q)
-            loop = TakeLoop(node, [sub])
+            loop = TakeLoop(node)
+            def answer(data, info):
+                t, _, _, pos, _ = cdr.decode_encoder(data)
+                pub.publish(encode_cmd(t, pos[0]))
+            loop.subscribe(ifc.JointState, 'bench/ping', q, answer)
             end = time.monotonic() + seconds + 15
             while time.monotonic() < end:
-                for _, m in loop.take(0.1):
-                    pub.publish(ifc.scalar_msg(0, m.position[0]))
+                loop.spin_once(0.1)
     else:
-        import threading
         pub = node.create_publisher(ifc.JointState, 'bench/ping', q)
         got = threading.Event()
         if kind == 'executor':
@@ -55,14 +84,19 @@ ECHO = textwrap.dedent('''
                                            lambda m: got.set(), q)
             ex = SingleThreadedExecutor(); ex.add_node(node)
             threading.Thread(target=ex.spin, daemon=True).start()
-            def wait():
+            def ping():
+                pub.publish(ifc.encoder_msg(0, 1.0, 2.0))
                 got.wait(1.0); got.clear()
         else:
-            sub = node.create_subscription(ifc.Vector3Stamped, 'bench/pong', lambda m: None, q)
-            loop = TakeLoop(node, [sub])
-            def wait():
-                while not loop.take(1.0):
-                    pass
+            loop = TakeLoop(node)
+            n = [0]
+            sub = loop.subscribe(ifc.Vector3Stamped, 'bench/pong', q,
+                                 lambda d, i: n.__setitem__(0, n[0] + 1))
+            def ping():
+                before = n[0]
+                pub.publish(encode_enc(0, 1.0, 2.0))
+                while n[0] == before:
+                    loop.spin_once(1.0)
         while pub.get_subscription_count() == 0 or sub.get_publisher_count() == 0:
             time.sleep(0.05)
         time.sleep(1.0)
@@ -70,8 +104,7 @@ ECHO = textwrap.dedent('''
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             t0 = time.monotonic()
-            pub.publish(ifc.encoder_msg(0, 1.0, 2.0))
-            wait()
+            ping()
             rtt.append(time.monotonic() - t0)
         rtt.sort()
         n = len(rtt)
@@ -80,7 +113,7 @@ ECHO = textwrap.dedent('''
                           'p50_us': 1e6 * rtt[n // 2], 'p99_us': 1e6 * rtt[int(0.99 * n)],
                           'max_us': 1e6 * rtt[-1]}), flush=True)
         os._exit(0)
-''')
+""")
 
 
 def echo(kind: str, seconds: float = 5.0) -> dict:
@@ -98,36 +131,85 @@ def echo(kind: str, seconds: float = 5.0) -> dict:
         os.unlink(fh.name)
 
 
-def bringup(mode: str, duration: float) -> dict:
+def bringup(*args: str, duration: float, keep: bool = True) -> dict:
     with tempfile.TemporaryDirectory() as out:
         t0 = time.monotonic()
-        r = subprocess.run([str(BIN / 'ewb-bringup'), '--mode', mode, '--mu', '0.6',
-                            '--duration', str(duration), '--out', out], capture_output=True,
-                           text=True, timeout=600)
+        r = subprocess.run([str(BIN / 'ewb-bringup'), *args, '--duration', str(duration),
+                            '--out', f'{out}/run', '--record', f'{out}/bag'],
+                           capture_output=True, text=True, timeout=1800)
         wall = time.monotonic() - t0
-        timing = json.loads((Path(out) / 'timing.json').read_text())
-        metrics = json.loads((Path(out) / 'metrics.json').read_text())
-    return {'exit_code': r.returncode, 'total_wall_s': wall, 'timing': timing,
-            'settling_time_s': metrics['settling_time_s']}
+        res: dict = {'exit_code': r.returncode, 'total_wall_s': wall}
+        run = Path(out) / 'run'
+        for name in ('timing', 'metrics', 'overhead'):
+            p = run / f'{name}.json'
+            res[name] = json.loads(p.read_text()) if p.exists() else {}
+        errors = 0
+        if keep and (Path(out) / 'bag' / 'metadata.yaml').exists():
+            from ewb_recorder.bag import read_messages
+            for topic, _, _, arr in read_messages(Path(out) / 'bag'):
+                if topic == '/diagnostics':
+                    errors += sum(1 for st in arr.status if st.level == b'\x02')
+        res['error_statuses'] = errors
+        if r.returncode != 0:
+            res['stderr'] = r.stderr[-1500:]
+    return res
 
 
 def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument('--realtime-s', type=float, default=120.0)
+    ap.add_argument('--quick', action='store_true', help='short runs (a smoke test)')
+    args = ap.parse_args()
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
-    report = {'echo_default_executor': echo('executor'), 'echo_take_loop': echo('take'),
-              'realtime_1kHz': bringup('realtime', 5.0), 'lockstep': bringup('lockstep', 5.0)}
-    lock = report['lockstep']['timing']
-    report['lockstep']['real_time_factor'] = 5.0 / lock['run_wall_s']
-    print(json.dumps(report, indent=2))
-    rt = report['realtime_1kHz']['timing']
-    print()
-    for key in ('echo_default_executor', 'echo_take_loop'):
-        e = report[key]
-        print(f'{key:24s} p50 {e["p50_us"]:7.1f} us  p99 {e["p99_us"]:7.1f} us  '
-              f'max {e["max_us"]:8.1f} us  ({e["per_s"]:.0f} round trips/s)')
-    print(f'{"closed loop realtime":24s} p50 {rt["rtt_p50_us"]:7.1f} us  p99 '
-          f'{rt["rtt_p99_us"]:7.1f} us  max {rt["rtt_max_us"]:8.1f} us  late periods '
-          f'{rt["late"]}/{rt["steps"]} ({100 * rt["late_share"]:.1f} %)')
-    print(f'{"lockstep":24s} {report["lockstep"]["real_time_factor"]:.2f}x real time')
+    rt_s = 10.0 if args.quick else args.realtime_s
+    report: dict = {'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor')}
+    e = report['echo_take_loop']
+    lock = bringup('--mode', 'lockstep', '--mu', '0.6', duration=5.0)
+    lock['sim_s_per_wall_s'] = 5.0 / lock['timing'].get('run_wall_s', float('inf'))
+    lock['ratio_to_echo'] = lock['sim_s_per_wall_s'] * 1000.0 / e['per_s']
+    report['lockstep'] = lock
+    rt = bringup('--mode', 'realtime', '--mu', '0.35', duration=rt_s)
+    t = rt['timing']
+    rt['late_share'] = t.get('late_share')
+    rt['rtt_p99_to_echo_p99'] = t.get('rtt_p99_us', float('nan')) / e['p99_us']
+    report['realtime'] = rt
+    four = bringup('--mode', 'lockstep', '--corners', 'fl,fr,rl,rr',
+                   '--mu', 'fl=0.6,fr=0.6,rl=0.3,rr=0.3', duration=2.0)
+    walls = [c.get('run_wall_s', float('inf')) for c in four['timing'].values()] \
+        if isinstance(four['timing'], dict) and four['timing'] else [float('inf')]
+    four['sim_s_per_wall_s'] = 2.0 / max(walls)
+    report['four_corners_lockstep'] = four
+    report['overhead'] = {}
+    for d in (0.2, 1.0, 3.0):
+        o = bringup('--mode', 'lockstep', '--mu', '0.6', duration=d, keep=False)
+        report['overhead'][str(d)] = {'total_wall_s': o['total_wall_s'],
+                                      'overhead_s': o['overhead'].get('overhead_s'),
+                                      'phases': o['overhead']}
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / 'ros.json').write_text(json.dumps(report, indent=2) + '\n')
+
+    x = report['echo_default_executor']
+    late = 100 * (rt['late_share'] or 0)
+    rtt = f'rtt p50 {t.get("rtt_p50_us")} p99 {t.get("rtt_p99_us")} max {t.get("rtt_max_us")} us'
+    rows = [
+        ('echo, take loop', f'{e["per_s"]:7.0f} round trips/s  p50 {e["p50_us"]:6.0f} us  '
+                            f'p99 {e["p99_us"]:6.0f} us  max {e["max_us"]:7.0f} us'),
+        ('echo, default executor', f'{x["per_s"]:7.0f} round trips/s  '
+                                   f'p50 {x["p50_us"]:6.0f} us  p99 {x["p99_us"]:6.0f} us'),
+        ('lockstep', f'{lock["sim_s_per_wall_s"]:.2f} x real time = '
+                     f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8)'),
+        (f'realtime 1 kHz, {rt_s:g} s',
+         f'late {late:.2f} % (goal <= 0.5 %), {rtt}; '
+         f'p99 / echo p99 {rt["rtt_p99_to_echo_p99"]:.2f} (goal <= 1.2); '
+         f'ERROR statuses {rt["error_statuses"]}, '
+         f'fail-safe entries {t.get("failsafe_entries")}'),
+        ('four corners, lockstep', f'{four["sim_s_per_wall_s"]:.2f} x real time (goal >= 0.6)'),
+    ]
+    for name, text in rows:
+        print(f'{name:28s} {text}')
+    for d, o in report['overhead'].items():
+        name = f'overhead, {d} s'
+        print(f'{name:28s} {o["overhead_s"]:.2f} s of {o["total_wall_s"]:.2f} s (goal <= 1.5 s)')
     return 0
 
 

@@ -164,18 +164,18 @@ class Loop:
                 error_contains: str = '', held: bool = False) -> Figures:
         _, force = self.force()
         err = self.first_error(t_fault, error_node, error_contains)
-        held_s = self.stale_command_held() if held else None
+        held_s = self.stale_command_held(t_fault) if held else None
         ok, _ = all_finite(self.probe, TOPICS[:-1])
         return Figures(fault, float(np.max(force)) if len(force) else math.nan,
                        None if err is None else err[0] - t_fault,
                        err[1] if err else '', err[2] if err else '', held_s, ok)
 
-    def stale_command_held(self) -> float | None:
-        """From the sample the controller last answered to the first step the plant's driver
-        did not apply that answer (its fail-safe), in sample time."""
+    def stale_command_held(self, t_fault: float) -> float | None:
+        """From the sample the controller last answered before the fault to the first step
+        the plant's driver did not apply that answer (its fail-safe), in sample time."""
         volts = [(ifc.stamp_to_s(m.header.stamp), m.vector.x)
-                 for _, m in self.probe.messages(ifc.MOTOR_VOLTAGE)
-                 if m.header.frame_id == CONTROLLER]
+                 for t, m in self.probe.messages(ifc.MOTOR_VOLTAGE)
+                 if m.header.frame_id == CONTROLLER and t < t_fault]
         if not volts:
             return None
         t_last, u_last = volts[-1]

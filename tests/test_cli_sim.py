@@ -52,14 +52,14 @@ def test_open_loop_voltage_profile_reaches_the_models_dc_gain(bin_dir, tmp_path,
 
 
 BAD_OPTIONS = [
-    (['--force', '-5'], "--force=-5.0"),
+    (['--force', '-5'], '--force=-5.0'),
     (['--force', 'nan'], '--force=nan'),
     (['--force', '1e9'], '--force=1000000000.0'),
     (['--eta', '1.5'], '--eta=1.5'),
     (['--rate', '0'], '--rate=0.0'),
     (['--duration', 'inf'], '--duration=inf'),
-    (['--mu', '-0.3'], "pad_mu=-0.3"),
-    (['--mu-profile', 'sine:0.35,0.1'], "sine:0.35,0.1"),
+    (['--mu', '-0.3'], 'pad_mu=-0.3'),
+    (['--mu-profile', 'sine:0.35,0.1'], 'sine:0.35,0.1'),
     (['--mu-profile', 'csv:/nonexistent.csv'], '/nonexistent.csv'),
     (['--controller', 'lqr'], "'lqr'"),
     (['--force', 'abc'], "'abc'"),

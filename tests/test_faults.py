@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import re
 import signal
-import threading
 import time
 
 import numpy as np
@@ -76,9 +75,9 @@ def _plant_decision_ms(message: str) -> float:
 @pytest.mark.parametrize('when', ('ramp', 'hold'))
 @pytest.mark.parametrize('how', ('SIGKILL', 'SIGSTOP'))
 def test_controller_dies_or_stalls(loop_factory, report, when, how):
-    # The ramp: a demand that rises over 1 s, so the fault surely lands on it.
-    loop = loop_factory(demand='modified:30000,1.0' if when == 'ramp' else 'step:30000')
-    loop.wait_sim_time(0.4 if when == 'ramp' else 1.2)
+    # The ramp: the controller's modified reference rises over 0.2 s from its first sample.
+    loop = loop_factory(demand='step:30000')
+    loop.wait_sim_time(0.07 if when == 'ramp' else 1.2)
     entries_before = loop.counter(PLANT, 'failsafe_entries')
     t_fault = loop.signal('controller', getattr(signal, how))
     wall_fault = time.time()
@@ -98,13 +97,18 @@ def test_controller_dies_or_stalls(loop_factory, report, when, how):
     decided_ms = _plant_decision_ms(fig.error_message)
     assert 1e3 * COMMAND_TIMEOUT_S < decided_ms <= 1e3 * (COMMAND_TIMEOUT_S + PERIOD_S)
     assert fig.error_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
+    # ...and the data agree: the last answer stopped being applied by then (sample stamps are
+    # taken when a sample is published, so they carry that much jitter).
     assert fig.stale_command_held_s is not None
-    assert fig.stale_command_held_s <= COMMAND_TIMEOUT_S + PERIOD_S + 1e-4
+    assert fig.stale_command_held_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
     # Contained: while control was lost the force did not rise past what it had plus what the
     # stale command could add in the timeout (a few kN at 12 V), and never past the demand.
-    at_fault = force[np.searchsorted(t, wall_fault)]
-    after = t > wall_fault
-    assert np.max(force[after]) <= min(at_fault + 3000.0, 1.02 * 30000.0)
+    at_fault = force[min(np.searchsorted(t, wall_fault), len(force) - 1)]
+    if when == 'ramp':
+        assert at_fault < 0.9 * 30000.0, 'the fault missed the ramp'
+    # Until control could come back (a stopped controller resumes after 0.2 s).
+    lost = (t > wall_fault) & (t < wall_fault + (0.2 if how == 'SIGSTOP' else 1.0))
+    assert np.max(force[lost]) <= min(at_fault + 3000.0, 1.02 * 30000.0)
     assert entries == entries_before + 1
     if how == 'SIGKILL':
         assert force[-1] < 500.0                     # released: the corner a car can carry
@@ -151,7 +155,7 @@ def test_demand_player_dies(loop_factory, report):
     loop.wait_sim_time(1.0)
     t_fault = loop.signal('demand', signal.SIGKILL)
     wall_fault = time.time()
-    time.sleep(1.6)
+    time.sleep(2.3)
     fig = loop.figures('demand SIGKILL', t_fault, CONTROLLER, 'demand stale')
     t, force = loop.force()
     judged(loop, fig, report, survivors=('plant', 'controller'))
@@ -163,8 +167,10 @@ def test_demand_player_dies(loop_factory, report):
     assert np.all(np.abs(force[hold] - 20000.0) <= 0.02 * 20000.0)
     ramp_end = rel > DEMAND_TIMEOUT_S + 0.5 + 1.0 + 0.25       # 20 kN at 20 kN/s, then settle
     assert not ramp_end.any() or np.max(force[ramp_end]) < 2000.0
+    # Half-way down the ramp (the modified reference follows it ~0.1 s behind).
     mid = (rel > DEMAND_TIMEOUT_S + 0.5 + 0.45) & (rel < DEMAND_TIMEOUT_S + 0.5 + 0.55)
-    assert np.all(np.abs(force[mid] - 10000.0) <= 2500.0)
+    assert mid.any() and np.all((force[mid] > 6000.0) & (force[mid] < 15000.0))
+    assert np.all(np.diff(force[rel > DEMAND_TIMEOUT_S + 0.6]) <= 1.0)    # only down
 
 
 @pytest.mark.parametrize('rogue', ('0 V', '-12 V', 'spoofed 0 V'))
@@ -187,10 +193,14 @@ def test_a_rogue_voltage_writer_is_refused_and_named(loop_factory, report, rogue
     fig = loop.figures(f'rogue voltage writer, {rogue}', t_fault, PLANT)
     t, force = loop.force()
     stats = loop.last_status(PLANT)
-    judged(loop, fig, report)
-    assert fig.error_after_s is not None and fig.error_after_s <= 0.5 + DELIVERY_S
     errors = ' '.join(msg for _, msg in errors_of(loop, PLANT, t_fault))
-    assert CONTROLLER in errors and loop.probe.node.get_name() in errors, errors
+    me = loop.probe.node.get_name()
+    judged(loop, fig, report)
+    # At once: its first sample is refused (the source tag, or the sequence of a spoofer).
+    assert fig.error_after_s is not None and fig.error_after_s <= 0.05 + DELIVERY_S
+    assert CONTROLLER in errors, errors
+    if 'spoofed' not in rogue:
+        assert me in errors, errors
     # Its samples dropped and counted; the loop untouched.
     assert int(stats['foreign_voltage']) >= 0.9 * sent
     hold = t >= t[0] + 0.5
@@ -201,7 +211,6 @@ def test_a_rogue_voltage_writer_is_refused_and_named(loop_factory, report, rogue
 def test_a_second_demand_player_is_refused_and_named(loop_factory, report, name):
     loop = loop_factory()
     loop.wait_sim_time(1.0)
-    t_fault = time.monotonic()
     loop.start_extra('demand2', 'ewb-demand', {'profile': 'step:11000', 'mode': 'realtime',
                                                'rate_hz': 50.0},
                      ros_args=['-r', f'__node:={name}'])
@@ -210,12 +219,15 @@ def test_a_second_demand_player_is_refused_and_named(loop_factory, report, name)
                                     loop.probe.messages(ifc.CLAMP_FORCE_DEMAND)), 30,
                         'the second player')
     time.sleep(1.5)
-    fig = loop.figures(f'second demand player named {name}', t_fault, CONTROLLER)
+    # From the intruder's first sample as the probe saw it (the ERROR may travel faster).
+    t_first = next(t for t, m in loop.probe.messages(ifc.CLAMP_FORCE_DEMAND)
+                   if m.wrench.force.z == 11000.0)
+    fig = loop.figures(f'second demand player named {name}', t_first - 0.02, CONTROLLER)
     t, force = loop.force()
     judged(loop, fig, report, survivors=('plant', 'controller', 'demand', 'demand2'))
-    assert fig.error_after_s is not None
-    assert 'writers' in fig.error_message or 'refused' in fig.error_message
-    assert DEMAND in fig.error_message
+    # Named by its first sample (its tag, or its sequence under the same name).
+    assert fig.error_after_s is not None and fig.error_after_s <= 0.05 + DELIVERY_S
+    assert 'refused' in fig.error_message and DEMAND in fig.error_message, fig.error_message
     hold = t >= t[0] + 0.5
     assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
 

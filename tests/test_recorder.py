@@ -200,7 +200,7 @@ def test_recorded_run_gives_the_live_metrics_and_loses_nothing(tmp_path):
     final = [{kv.key: kv.value for kv in st.values}
              for topic, _, _, arr in read_messages(bag) if topic == DIAGNOSTICS
              for st in arr.status if st.name == '/ewb_controller' and st.message == 'stopped']
-    assert len(final) == 1, 'the controller\'s final status is not in the bag'
+    assert len(final) == 1, "the controller's final status is not in the bag"
     assert counts[MOTOR_VOLTAGE] == int(final[0]['published_voltage']) >= 9000
     assert counts[PAD_MU_ESTIMATE] == counts[CLAMP_FORCE_ESTIMATE] == int(
         final[0]['published_estimates'])
@@ -354,7 +354,8 @@ def test_a_full_disk_is_an_error_naming_the_bag_and_what_was_written_is_kept(
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         # 256 KiB free is below warn_free_bytes: a WARN comes before anything is written.
-        probe.wait_for(lambda: any(st.level == b'\x01' for _, st in probe.statuses('/ewb_recorder')),
+        probe.wait_for(lambda: any(st.level == b'\x01'
+                                   for _, st in probe.statuses('/ewb_recorder')),
                        10, 'the low-space WARN')
         k = 0
         # 256 KiB hold ~2000 of these; publish until the recorder gives up.
@@ -366,7 +367,8 @@ def test_a_full_disk_is_an_error_naming_the_bag_and_what_was_written_is_kept(
             if k % 20 == 0:
                 time.sleep(0.002)
         rec.proc.wait(30)
-        probe.wait_for(lambda: any(st.level == b'\x02' for _, st in probe.statuses('/ewb_recorder')),
+        probe.wait_for(lambda: any(st.level == b'\x02'
+                                   for _, st in probe.statuses('/ewb_recorder')),
                        10, 'the ERROR on /diagnostics')
     finally:
         node.destroy_node()

@@ -187,7 +187,8 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
     time.sleep(0.1)
     assert probe.count(ifc.MOTOR_VOLTAGE) == n_volts
     stream.run(1.6)
-    resumed = [t for t, st in probe.statuses(CONTROLLER) if 'encoder samples resumed' in st.message]
+    resumed = [t for t, st in probe.statuses(CONTROLLER)
+               if 'encoder samples resumed' in st.message]
     assert resumed, messages_of(probe, CONTROLLER)[-5:]
     assert probe.count(ifc.MOTOR_VOLTAGE) > n_volts + 1000
     # ...and once the cause has been gone for status_clear_s (0.5 s), the status is OK again

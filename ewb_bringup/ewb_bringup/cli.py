@@ -28,6 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
         'processes) and write its metrics.json and trace.csv from what came over the topics.',
         epilog='Per-corner values: --mu fl=0.6,fr=0.6,rl=0.3,rr=0.3 (a corner not named gets '
         'the default); a plain value applies to every corner.')
+    from ewb_runtime.signals import version_of
+    parser.add_argument('--version', action='version', version=version_of('ewb_bringup'))
     add_run_arguments(parser, per_corner=True)
     parser.add_argument('--corners', default='', metavar='LIST',
                         help='corner namespaces, e.g. fl,fr,rl,rr (default: one corner, no '

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any
+from typing import Any, Callable
 
 from ewb_msgs_py import cdr, interface as ifc
 from ewb_runtime.node import EwbNode
@@ -43,7 +43,12 @@ class ClockNode(EwbNode):
         self.pub = self.create_publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
         for c in self.corners:
             self.subscribe_hot(ifc.Clock, ifc.topic_in(c, ifc.CORNER_CLOCK), ifc.CLOCK_QOS,
-                               lambda data, info, c=c: self.on_corner(c, data))
+                               self._handler(c))
+
+    def _handler(self, corner: str) -> Callable[[bytes, dict[str, Any]], None]:
+        def on_clock(data: bytes, info: dict[str, Any]) -> None:
+            self.on_corner(corner, data)
+        return on_clock
 
     def validate(self, v: dict[str, Any]) -> None:
         config_from_values(ClockConfig, v)

@@ -77,7 +77,7 @@ def _params_file(spec: RunSpec, out_dir: Path, name: str, plant: bool) -> dict[s
     values = {k: [list(row) for row in v] if isinstance(v, tuple) else v
               for k, v in params.as_dict().items()}
     path = out_dir / f'{name}_params.yaml'
-    path.write_text('# Written by ewb-bringup: the run\'s parameter file with its overrides.\n'
+    path.write_text("# Written by ewb-bringup: the run's parameter file with its overrides.\n"
                     + yaml.safe_dump(values, sort_keys=False))
     return {'params_file': str(path)}
 

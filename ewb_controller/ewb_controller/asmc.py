@@ -145,7 +145,7 @@ class SMCConfig:
         'doc': 'Below this demand the normalisation stops growing, N.', 'range': (1.0, 1.0e6)})
     adaptive: bool = True
     estimator: str = dataclasses.field(default='taylor', metadata={
-        'doc': 'mu estimator: the paper\'s Taylor form (eq 62) or exact inversion.',
+        'doc': "mu estimator: the paper's Taylor form (eq 62) or exact inversion.",
         'choices': ESTIMATORS})
     reference: str = dataclasses.field(default='modified', metadata={
         'doc': 'Reference shaping of the demand.', 'choices': REFERENCES})

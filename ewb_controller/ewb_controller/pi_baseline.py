@@ -38,7 +38,7 @@ class PIConfig:
     bandwidth_rad_s: float = dataclasses.field(
         default=NOMINAL_ENERGY_MATCHED_BANDWIDTH, metadata={
             'doc': 'PI baseline: closed-loop bandwidth omega_c at mu_c, rad/s (default: the '
-                   'adaptive SMC\'s input energy at the nominal parameters, section 6).',
+                   "adaptive SMC's input energy at the nominal parameters, section 6).",
             'range': (0.1, 10000.0)})
     pair_damping: float = dataclasses.field(default=0.7, metadata={
         'doc': 'PI baseline: damping ratio of the complex pole pair.', 'range': (0.01, 1.0)})

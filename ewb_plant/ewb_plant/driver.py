@@ -26,8 +26,10 @@ plausible pad friction ``guard_pad_mu_max`` and the lowest screw efficiency
   it no voltage can stop the wedge: at mu 0.6, eta 0.585 and 12 V that is 99 rad (~47 kN). This
   is the tighter limit with the nominal parameters, so the guard caps the clamp force near
   41 kN at mu 0.35 - above the paper's 30 kN severe braking, and what this actuator can still
-  recover from at the worst friction. Together: no single fault of the controller (dead, stalled, lying) drives the clamp
-force above the limit, and no stale command is held longer than ``command_timeout_s``.
+  recover from at the worst friction.
+
+Together: no single fault of the controller (dead, stalled, lying) drives the clamp force above
+the limit, and no stale command is held longer than ``command_timeout_s``.
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ class DriverConfig:
         'doc': 'Stay in the fail-safe until ~/clear_failsafe is called, even if commands '
                'resume.'})
     loop_bandwidth_rad_s: float = dataclasses.field(default=150.0, metadata={
-        'doc': 'Bandwidth of the driver\'s own angle loop (release, over-force guard), '
+        'doc': "Bandwidth of the driver's own angle loop (release, over-force guard), "
                'rad/s.', 'range': (1.0, 2000.0)})
     guard_pad_mu_max: float = dataclasses.field(default=0.6, metadata={
         'doc': 'Highest pad friction the over-force guard allows for.', 'range': (0.0, 2.0)})

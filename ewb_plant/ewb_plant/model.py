@@ -90,7 +90,8 @@ def full_model(params: EWBParams, pad_mu: float, screw_efficiency: float | None 
     A = np.zeros((5, 5))
     A[0, 1] = 1.0
     # eq 4 with eq 5 and eq 6: the pad friction enters only here (A21).
-    A[1, 0] = ((pad_mu - t) * t * p.caliper_stiffness_N_m - p.axial_stiffness_N_m) / p.wedge_mass_kg
+    A[1, 0] = ((pad_mu - t) * t * p.caliper_stiffness_N_m - p.axial_stiffness_N_m) \
+        / p.wedge_mass_kg
     A[1, 1] = -p.axial_damping_N_s_m / p.wedge_mass_kg
     A[1, 2] = lead_per_rad * p.axial_stiffness_N_m / p.wedge_mass_kg
     A[1, 3] = lead_per_rad * p.axial_damping_N_s_m / p.wedge_mass_kg
@@ -153,7 +154,8 @@ def reduced_model(params: EWBParams, pad_mu: float, screw_efficiency: float | No
 
 def clamp_force_for_motor_angle(params: EWBParams, k_drive_N_m: float,
                                 motor_angle_rad: float) -> float:
-    """Encoder-only clamp force ``F_N = K_C tan(alpha) K_A/(K_D+K_A) L/(2 pi) theta`` (eq 5, 35)."""
+    """Encoder-only clamp force ``F_N = K_C tan(alpha) K_A/(K_D+K_A) L/(2 pi) theta``
+    (eq 5, 35)."""
     ka = params.axial_stiffness_N_m
     return (params.caliper_stiffness_N_m * params.tan_alpha * ka / (k_drive_N_m + ka)
             * params.screw_lead_m / (2.0 * math.pi) * motor_angle_rad)

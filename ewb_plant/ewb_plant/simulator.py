@@ -126,7 +126,8 @@ class EWBSimulator:
         return min(max(float(voltage_V), -u_max), u_max)
 
     def step(self, voltage_V: float, dt_s: float) -> PlantSample:
-        """Apply ``voltage_V`` (clipped to +-U_max) for ``dt_s`` seconds; return the new outputs."""
+        """Apply ``voltage_V`` (clipped to +-U_max) for ``dt_s`` seconds; return the new
+        outputs."""
         if self._bank is not None:
             return self._step_with_effects(voltage_V, dt_s)
         u = self.clip_voltage(voltage_V)

@@ -696,7 +696,9 @@ def repair(path: str | Path) -> int | None:
             why is None for why in damaged.values()):
         why = '; '.join(f'{f.name} is {w}' for f, w in damaged.items() if w)
         raise BagError(f'{path}: nothing recoverable ({why}); the bag is left as it is')
-    per_file, topics_all, total = [], {}, 0
+    per_file: list[tuple[str, int, int, int]] = []
+    topics_all: dict[str, list[Any]] = {}
+    total = 0
     for f in files:
         if f in salvaged:
             n, topics, first, last = _rebuild_file(f, *salvaged[f])

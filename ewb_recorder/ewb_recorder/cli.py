@@ -160,6 +160,8 @@ def cmd_repair(bag: Path) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='ewb-bag', description='Inspect and repair EWB bags '
                                 '(rosbag2 layout, MCAP storage).')
+    from ewb_runtime.signals import version_of
+    p.add_argument('--version', action='version', version=version_of('ewb_recorder'))
     sub = p.add_subparsers(dest='command', required=True)
     for name, text in (('info', 'topics, types, counts, rates, duration, start and end'),
                        ('metrics', 'the same metrics as ewb-sim run'),

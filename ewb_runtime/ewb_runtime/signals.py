@@ -8,7 +8,8 @@ import signal
 import threading
 from typing import Any
 
-__all__ = ['STOP', 'PARENT_PID_ENV', 'install_stop_signals', 'stop_with_parent', 'stopping']
+__all__ = ['STOP', 'PARENT_PID_ENV', 'install_stop_signals', 'stop_with_parent', 'stopping',
+           'version_of']
 
 #: Set by SIGINT/SIGTERM in a node process; every loop checks it.
 STOP = threading.Event()
@@ -79,3 +80,12 @@ def stop_with_parent() -> None:
     # The launcher may have died between our fork and the prctl: no signal would come then.
     if str(os.getppid()) != parent:
         STOP.set()
+
+
+def version_of(package: str) -> str:
+    """``'%(prog)s X.Y.Z'`` for argparse's version action (the installed distribution's)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return f'%(prog)s {version(package)}'
+    except PackageNotFoundError:
+        return '%(prog)s (not installed)'

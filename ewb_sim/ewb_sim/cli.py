@@ -9,7 +9,6 @@ import argparse
 import sys
 from typing import Sequence
 
-from ewb_controller.asmc import SLIDING_LAWS
 from ewb_sim.spec import (SpecError, add_run_arguments, out_dir_ok, run_spec,
                                      spec_from_args)
 
@@ -38,11 +37,20 @@ trace.csv columns: t,demand_N,clamp_force_N,voltage_V,motor_angle_rad,motor_rate
 """
 
 
+def version_of(package: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return f'%(prog)s {version(package)}'
+    except PackageNotFoundError:
+        return '%(prog)s (not installed)'
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='ewb-sim', description='Offline simulation of the electronic wedge brake with the '
-        'paper\'s controllers (no ROS).',
+        "paper's controllers (no ROS).",
         formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--version', action='version', version=version_of('ewb_sim'))
     sub = parser.add_subparsers(dest='command', required=True,
                                 metavar='{run,reproduce,bound,bode,sweep}')
     run = sub.add_parser('run', help='simulate one scenario; writes metrics.json, trace.csv, '
@@ -54,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
                      'each value held until the next row); no controller')
     run.add_argument('--out', required=True, metavar='DIR', help='output directory')
     run.add_argument('--no-plot', action='store_true', help='skip plot.png')
-    rep = sub.add_parser('reproduce', help='run the paper\'s scenarios; writes report.md, '
+    rep = sub.add_parser('reproduce', help="run the paper's scenarios; writes report.md, "
                          'results.json and the figures')
     rep.add_argument('--out', required=True, metavar='DIR', help='output directory')
     rep.add_argument('--json', action='store_true', help='also print the numbers as JSON')

@@ -46,7 +46,7 @@ class Trace:
     sliding_variable: np.ndarray | None = None   #: s of the law, when it has one (Fig 2)
 
     @classmethod
-    def from_rows(cls, rows: Sequence[Sequence[float]], energy: Sequence[float],
+    def from_rows(cls, rows: Sequence[Sequence[float]] | np.ndarray, energy: Sequence[float],
                   diverged: bool = False, sliding_variable: Sequence[float] | None = None
                   ) -> 'Trace':
         a = np.asarray(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS))

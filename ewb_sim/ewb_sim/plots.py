@@ -65,7 +65,8 @@ def plot_sliding_variable(traces: Sequence[tuple[str, Trace]], path: Path, title
     """Fig 2: s(t) of the full-model SMC, consistent and inconsistent mu (symlog scale)."""
     fig, axes = plt.subplots(1, len(traces), figsize=(5 * len(traces), 3.8))
     for ax, (label, trace) in zip(np.atleast_1d(axes), traces):
-        s = trace.sliding_variable if trace.sliding_variable is not None else np.zeros_like(trace.t)
+        s = (trace.sliding_variable if trace.sliding_variable is not None
+             else np.zeros_like(trace.t))
         ax.plot(trace.t, s, lw=1)
         ax.set_yscale('symlog', linthresh=1.0)
         ax.set_title(label, fontsize=9)

@@ -77,7 +77,8 @@ def simulate(plant: EWBSimulator, controller: Controller, demand: Callable[[floa
         energy.append(sample.step_energy_J)
         sliding.append(out.sliding_variable)
         limit = force_limit_N if force_limit_N is not None else DIVERGENCE_FACTOR * peak_demand
-        if not np.all(np.isfinite(plant.state)) or (limit > 0 and abs(plant.clamp_force_N) > limit):
+        if not np.all(np.isfinite(plant.state)) or (
+                limit > 0 and abs(plant.clamp_force_N) > limit):
             diverged = True
             break
     return Trace.from_rows(rows, energy, diverged, sliding)

@@ -195,7 +195,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False)
     num = str if per_corner else float
     parser.add_argument('--kc', type=float, default=None, metavar='N_PER_M',
                         help='plant caliper stiffness K_C,p; the controller keeps the parameter '
-                        'file\'s caliper_stiffness_N_m')
+                        "file's caliper_stiffness_N_m")
     parser.add_argument('--set', action='append', default=None, metavar='KEY=VALUE',
                         help='set a parameter-file key (YAML value), e.g. '
                         'encoder_counts_per_rev=1024, pad_contact=true; repeatable')
@@ -214,7 +214,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False)
     demand.add_argument('--force', type=num, default=None if per_corner else d.force_N,
                         metavar='N',
                         help='clamp-force demand in N, applied at t=0, at most the parameter '
-                        'file\'s max_clamp_force_N (short for --demand step:N) [%(default)s]')
+                        "file's max_clamp_force_N (short for --demand step:N) [%(default)s]")
     demand.add_argument('--demand', default=None, metavar='SPEC',
                         help=f'clamp-force demand profile: {PROFILE_GRAMMAR} (N, s, Hz; '
                         'csv columns t,clamp_force_N), as the demand player plays it')

@@ -87,8 +87,11 @@ class SpoolSink:
         if n == 0:
             return Trace.from_rows(np.zeros((0, len(TRACE_COLUMNS))), [])
         data = np.memmap(self.path, dtype=np.float64, mode='r', shape=(self.n, self.WIDTH))[:n]
-        cols = {name: data[:, i] for i, name in enumerate(TRACE_COLUMNS)}
-        return Trace(energy_J=data[:, -1], **cols)
+        c = {name: data[:, i] for i, name in enumerate(TRACE_COLUMNS)}
+        return Trace(t=c['t'], demand_N=c['demand_N'], clamp_force_N=c['clamp_force_N'],
+                     voltage_V=c['voltage_V'], motor_angle_rad=c['motor_angle_rad'],
+                     motor_rate_rad_s=c['motor_rate_rad_s'], current_A=c['current_A'],
+                     mu_true=c['mu_true'], mu_hat=c['mu_hat'], energy_J=data[:, -1])
 
     def close(self) -> None:
         self._fh.close()
