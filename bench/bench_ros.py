@@ -7,7 +7,9 @@ Rows
 echo (baseline)
     Two processes ping-pong a serialized JointState (the encoder) and answer with a
     Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
-    through DDS goes here. Also through rclpy's default executor, for reference.
+    through DDS goes here, over UDPv4 as the nodes run (``choose_transports``). Also through
+    rclpy's default executor, and over Fast DDS' default transports (shared memory), for
+    the cost of that choice.
 lockstep
     Simulated seconds per wall second of ``ewb-bringup`` (recorder on: it is the collector);
     goal >= 0.8 of the echo's round trips per second (the echo is 1000 round trips per
@@ -116,14 +118,17 @@ ECHO = textwrap.dedent("""
 """)
 
 
-def echo(kind: str, seconds: float = 5.0) -> dict:
+def echo(kind: str, seconds: float = 5.0, transports: str = 'UDPv4') -> dict:
+    """Round trips between two bare processes; ``transports`` as the nodes choose them
+    (``ewb_runtime.process.choose_transports``: UDPv4) or ``DEFAULT`` (shared memory)."""
     with tempfile.NamedTemporaryFile('w', suffix='.py', delete=False) as fh:
         fh.write(ECHO)
+    env = {**os.environ, 'FASTDDS_BUILTIN_TRANSPORTS': transports}
     server = subprocess.Popen([sys.executable, fh.name, 'server', kind, str(seconds)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     try:
         out = subprocess.run([sys.executable, fh.name, 'client', kind, str(seconds)],
-                             capture_output=True, text=True, timeout=seconds + 60)
+                             capture_output=True, text=True, timeout=seconds + 60, env=env)
         return json.loads(out.stdout.strip().splitlines()[-1])
     finally:
         server.kill()
@@ -162,7 +167,8 @@ def main() -> int:
     args = ap.parse_args()
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     rt_s = 10.0 if args.quick else args.realtime_s
-    report: dict = {'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor')}
+    report: dict = {'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
+                    'echo_take_loop_shared_memory': echo('take', transports='DEFAULT')}
     e = report['echo_take_loop']
     lock = bringup('--mode', 'lockstep', '--mu', '0.6', duration=5.0)
     lock['sim_s_per_wall_s'] = 5.0 / lock['timing'].get('run_wall_s', float('inf'))
@@ -189,6 +195,7 @@ def main() -> int:
     (OUT / 'ros.json').write_text(json.dumps(report, indent=2) + '\n')
 
     x = report['echo_default_executor']
+    m = report['echo_take_loop_shared_memory']
     late = 100 * (rt['late_share'] or 0)
     rtt = f'rtt p50 {t.get("rtt_p50_us")} p99 {t.get("rtt_p99_us")} max {t.get("rtt_max_us")} us'
     rows = [
@@ -196,6 +203,8 @@ def main() -> int:
                             f'p99 {e["p99_us"]:6.0f} us  max {e["max_us"]:7.0f} us'),
         ('echo, default executor', f'{x["per_s"]:7.0f} round trips/s  '
                                    f'p50 {x["p50_us"]:6.0f} us  p99 {x["p99_us"]:6.0f} us'),
+        ('echo, take loop, shm', f'{m["per_s"]:7.0f} round trips/s  p50 {m["p50_us"]:6.0f} us  '
+                                 f'p99 {m["p99_us"]:6.0f} us  max {m["max_us"]:7.0f} us'),
         ('lockstep', f'{lock["sim_s_per_wall_s"]:.2f} x real time = '
                      f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8)'),
         (f'realtime 1 kHz, {rt_s:g} s',

@@ -33,6 +33,7 @@ class Figures:
     fault: str
     max_clamp_force_N: float
     error_after_s: float | None        #: from the fault to the first ERROR the probe saw
+    error_stamped_after_s: float | None  #: from the fault to that ERROR's stamp (realtime)
     error_node: str
     error_message: str
     stale_command_held_s: float | None  #: plant: last command's sample to the fail-safe
@@ -40,7 +41,9 @@ class Figures:
 
     def line(self) -> str:
         err = ('no ERROR' if self.error_after_s is None
-               else f'ERROR from {self.error_node} after {1e3 * self.error_after_s:.1f} ms')
+               else f'ERROR from {self.error_node} after {1e3 * self.error_after_s:.1f} ms'
+                    + ('' if self.error_stamped_after_s is None else
+                       f' (stamped {1e3 * self.error_stamped_after_s:.1f} ms)'))
         held = ('' if self.stale_command_held_s is None
                 else f', stale command held {1e3 * self.stale_command_held_s:.1f} ms')
         return (f'{self.fault}: max clamp force {self.max_clamp_force_N / 1e3:.1f} kN, {err}'
@@ -76,16 +79,26 @@ class Loop:
         self.extra: list[NodeProcess] = []
 
     # -- running --------------------------------------------------------------------------------
-    def wait_sim_time(self, seconds: float, timeout: float = 60.0) -> None:
-        """Until the plant has published ``seconds`` of samples (from its first)."""
+    def wait_sim_time(self, seconds: float, timeout: float = 60.0,
+                      topic: str = ifc.ENCODER) -> None:
+        """Until ``seconds`` of samples have been published on ``topic`` (from the first the
+        probe saw): the plant's encoder by default, the controller's commands with
+        ``topic=ifc.MOTOR_VOLTAGE`` (the ramp starts at its first sample, the plant's clock may
+        have run for a while before)."""
         from ewb_msgs_py import cdr
-        raw = self.probe.raw[ifc.ENCODER]
+        raw = self.probe.raw[topic]
+        stamp = (lambda d: cdr.decode_encoder(d)[0]) if topic == ifc.ENCODER else \
+            (lambda d: cdr.decode_vector3(d)[0])
 
         def span() -> float:
             if len(raw) < 2:
                 return -1.0
-            return (cdr.decode_encoder(raw[-1][1])[0] - cdr.decode_encoder(raw[0][1])[0]) * 1e-9
-        self.probe.wait_for(lambda: span() >= seconds, timeout, f'{seconds} s of samples')
+            return (stamp(raw[-1][1]) - stamp(raw[0][1])) * 1e-9
+        # The probe must see the plant too, or the figures are judged on nothing.
+        ready = (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PLANT_MOTOR)
+        self.probe.wait_for(lambda: all(self.probe.raw[r] for r in ready), timeout,
+                            'the plant on the probe')
+        self.probe.wait_for(lambda: span() >= seconds, timeout, f'{seconds} s of {topic}')
 
     def stamps(self, topic: str) -> list[float]:
         return [ifc.stamp_to_s(m.header.stamp) for _, m in self.probe.messages(topic)
@@ -140,15 +153,16 @@ class Loop:
         return t, np.array([m.vector.y for _, m in msgs])
 
     def first_error(self, after: float, node: str | None = None,
-                    contains: str = '') -> tuple[float, str, str] | None:
-        """The first ERROR status after ``after`` (of ``node``, naming ``contains``)."""
+                    contains: str = '') -> tuple[float, str, str, float] | None:
+        """The first ERROR status after ``after`` (of ``node``, naming ``contains``): when the
+        probe received it, the node, the message, and the array's stamp."""
         for t, arr in self.probe.messages(ifc.DIAGNOSTICS):
             if t < after:
                 continue
             for st in arr.status:
                 if st.level == ERROR and (node is None or st.name == node) \
                         and contains in st.message:
-                    return t, st.name, st.message
+                    return t, st.name, st.message, ifc.stamp_to_s(arr.header.stamp)
         return None
 
     def counter(self, node: str, key: str, before: float | None = None) -> int:
@@ -166,8 +180,11 @@ class Loop:
         err = self.first_error(t_fault, error_node, error_contains)
         held_s = self.stale_command_held(t_fault) if held else None
         ok, _ = all_finite(self.probe, TOPICS[:-1])
+        # Realtime stamps are system time; the probe's clock is monotonic.
+        wall_to_mono = time.monotonic() - time.time()
         return Figures(fault, float(np.max(force)) if len(force) else math.nan,
                        None if err is None else err[0] - t_fault,
+                       None if err is None else err[3] + wall_to_mono - t_fault,
                        err[1] if err else '', err[2] if err else '', held_s, ok)
 
     def stale_command_held(self, t_fault: float) -> float | None:
@@ -175,7 +192,7 @@ class Loop:
         the plant's driver did not apply that answer (its fail-safe), in sample time."""
         volts = [(ifc.stamp_to_s(m.header.stamp), m.vector.x)
                  for t, m in self.probe.messages(ifc.MOTOR_VOLTAGE)
-                 if m.header.frame_id == CONTROLLER and t < t_fault]
+                 if m.header.frame_id == CONTROLLER and t < t_fault + 0.1]
         if not volts:
             return None
         t_last, u_last = volts[-1]

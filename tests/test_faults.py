@@ -29,6 +29,12 @@ DEMAND_TIMEOUT_S = 0.1            # the controller's default demand_timeout_s
 PERIOD_S = 1e-3
 #: What DDS delivery from a node to the probe may add on a busy 2-core machine.
 DELIVERY_S = 0.010
+#: A writer that joins mid-run is matched by the readers within this (DDS discovery, measured
+#: 0.02-0.67 s here with several participants on two cores).
+DISCOVERY_S = 1.0
+#: The node's own report (its status stamp) may trail the decision by the loop's wake-up
+#: jitter and the signal's delivery.
+SCHED_S = 0.003
 
 
 @pytest.fixture
@@ -77,7 +83,7 @@ def _plant_decision_ms(message: str) -> float:
 def test_controller_dies_or_stalls(loop_factory, report, when, how):
     # The ramp: the controller's modified reference rises over 0.2 s from its first sample.
     loop = loop_factory(demand='step:30000')
-    loop.wait_sim_time(0.07 if when == 'ramp' else 1.2)
+    loop.wait_sim_time(0.07 if when == 'ramp' else 1.2, topic=ifc.MOTOR_VOLTAGE)
     entries_before = loop.counter(PLANT, 'failsafe_entries')
     t_fault = loop.signal('controller', getattr(signal, how))
     wall_fault = time.time()
@@ -97,18 +103,25 @@ def test_controller_dies_or_stalls(loop_factory, report, when, how):
     decided_ms = _plant_decision_ms(fig.error_message)
     assert 1e3 * COMMAND_TIMEOUT_S < decided_ms <= 1e3 * (COMMAND_TIMEOUT_S + PERIOD_S)
     assert fig.error_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
+    assert fig.error_stamped_after_s is not None
+    assert fig.error_stamped_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + SCHED_S
     # ...and the data agree: the last answer stopped being applied by then (sample stamps are
     # taken when a sample is published, so they carry that much jitter).
     assert fig.stale_command_held_s is not None
     assert fig.stale_command_held_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
-    # Contained: while control was lost the force did not rise past what it had plus what the
-    # stale command could add in the timeout (a few kN at 12 V), and never past the demand.
-    at_fault = force[min(np.searchsorted(t, wall_fault), len(force) - 1)]
+    # Contained: while control was lost the force rose no further than the stale command could
+    # push it at the rate it was rising (for the timeout, a period and the delivery jitter), and
+    # never past the demand. The release holds the angle it finds, so nothing is added after.
+    i_fault = min(int(np.searchsorted(t, wall_fault)), len(force) - 1)
+    at_fault = force[i_fault]
+    i0 = max(i_fault - 10, 0)     # the mean rate over the 10 samples before (stamps jitter)
+    rate = max(float((force[i_fault] - force[i0]) / max(t[i_fault] - t[i0], 1e-3)), 0.0)
     if when == 'ramp':
         assert at_fault < 0.9 * 30000.0, 'the fault missed the ramp'
     # Until control could come back (a stopped controller resumes after 0.2 s).
     lost = (t > wall_fault) & (t < wall_fault + (0.2 if how == 'SIGSTOP' else 1.0))
-    assert np.max(force[lost]) <= min(at_fault + 3000.0, 1.02 * 30000.0)
+    rise_bound = rate * (COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S) + 500.0
+    assert np.max(force[lost]) <= min(at_fault + rise_bound, 1.02 * 30000.0), (at_fault, rate)
     assert entries == entries_before + 1
     if how == 'SIGKILL':
         assert force[-1] < 500.0                     # released: the corner a car can carry
@@ -126,6 +139,8 @@ def test_plant_dies(loop_factory, report):
     fig = loop.figures('plant SIGKILL', t_fault, CONTROLLER, 'encoder silent')
     judged(loop, fig, report, survivors=('controller', 'demand'))
     assert fig.error_after_s <= ENCODER_TIMEOUT_S + PERIOD_S + DELIVERY_S
+    assert fig.error_stamped_after_s is not None
+    assert fig.error_stamped_after_s <= ENCODER_TIMEOUT_S + PERIOD_S + SCHED_S
 
 
 def test_garbage_encoder_after_the_plant_died_does_not_hide_the_silence(loop_factory, report):
@@ -222,11 +237,13 @@ def test_a_second_demand_player_is_refused_and_named(loop_factory, report, name)
     # From the intruder's first sample as the probe saw it (the ERROR may travel faster).
     t_first = next(t for t, m in loop.probe.messages(ifc.CLAMP_FORCE_DEMAND)
                    if m.wrench.force.z == 11000.0)
-    fig = loop.figures(f'second demand player named {name}', t_first - 0.02, CONTROLLER)
+    fig = loop.figures(f'second demand player named {name}', t_first - 0.02, CONTROLLER,
+                       'refused')
     t, force = loop.force()
     judged(loop, fig, report, survivors=('plant', 'controller', 'demand', 'demand2'))
-    # Named by its first sample (its tag, or its sequence under the same name).
-    assert fig.error_after_s is not None and fig.error_after_s <= 0.05 + DELIVERY_S
+    # Named by its first sample (its tag, or its sequence under the same name) - once the
+    # controller has matched the new writer: DDS discovery, up to DISCOVERY_S here.
+    assert fig.error_after_s is not None and fig.error_after_s <= DISCOVERY_S
     assert 'refused' in fig.error_message and DEMAND in fig.error_message, fig.error_message
     hold = t >= t[0] + 0.5
     assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
@@ -234,8 +251,16 @@ def test_a_second_demand_player_is_refused_and_named(loop_factory, report, name)
 
 def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
     loop = loop_factory()
+    # The probe's writers join the graph first: a participant's endpoints matching mid-run can
+    # stall the nodes for a few ms (README, real-time limits), which is not the fault here.
+    inputs = (ifc.ENCODER, ifc.MOTOR_VOLTAGE, ifc.CLAMP_FORCE_DEMAND)
+    for topic in inputs:
+        loop.probe.publisher(topic)
+    loop.probe.wait_for(lambda: all(loop.probe.publisher(tp).get_subscription_count() >= 1
+                                    for tp in inputs), 30, 'the nodes matching the probe')
     loop.wait_sim_time(1.0)
-    t_fault = time.monotonic()
+    time.sleep(1.0)
+    t_fault, wall_fault = time.monotonic(), time.time()
     future = time.time_ns() + 10**15
     for t_ns in (0, future, 1):
         loop.probe.inject(ifc.ENCODER, cdr.EncoderWriter(PLANT)(t_ns, 300.0, 0.0))
@@ -248,7 +273,7 @@ def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
     mu_hat = [m.vector.x for _, m in loop.probe.messages(ifc.PAD_MU_ESTIMATE)]
     plant, ctrl = loop.last_status(PLANT), loop.last_status(CONTROLLER)
     judged(loop, fig, report)
-    hold = t >= t[0] + 0.5
+    hold = t >= wall_fault - 0.1
     assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
     assert max(abs(m - 0.35) for m in mu_hat[500:]) < 0.01          # never pushed to 1.0
     assert int(plant['refused_voltage']) + int(plant['foreign_voltage']) >= 3

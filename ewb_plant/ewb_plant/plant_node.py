@@ -119,10 +119,14 @@ def apply_effects(params: EWBParams, values: dict[str, Any]) -> EWBParams:
 
 
 class RoundTrips:
-    """Encoder-published to command-received times, in a fixed histogram (bounded memory)."""
+    """Encoder-published to command-received times, in a fixed histogram (bounded memory).
+
+    Small on purpose: the status message reads the percentiles from the 1 kHz loop's thread
+    when an ERROR is new, and a cumulative sum over 200k bins cost a millisecond there.
+    """
 
     BIN_US = 5.0
-    BINS = 200_000                    # up to 1 s
+    BINS = 20_000                     # up to 100 ms; anything later lands in the last bin
 
     def __init__(self) -> None:
         self.hist = np.zeros(self.BINS, dtype=np.int64)
@@ -134,11 +138,14 @@ class RoundTrips:
         self.n += 1
         self.max_s = max(self.max_s, seconds)
 
-    def percentile_us(self, q: float) -> float:
+    def percentiles_us(self, *qs: float) -> list[float]:
         if not self.n:
-            return math.nan
-        i = int(np.searchsorted(np.cumsum(self.hist), q / 100.0 * self.n))
-        return (i + 0.5) * self.BIN_US
+            return [math.nan for _ in qs]
+        cum = np.cumsum(self.hist)
+        return [(int(np.searchsorted(cum, q / 100.0 * self.n)) + 0.5) * self.BIN_US for q in qs]
+
+    def percentile_us(self, q: float) -> float:
+        return self.percentiles_us(q)[0]
 
 
 class PlantNode(EwbNode):
@@ -272,8 +279,8 @@ class PlantNode(EwbNode):
             'run_wall_s': round((time.monotonic() - self.t_run_start) if self.started
                                 and not self.finished else self.run_wall_s, 6)}
         if rt.n:
-            out.update(rtt_p50_us=rt.percentile_us(50), rtt_p99_us=rt.percentile_us(99),
-                       rtt_max_us=round(rt.max_s * 1e6, 1))
+            p50, p99 = rt.percentiles_us(50, 99)
+            out.update(rtt_p50_us=p50, rtt_p99_us=p99, rtt_max_us=round(rt.max_s * 1e6, 1))
         return out
 
     # -- commands -------------------------------------------------------------------------------

@@ -178,8 +178,16 @@ class EwbNode(Node):
         """A condition that holds until :meth:`resolve_state`; published at once if new."""
         with self._status_lock:
             changed = self.status.set(key, level, message, self.now_s())
-        if changed:
-            self._notify(('error' if level >= Level.ERROR else 'warn', message), True)
+        if not changed:
+            return
+        if level >= Level.ERROR:
+            # A new ERROR is the one report that cannot wait for the executor thread (measured
+            # 3-6 ms to wake it under load, against a budget of one period): published here,
+            # once per transition; its log line still goes through the executor.
+            self.publish_status()
+            self._notify(('error', message), False)
+        else:
+            self._notify(('warn', message), True)
 
     def resolve_state(self, key: str, message: str) -> None:
         with self._status_lock:
