@@ -23,7 +23,8 @@ REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ('ewb_msgs_py', 'ewb_runtime', 'ewb_plant', 'ewb_controller', 'ewb_sim',
             'ewb_recorder', 'ewb_bringup')
 PHYSICS = ('ewb_plant.params', 'ewb_plant.model', 'ewb_plant.discretize', 'ewb_plant.simulator',
-           'ewb_plant.friction', 'ewb_plant.time_table', 'ewb_plant.driver')
+           'ewb_plant.friction', 'ewb_plant.time_table', 'ewb_plant.driver',
+           'ewb_plant.actuator')
 LAWS = ('ewb_controller.base', 'ewb_controller.asmc', 'ewb_controller.estimator',
         'ewb_controller.reference', 'ewb_controller.full_smc', 'ewb_controller.pi_baseline',
         'ewb_controller.factory', 'ewb_controller.demand_profiles', 'ewb_controller.inputs')
