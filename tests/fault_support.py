@@ -24,6 +24,32 @@ TOPICS = (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PLANT_MOTOR, ifc.MOTOR_VOLTAGE,
 PLANT, CONTROLLER, DEMAND = '/ewb_plant', '/ewb_controller', '/ewb_demand'
 #: SCHED_FIFO for the loop as ewb-bringup asks it (CI runs as root; elsewhere nodes warn).
 PRIORITY = 50
+#: The probe's threads (its take loop and this process' DDS threads) run SCHED_FIFO too, below
+#: every thread of the nodes: an observer at normal priority on two cores shared with three
+#: SCHED_FIFO nodes fell 50-200 ms behind and lost samples (its socket buffers overflowed while
+#: its receive thread waited), so the figures judged the observer, not the nodes.
+OBSERVER_PRIORITY = 40
+
+
+def _observer_priority(on: bool, tids: list[int] | None = None) -> list[int]:
+    """SCHED_FIFO at OBSERVER_PRIORITY for this process' threads but the main one (the test
+    itself stays ordinary), or back to normal; returns the threads changed."""
+    from ewb_runtime.realtime import thread_ids
+    import threading
+    main = threading.main_thread().native_id
+    changed = []
+    for tid in (tids if tids is not None else thread_ids()):
+        if tid == main:
+            continue
+        try:
+            if on:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(OBSERVER_PRIORITY))
+            else:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            changed.append(tid)
+        except (PermissionError, ProcessLookupError, OSError):
+            pass
+    return changed
 
 
 @dataclasses.dataclass
@@ -64,6 +90,7 @@ class Loop:
         self.mode = mode
         self.tmp_path = tmp_path
         self.probe = Probe(TOPICS)
+        self._observer_tids = _observer_priority(True) if mode == 'realtime' else []
         rt = {'realtime_priority': PRIORITY} if mode == 'realtime' else {}
         env, prefix = env or {}, prefix or {}
         params = {
@@ -100,6 +127,45 @@ class Loop:
                             'the plant on the probe')
         self.probe.wait_for(lambda: span() >= seconds, timeout, f'{seconds} s of {topic}')
 
+    def wait_matched(self, timeout: float = 30.0) -> None:
+        """Until the probe has matched every node's writers (its view starts complete)."""
+        writers = {ifc.ENCODER: 1, ifc.CLAMP_FORCE: 1, ifc.PLANT_MOTOR: 1, ifc.MOTOR_VOLTAGE: 1,
+                   ifc.CLAMP_FORCE_DEMAND: 1, ifc.PAD_MU_ESTIMATE: 1, ifc.DIAGNOSTICS: 3}
+        subs = dict(zip(self.probe.topics, self.probe.loop.subscriptions))
+
+        def matched() -> bool:
+            return all(subs[t].get_publisher_count()
+                       >= n + (t in self.probe._publishers) for t, n in writers.items())
+        self.probe.wait_for(matched, timeout, 'the probe matching every node')
+
+    def wait_force(self, low_N: float, high_N: float = math.inf, hold_s: float = 0.0,
+                   timeout: float = 60.0) -> float:
+        """Until the plant's clamp force has stayed within [low_N, high_N] for ``hold_s`` of
+        sample time (the newest samples the probe has); returns the newest force. A fault is
+        injected at a state of the brake, not at a time: a node's start can shift the ramp."""
+        from ewb_msgs_py import cdr
+        raw = self.probe.raw[ifc.CLAMP_FORCE]
+        self.wait_matched(timeout)
+
+        def held() -> bool:
+            n = len(raw)
+            if n == 0:
+                return False
+            t_end = cdr.decode_wrench(raw[n - 1][1])[0]
+            # Realtime: the newest sample must be news. A reader that matches late receives the
+            # plant's history (transient local) in a burst, seconds old.
+            if self.mode == 'realtime' and time.time_ns() - t_end > 20_000_000:
+                return False
+            for i in range(n - 1, -1, -1):
+                t_ns, _, force, _ = cdr.decode_wrench(raw[i][1])
+                if not low_N <= force <= high_N:
+                    return False
+                if (t_end - t_ns) * 1e-9 >= hold_s:
+                    return True
+            return False
+        self.probe.wait_for(held, timeout, f'clamp force in [{low_N}, {high_N}] N for {hold_s} s')
+        return cdr.decode_wrench(raw[-1][1])[2]
+
     def stamps(self, topic: str) -> list[float]:
         return [ifc.stamp_to_s(m.header.stamp) for _, m in self.probe.messages(topic)
                 if getattr(m, 'position', [0.0])]
@@ -130,6 +196,7 @@ class Loop:
                     pass
             codes[name] = node.stop()
         self.probe.close()
+        _observer_priority(False, self._observer_tids)
         return codes
 
     def logs_clean(self) -> list[str]:
@@ -187,9 +254,89 @@ class Loop:
                        None if err is None else err[3] + wall_to_mono - t_fault,
                        err[1] if err else '', err[2] if err else '', held_s, ok)
 
+    def errors_since(self, node: str, wall_s: float) -> list[str]:
+        """The node's ERROR statuses stamped after ``wall_s``: stamp relative to it, message."""
+        return [f'{ifc.stamp_to_s(arr.header.stamp) - wall_s:+.3f} s {st.message[:120]}'
+                for _, arr in self.probe.messages(ifc.DIAGNOSTICS) for st in arr.status
+                if st.name == node and st.level == ERROR
+                and ifc.stamp_to_s(arr.header.stamp) > wall_s][:10]
+
+    def timeline(self, node: str, wall_s: float, n: int = 12) -> list[str]:
+        """The node's non-OK statuses stamped after ``wall_s``: stamp relative to it, level,
+        message (for a failure's report)."""
+        return [f'{ifc.stamp_to_s(arr.header.stamp) - wall_s:+.3f} s L{st.level[0]} '
+                f'{st.message[:100]}'
+                for _, arr in self.probe.messages(ifc.DIAGNOSTICS) for st in arr.status
+                if st.name == node and st.level != b'\x00'
+                and ifc.stamp_to_s(arr.header.stamp) > wall_s][:n]
+
+    def failsafe_windows(self, settle_s: float = 0.5) -> list[tuple[float, float]]:
+        """Sample-time windows (system time, s) from each fail-safe entry the plant reported
+        as a late command ('no valid command') to ``settle_s`` after it: a release and the
+        re-acquisition that follows. On two shared cores a controller can miss the 10 ms
+        command timeout by itself (README, real-time limits); that is the driver doing its job,
+        and a fault that is *not* about the command path is judged outside these windows."""
+        out: list[tuple[float, float]] = []
+        active = False
+        for _, arr in self.probe.messages(ifc.DIAGNOSTICS):
+            for st in arr.status:
+                if st.name != PLANT:
+                    continue
+                # The summary names every active condition, the worst first.
+                now = st.level == ERROR and 'no valid command' in st.message
+                if now and not active:
+                    t0 = ifc.stamp_to_s(arr.header.stamp)
+                    out.append((t0 - 0.02, t0 + settle_s))
+                active = now
+        return out
+
+    def held_near(self, target_N: float, tol: float, after_s: float,
+                  max_releases: int = 1) -> tuple[float, int]:
+        """Largest deviation of the clamp force from ``target_N`` after sample time
+        ``after_s`` (system time), outside the fail-safe windows, and how many windows fell in
+        that span; asserts at most ``max_releases`` of them and a deviation within ``tol``."""
+        t, force = self.force()
+        windows = [w for w in self.failsafe_windows() if w[1] > after_s]
+        keep = t >= after_s
+        for a, b in windows:
+            keep &= ~((t >= a) & (t <= b))
+        assert keep.sum() > 0.5 * (t >= after_s).sum(), (windows, 'too little left to judge')
+        err = np.where(keep, np.abs(force - target_N), 0.0)
+        i = int(np.argmax(err))
+        dev = float(err[i])
+        assert len(windows) <= max_releases, \
+            f'{len(windows)} fail-safe releases on late commands: {windows}'
+        assert dev <= tol * target_N, \
+            (f'{dev:.0f} N off at {t[i] - after_s:.3f} s (force {force[i]:.0f} N); plant '
+             f'{self.last_status(PLANT)}; fail-safe windows {windows}; plant ERRORs '
+             f'{self.errors_since(PLANT, after_s - 1.0)}')
+        return dev, len(windows)
+
+    def plant_stall_s(self, wall_s: float, span_s: float = 0.5) -> float:
+        """The longest the plant published no sample within ``span_s`` after ``wall_s``,
+        beyond one period: its own loop stalled (the simulation does not advance then)."""
+        t_app, _ = self.applied()
+        near = t_app[(t_app > wall_s - 0.02) & (t_app < wall_s + span_s)]
+        if len(near) < 2:
+            return 0.0
+        period = float(np.median(np.diff(t_app)))
+        return max(0.0, float(np.max(np.diff(near))) - period)
+
+    def command_trace(self, wall_s: float) -> str:
+        """Commands sent and voltages applied around ``wall_s`` (for a failure's report)."""
+        volts = [(round(ifc.stamp_to_s(m.header.stamp) - wall_s, 4), round(m.vector.x, 3))
+                 for _, m in self.probe.messages(ifc.MOTOR_VOLTAGE)
+                 if abs(ifc.stamp_to_s(m.header.stamp) - wall_s) < 0.03]
+        t_app, u_app = self.applied()
+        near = np.abs(t_app - wall_s) < 0.03
+        return (f'commands {volts}; applied '
+                f'{list(zip(np.round(t_app[near] - wall_s, 4), np.round(u_app[near], 3)))}')
+
     def stale_command_held(self, t_fault: float) -> float | None:
-        """From the sample the controller last answered before the fault to the first step
-        the plant's driver did not apply that answer (its fail-safe), in sample time."""
+        """How long the answer the controller last gave before the fault kept acting on the
+        brake: the plant steps after the sample it answered that applied it, times the period
+        (simulated time: if the plant's own loop stalls meanwhile, those periods are skipped,
+        not simulated, so they held nothing)."""
         volts = [(ifc.stamp_to_s(m.header.stamp), m.vector.x)
                  for t, m in self.probe.messages(ifc.MOTOR_VOLTAGE)
                  if m.header.frame_id == CONTROLLER and t < t_fault + 0.1]
@@ -197,7 +344,8 @@ class Loop:
             return None
         t_last, u_last = volts[-1]
         t_app, u_app = self.applied()
-        # The motor sample stamped t_k+1 reports the step that started at t_k.
         period = float(np.median(np.diff(t_app))) if len(t_app) > 2 else 0.0
-        after = np.flatnonzero((t_app > t_last) & (np.abs(u_app - u_last) > 1e-9))
-        return float(t_app[after[0]] - period - t_last) if len(after) else None
+        # The motor sample stamped t_k+1 reports the step that started at t_k.
+        later = u_app[t_app > t_last]
+        changed = np.flatnonzero(np.abs(later - u_last) > 1e-9)
+        return float(changed[0] * period) if len(changed) else None

@@ -142,8 +142,14 @@ class Probe:
         self.thread.start()
 
     def _got(self, topic: str, data: bytes, info: dict) -> None:
+        # When DDS received it (its reader's own stamp, system time), on the monotonic clock:
+        # this thread can be tens of ms behind on a loaded machine, and a fault's report time
+        # is the middleware's, not this Python thread's.
+        now = time.monotonic()
+        got_ns = info.get('received_timestamp') or 0
+        t = min(now, got_ns * 1e-9 + now - time.time()) if got_ns > 0 else now
         with self._lock:
-            self.raw[topic].append((time.monotonic(), data))
+            self.raw[topic].append((t, data))
             self.infos[topic].append(info)
 
     def _run(self) -> None:

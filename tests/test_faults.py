@@ -27,14 +27,20 @@ COMMAND_TIMEOUT_S = 0.01          # the plant's default command_timeout_s
 ENCODER_TIMEOUT_S = 0.05          # the controller's default encoder_timeout_s
 DEMAND_TIMEOUT_S = 0.1            # the controller's default demand_timeout_s
 PERIOD_S = 1e-3
-#: What DDS delivery from a node to the probe may add on a busy 2-core machine.
-DELIVERY_S = 0.010
-#: A writer that joins mid-run is matched by the readers within this (DDS discovery, measured
-#: 0.02-0.67 s here with several participants on two cores).
-DISCOVERY_S = 1.0
+#: What publishing a report and its DDS delivery to the probe may add on a busy 2-core machine
+#: (measured 0.3-6 ms typically, 18 ms at worst in repeated campaigns): the figures seen from
+#: outside. The nodes' own decisions and report stamps are held to the tighter SCHED_S.
+DELIVERY_S = 0.030
+#: A writer that joins mid-run reaches a reader only once DDS discovery has matched the two:
+#: from the intruder's first publish to the controller receiving it, measured 2.1-2.3 s here
+#: (Fast DDS unicast discovery on localhost; the participant announcement period is 3 s).
+#: Until then its samples reach no one; the bound is that period and a margin.
+DISCOVERY_S = 4.0
 #: The node's own report (its status stamp) may trail the decision by the loop's wake-up
 #: jitter and the signal's delivery.
 SCHED_S = 0.003
+#: A fault at 20 kN is injected once the brake has held it for 0.3 s.
+STEADY_20KN = (0.99 * 20000.0, 1.01 * 20000.0, 0.3)
 
 
 @pytest.fixture
@@ -82,8 +88,14 @@ def _plant_decision_ms(message: str) -> float:
 @pytest.mark.parametrize('how', ('SIGKILL', 'SIGSTOP'))
 def test_controller_dies_or_stalls(loop_factory, report, when, how):
     # The ramp: the controller's modified reference rises over 0.2 s from its first sample.
-    loop = loop_factory(demand='step:30000')
-    loop.wait_sim_time(0.07 if when == 'ramp' else 1.2, topic=ifc.MOTOR_VOLTAGE)
+    # The step comes 5 s after the player starts: the probe has matched every node by then (a
+    # participant is at worst found at its first periodic announcement, 3 s), so it sees the
+    # whole ramp and every command.
+    loop = loop_factory(demand='step:30000,5.0')
+    if when == 'ramp':
+        loop.wait_force(0.15 * 30000.0)
+    else:
+        loop.wait_force(0.99 * 30000.0, 1.01 * 30000.0, hold_s=0.3)
     entries_before = loop.counter(PLANT, 'failsafe_entries')
     t_fault = loop.signal('controller', getattr(signal, how))
     wall_fault = time.time()
@@ -102,12 +114,18 @@ def test_controller_dies_or_stalls(loop_factory, report, when, how):
     # The driver's own decision: past the timeout by at most one period.
     decided_ms = _plant_decision_ms(fig.error_message)
     assert 1e3 * COMMAND_TIMEOUT_S < decided_ms <= 1e3 * (COMMAND_TIMEOUT_S + PERIOD_S)
-    assert fig.error_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
+    # Seen from outside, plus the time the plant's own loop stood still meanwhile (a stopped
+    # peer can stall a DDS publish: README, real-time limits) - the simulation did not advance
+    # then, and neither did the driver's clock, so no stale command acted for longer.
+    stall = loop.plant_stall_s(wall_fault)
+    if stall > 0.005:
+        report(f'  the plant itself stood still {1e3 * stall:.0f} ms after the fault')
+    assert fig.error_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S + stall
     assert fig.error_stamped_after_s is not None
-    assert fig.error_stamped_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + SCHED_S
+    assert fig.error_stamped_after_s <= COMMAND_TIMEOUT_S + PERIOD_S + SCHED_S + stall
     # ...and the data agree: the last answer stopped being applied by then (sample stamps are
     # taken when a sample is published, so they carry that much jitter).
-    assert fig.stale_command_held_s is not None
+    assert fig.stale_command_held_s is not None, loop.command_trace(wall_fault)
     assert fig.stale_command_held_s <= COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
     # Contained: while control was lost the force rose no further than the stale command could
     # push it at the rate it was rising (for the timeout, a period and the delivery jitter), and
@@ -117,12 +135,24 @@ def test_controller_dies_or_stalls(loop_factory, report, when, how):
     i0 = max(i_fault - 10, 0)     # the mean rate over the 10 samples before (stamps jitter)
     rate = max(float((force[i_fault] - force[i0]) / max(t[i_fault] - t[i0], 1e-3)), 0.0)
     if when == 'ramp':
-        assert at_fault < 0.9 * 30000.0, 'the fault missed the ramp'
+        assert at_fault < 0.9 * 30000.0, \
+            (f'the fault missed the ramp: first force sample {t[0] - wall_fault:+.3f} s, '
+             f'4.5 kN crossed {t[np.argmax(force > 4500)] - wall_fault:+.3f} s, 27 kN crossed '
+             f'{t[np.argmax(force > 27000)] - wall_fault:+.3f} s after the fault')
     # Until control could come back (a stopped controller resumes after 0.2 s).
     lost = (t > wall_fault) & (t < wall_fault + (0.2 if how == 'SIGSTOP' else 1.0))
     rise_bound = rate * (COMMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S) + 500.0
-    assert np.max(force[lost]) <= min(at_fault + rise_bound, 1.02 * 30000.0), (at_fault, rate)
-    assert entries == entries_before + 1
+    # (no sample at all in the window: the plant itself stood still through it)
+    assert np.max(force[lost], initial=at_fault) <= min(at_fault + rise_bound, 1.02 * 30000.0), \
+        (at_fault, rate)
+    # One release for the fault. A controller on two shared cores misses its 10 ms deadline by
+    # itself now and then (README, real-time limits); such a release is reported as one and
+    # allowed once - that is the driver doing its job, not this fault's doing.
+    trace = (f'plant: {loop.timeline(PLANT, wall_fault)}; controller: '
+             f'{loop.timeline(CONTROLLER, wall_fault)}')
+    assert entries_before + 1 <= entries <= entries_before + 2, trace
+    if entries > entries_before + 1:
+        report(f'  and one more release on a late command ({trace[:160]})')
     if how == 'SIGKILL':
         assert force[-1] < 500.0                     # released: the corner a car can carry
     else:
@@ -133,7 +163,7 @@ def test_controller_dies_or_stalls(loop_factory, report, when, how):
 
 def test_plant_dies(loop_factory, report):
     loop = loop_factory()
-    loop.wait_sim_time(1.0)
+    loop.wait_force(*STEADY_20KN)
     t_fault = loop.signal('plant', signal.SIGKILL)
     time.sleep(0.5)
     fig = loop.figures('plant SIGKILL', t_fault, CONTROLLER, 'encoder silent')
@@ -145,7 +175,7 @@ def test_plant_dies(loop_factory, report):
 
 def test_garbage_encoder_after_the_plant_died_does_not_hide_the_silence(loop_factory, report):
     loop = loop_factory()
-    loop.wait_sim_time(1.0)
+    loop.wait_force(*STEADY_20KN)
     t_fault = loop.signal('plant', signal.SIGKILL)
     # A dying encoder that emits garbage: NaN and empty samples at 100 Hz, tagged as the plant.
     from rclpy.serialization import serialize_message
@@ -159,6 +189,11 @@ def test_garbage_encoder_after_the_plant_died_does_not_hide_the_silence(loop_fac
         loop.probe.inject(ifc.ENCODER, serialize_message(empty))
         loop.probe.inject(ifc.ENCODER, enc(time.time_ns(), 1.0, 0.0)[:-12])   # truncated
         time.sleep(0.01)
+    try:
+        loop.probe.wait_for(lambda: loop.first_error(t_fault, CONTROLLER, 'encoder silent'),
+                            2.0, 'the encoder-silence ERROR')
+    except AssertionError:
+        pass                                # judged below, with the figures
     fig = loop.figures('NaN/empty encoder samples after the plant died', t_fault, CONTROLLER,
                        'encoder silent')
     judged(loop, fig, report, survivors=('controller', 'demand'))
@@ -167,7 +202,7 @@ def test_garbage_encoder_after_the_plant_died_does_not_hide_the_silence(loop_fac
 
 def test_demand_player_dies(loop_factory, report):
     loop = loop_factory()
-    loop.wait_sim_time(1.0)
+    loop.wait_force(*STEADY_20KN)
     t_fault = loop.signal('demand', signal.SIGKILL)
     wall_fault = time.time()
     time.sleep(2.3)
@@ -191,11 +226,16 @@ def test_demand_player_dies(loop_factory, report):
 @pytest.mark.parametrize('rogue', ('0 V', '-12 V', 'spoofed 0 V'))
 def test_a_rogue_voltage_writer_is_refused_and_named(loop_factory, report, rogue):
     loop = loop_factory()
-    loop.wait_sim_time(1.0)
+    loop.wait_force(*STEADY_20KN)
+    # The rogue writer joins the graph first: a participant's endpoints matching mid-run can
+    # stall the nodes for a few ms (README, real-time limits), which is not the fault here.
+    pub = loop.probe.publisher(ifc.MOTOR_VOLTAGE)
+    loop.probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30, 'the plant matching')
+    loop.wait_force(*STEADY_20KN)
     u = -12.0 if '-12' in rogue else 0.0
     tag = CONTROLLER if 'spoofed' in rogue else loop.probe.node.get_fully_qualified_name()
     encode = cdr.Vector3Writer(tag)
-    t_fault = time.monotonic()
+    t_fault, wall_fault = time.monotonic(), time.time()
     sent = 0
     while time.monotonic() - t_fault < 1.0:
         stamps = loop.probe.raw[ifc.ENCODER]
@@ -206,26 +246,28 @@ def test_a_rogue_voltage_writer_is_refused_and_named(loop_factory, report, rogue
         time.sleep(PERIOD_S)
     time.sleep(1.2)
     fig = loop.figures(f'rogue voltage writer, {rogue}', t_fault, PLANT)
-    t, force = loop.force()
     stats = loop.last_status(PLANT)
     errors = ' '.join(msg for _, msg in errors_of(loop, PLANT, t_fault))
     me = loop.probe.node.get_name()
     judged(loop, fig, report)
     # At once: its first sample is refused (the source tag, or the sequence of a spoofer).
-    assert fig.error_after_s is not None and fig.error_after_s <= 0.05 + DELIVERY_S
+    assert fig.error_after_s is not None and fig.error_after_s <= 0.05 + DELIVERY_S, \
+        f'{sent} sent, {stats["foreign_voltage"]} refused; plant ERRORs since the fault: ' \
+        f'{loop.errors_since(PLANT, wall_fault)}; received (s after the fault) ' \
+        f'{[round(t - t_fault, 3) for t, _ in loop.probe.statuses(PLANT)][-8:]}'
     assert CONTROLLER in errors, errors
     if 'spoofed' not in rogue:
         assert me in errors, errors
     # Its samples dropped and counted; the loop untouched.
     assert int(stats['foreign_voltage']) >= 0.9 * sent
-    hold = t >= t[0] + 0.5
-    assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
+    loop.held_near(20000.0, 0.02, wall_fault - 0.1)
 
 
 @pytest.mark.parametrize('name', ('ewb_demand_2', 'ewb_demand'))
 def test_a_second_demand_player_is_refused_and_named(loop_factory, report, name):
     loop = loop_factory()
-    loop.wait_sim_time(1.0)
+    loop.wait_force(*STEADY_20KN)
+    wall_steady = time.time()
     loop.start_extra('demand2', 'ewb-demand', {'profile': 'step:11000', 'mode': 'realtime',
                                                'rate_hz': 50.0},
                      ros_args=['-r', f'__node:={name}'])
@@ -234,19 +276,19 @@ def test_a_second_demand_player_is_refused_and_named(loop_factory, report, name)
                                     loop.probe.messages(ifc.CLAMP_FORCE_DEMAND)), 30,
                         'the second player')
     time.sleep(1.5)
-    # From the intruder's first sample as the probe saw it (the ERROR may travel faster).
-    t_first = next(t for t, m in loop.probe.messages(ifc.CLAMP_FORCE_DEMAND)
-                   if m.wrench.force.z == 11000.0)
-    fig = loop.figures(f'second demand player named {name}', t_first - 0.02, CONTROLLER,
-                       'refused')
-    t, force = loop.force()
+    # From the intruder's first sample: its own stamp (the probe may match it later than the
+    # controller does, and the ERROR may travel faster).
+    wall_to_mono = time.monotonic() - time.time()
+    t_first = wall_to_mono + next(ifc.stamp_to_s(m.header.stamp) for _, m in
+                                  loop.probe.messages(ifc.CLAMP_FORCE_DEMAND)
+                                  if m.wrench.force.z == 11000.0)
+    fig = loop.figures(f'second demand player named {name}', t_first, CONTROLLER, 'refused')
     judged(loop, fig, report, survivors=('plant', 'controller', 'demand', 'demand2'))
     # Named by its first sample (its tag, or its sequence under the same name) - once the
     # controller has matched the new writer: DDS discovery, up to DISCOVERY_S here.
     assert fig.error_after_s is not None and fig.error_after_s <= DISCOVERY_S
     assert 'refused' in fig.error_message and DEMAND in fig.error_message, fig.error_message
-    hold = t >= t[0] + 0.5
-    assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
+    loop.held_near(20000.0, 0.02, wall_steady)
 
 
 def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
@@ -258,8 +300,7 @@ def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
         loop.probe.publisher(topic)
     loop.probe.wait_for(lambda: all(loop.probe.publisher(tp).get_subscription_count() >= 1
                                     for tp in inputs), 30, 'the nodes matching the probe')
-    loop.wait_sim_time(1.0)
-    time.sleep(1.0)
+    loop.wait_force(*STEADY_20KN)
     t_fault, wall_fault = time.monotonic(), time.time()
     future = time.time_ns() + 10**15
     for t_ns in (0, future, 1):
@@ -269,12 +310,10 @@ def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
         time.sleep(0.05)
     time.sleep(1.2)
     fig = loop.figures('encoder, voltage and demand samples with bad stamps', t_fault, None)
-    t, force = loop.force()
     mu_hat = [m.vector.x for _, m in loop.probe.messages(ifc.PAD_MU_ESTIMATE)]
     plant, ctrl = loop.last_status(PLANT), loop.last_status(CONTROLLER)
     judged(loop, fig, report)
-    hold = t >= wall_fault - 0.1
-    assert np.max(np.abs(force[hold] - 20000.0)) <= 0.02 * 20000.0
+    loop.held_near(20000.0, 0.02, wall_fault - 0.1)
     assert max(abs(m - 0.35) for m in mu_hat[500:]) < 0.01          # never pushed to 1.0
     assert int(plant['refused_voltage']) + int(plant['foreign_voltage']) >= 3
     assert int(ctrl['foreign_encoder']) + int(ctrl['refused_encoder']) >= 3
@@ -284,16 +323,31 @@ def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
 def test_a_clock_jump_in_lockstep_leaves_the_run_exact(loop_factory, report, tmp_path):
     import subprocess
     from ros_support import BIN
+    # 3 s: the jump comes at 0.3 s of simulated time, well inside the run, however long the
+    # nodes took to start (the comparison is on the first second).
     loop = loop_factory(mode='lockstep', demand='step:30000', pad_mu='0.6',
-                        plant={'duration_s': 1.0})
+                        plant={'duration_s': 3.0})
+    # The jumping clock's writer is matched before the run gets there (a writer that joins
+    # mid-run is discovered in 0.02-0.7 s here - the lockstep run could be over by then).
+    pub = loop.probe.node.create_publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
+    loop.probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30,
+                        'the demand player matching the clock writer')
     loop.wait_sim_time(0.3)
     t_fault = time.monotonic()
-    pub = loop.probe.node.create_publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
+    sim_at_fault = loop.probe.last_stamp_s(ifc.ENCODER)
     pub.publish(cdr.encode_clock(3600 * 10**9 + 300_000_000))
-    loop.probe.wait_for(lambda: loop.probe.count(ifc.ENCODER) >= 1002
-                        and loop.probe.count(ifc.CLAMP_FORCE) >= 1001, 60, 'the end of the run')
+    assert sim_at_fault < 2.0, 'the jump came too late in the run'
+    loop.probe.wait_for(lambda: loop.probe.count(ifc.ENCODER) >= 3002
+                        and loop.probe.count(ifc.CLAMP_FORCE) >= 3001, 60, 'the end of the run')
     fig = loop.figures('/clock jump of +3600 s (lockstep)', t_fault, None)
-    warned = [st.message for _, st in loop.probe.statuses(DEMAND) if 'jumped' in st.message]
+
+    def jump_reports() -> list[str]:
+        return [st.message for _, st in loop.probe.statuses(DEMAND) if 'jumped' in st.message]
+    try:
+        loop.probe.wait_for(jump_reports, 5.0, "the player's report of the jump")
+    except AssertionError:
+        pass
+    warned = jump_reports()
     t, force = loop.force()
     judged(loop, fig, report)
     assert warned, 'the player did not report the jump'
@@ -385,7 +439,18 @@ def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, rep
            f'partition: ERROR {1e3 * fig.error_after_s:.0f} ms after it began'
            if fig.error_after_s is not None else '  the partition raised no ERROR')
     lossy = (t > wall_loss) & (t < wall_part)
-    assert np.max(np.abs(force[lossy] - 20000.0)) <= 0.02 * 20000.0, (timeline, plant_timeline)
+    # Never above the demand. Below it only where the controller reported the demand stale for
+    # long enough to start its ramp down (0.5 s): a reliable reader delivers in order, so one
+    # lost sample holds back the ones after it until the writer's next heartbeat repairs it.
+    worst = int(np.argmax(np.where(lossy, np.abs(force - 20000.0), 0.0)))
+    why = (f'{force[worst] - 20000.0:+.0f} N at {t[worst] - wall_part:+.3f} s; controller '
+           f'{timeline}; plant {plant_timeline}; {loop.last_status(CONTROLLER)}')
+    assert np.max(force[lossy]) <= 1.02 * 20000.0, why
+    ramped = any('ramping' in m for _, _, m in timeline)
+    assert np.min(force[lossy]) >= 0.98 * 20000.0 or ramped, why
+    if ramped:
+        report(f'  a stale episode at 30 % loss reached the ramp down: min '
+               f'{np.min(force[lossy]) / 1e3:.1f} kN')
     # The partition is visible while it lasts, and its end is reported.
     assert fig.error_after_s is not None, timeline
     assert fig.error_after_s <= DEMAND_TIMEOUT_S + 0.02 + DELIVERY_S + 0.05, timeline

@@ -56,7 +56,7 @@ def test_lockstep_with_effects_equals_the_offline_run(tmp_path, effects):
 def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_path):
     """-p encoder_counts_per_rev and a supply model: quantised angles on ewb/encoder, the
     measured supply on ewb/supply_voltage, and the effects named in the log."""
-    probe = Probe((ifc.ENCODER, ifc.SUPPLY_VOLTAGE))
+    probe = Probe((ifc.ENCODER, ifc.SUPPLY_VOLTAGE, ifc.PLANT_MOTOR))
     pub = probe.publisher(ifc.MOTOR_VOLTAGE)    # the plant starts once a controller is there
     counts = 512
     # 200 Hz: with supply resistance a plant step costs ~0.5 ms here (8 sub-steps of the
@@ -88,6 +88,19 @@ def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_pa
     angles = np.array([m.position[0] for _, m in probe.messages(ifc.ENCODER) if m.position])
     assert np.ptp(angles) > 10 * step                       # it moved
     assert np.allclose(angles / step, np.round(angles / step), atol=1e-9)
-    supply = np.array([m.vector.x for _, m in probe.messages(ifc.SUPPLY_VOLTAGE)])
-    assert np.all(supply <= 11.0) and np.min(supply) < 11.0       # sags under load
+    # The bus from the bridge's power balance U = (E + sqrt(E^2 - 4 R u i)) / 2, with the
+    # applied voltage u and the current i of the same step (ewb/plant/motor, same stamp): it
+    # sags while the motor draws power and rises while it regenerates (the driver's release
+    # when this probe, the controller here, is late on a loaded machine).
+    supply = {ifc.stamp_to_ns(m.header.stamp): m.vector.x
+              for _, m in probe.messages(ifc.SUPPLY_VOLTAGE)}
+    motor = {ifc.stamp_to_ns(m.header.stamp): (m.vector.y, m.vector.x)
+             for _, m in probe.messages(ifc.PLANT_MOTOR)}
+    both = sorted(set(supply) & set(motor))
+    assert len(both) > 100
+    bus = np.array([supply[k] for k in both])
+    power = np.array([motor[k][0] * motor[k][1] for k in both])       # u i, W
+    expected = 0.5 * (11.0 + np.sqrt(np.maximum(11.0 ** 2 - 4 * 0.05 * power, 0.0)))
+    assert np.allclose(bus, expected, rtol=0, atol=1e-9)
+    assert np.all(bus[power >= 0] <= 11.0) and np.min(bus) < 11.0 - 0.1   # sags under load
     assert 'encoder_counts_per_rev' in log

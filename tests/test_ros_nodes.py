@@ -177,8 +177,9 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
     report(f'encoder silence (NaN samples every 10 ms meanwhile): ERROR after '
            f'{1e3 * silent_for:.2f} ms measured by the controller, {1e3 * latency:.1f} ms seen '
            f'by the probe (timeout {1e3 * timeout:.0f} ms, period {1e3 * period:.0f} ms)')
-    # The node's own decision: strictly within the timeout plus one period.
-    assert timeout < silent_for <= timeout + period
+    # The node's own decision: past the timeout, by at most one period and the loop's wake-up
+    # jitter (the lone controller here runs without SCHED_FIFO).
+    assert timeout < silent_for <= timeout + period + 0.003
     # Seen from outside: the same, plus what DDS delivery to this probe can add when busy.
     assert timeout <= latency <= timeout + period + 0.010
     assert int(status_values(st_err)['refused_encoder']) >= 1

@@ -42,6 +42,12 @@ GRAPH_CHECK_NOTE = 'graph queries hold the GIL during discovery'
 #: controller stopping together exit in 0.6 s); a reader whose process was killed is waited
 #: for the whole time (3.1 s) - only after a fault.
 FLUSH_TIMEOUT_S = 3.0
+#: A repeated event (the same key at the same level) wakes the executor thread for its log line
+#: at most this often, s; every occurrence is still counted and the status carries the latest.
+#: Why: a rogue writer at 1 kHz woke the executor 1000 times/s, whose Python spin competed with
+#: the 1 kHz loop for the GIL - the flood made the plant late (300 late periods in 4 s, one
+#: fail-safe release) although every sample was refused.
+EVENT_NOTIFY_S = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +96,7 @@ class EwbNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=self.steady)
         self._status_guard = self.create_guard_condition(self._flush_status)
+        self._event_notified: dict[str, float] = {}
 
     # -- parameters (overridden by the nodes) ---------------------------------------------------
     def validate(self, values: dict[str, Any]) -> None:
@@ -170,9 +177,19 @@ class EwbNode(Node):
         """Report something that happened (a refused sample...): counted, logged, published."""
         if counter:
             self.count(counter)
+        now = time.monotonic()
         with self._status_lock:
-            rose = self.status.event(key, level, message, self.now_s())
-        self._notify(('warn', message), rose)
+            urgent = self.status.event(key, level, message, self.now_s())
+            last = self._event_notified.get(key)
+            if not urgent and last is not None and now - last < EVENT_NOTIFY_S:
+                return
+            self._event_notified[key] = now
+        if urgent and level >= Level.ERROR:
+            # As for a state: a new ERROR is published from this thread at once.
+            self.publish_status()
+            self._notify(('error', message), False)
+        else:
+            self._notify(('warn', message), urgent)
 
     def set_state(self, key: str, level: Level, message: str) -> None:
         """A condition that holds until :meth:`resolve_state`; published at once if new."""

@@ -52,14 +52,18 @@ class StatusBoard:
         self._conditions: dict[str, Condition] = {}
 
     def event(self, key: str, level: Level, message: str, now_s: float) -> bool:
-        """Something bad happened now. True when the node's summary level rose (publish now)."""
+        """Something bad happened now. True when it must be published now: the node's
+        summary level rose, or an ERROR of a new kind began (a second fault while the first is
+        still reported is news too)."""
         before = self.level(now_s)
         c = self._conditions.get(key)
+        # (level() above dropped the expired conditions)
+        new = c is None or c.resolved_s is not None or c.level < Level.ERROR
         if c is None or c.resolved_s is not None:
             self._conditions[key] = Condition(key, level, message, now_s, now_s, False)
         else:
             c.level, c.message, c.last_s = max(c.level, level), message, now_s
-        return self.level(now_s) > before
+        return self.level(now_s) > before or (new and level >= Level.ERROR)
 
     def set(self, key: str, level: Level, message: str, now_s: float) -> bool:
         """A state holds from now until :meth:`resolve`. True when the level or message changed."""
