@@ -11,7 +11,7 @@ PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ew
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
 	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
 
-.PHONY: setup demo test lint bench reproduce bags clean campaign
+.PHONY: setup demo test lint bench longrun reproduce bags clean campaign
 
 setup: $(STAMP)
 
@@ -54,6 +54,10 @@ bench: setup
 	$(PY) bench/bench_batch.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_ros.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_recorder.py
+
+# Bounded memory over a 10 min realtime run with the recorder (issue 7): out/bench/longrun.json.
+longrun: setup
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_longrun.py --minutes 10
 
 # The robustness campaign of the README (issue 10): 1e5+ scenarios on a local Dask cluster.
 # Resumes where it stopped; out/campaign/summary.json and map_*.png hold the answer.

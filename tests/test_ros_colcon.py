@@ -97,7 +97,9 @@ def test_installed_nodes_start_and_answer_on_their_topics(colcon_install, ros, t
         # In lockstep the controller answers a sample only once its demand has arrived, so 500
         # answers prove 500 demands; the probe may have matched the player late (it then gets
         # the transient-local history only).
-        assert probe.count(ifc.CLAMP_FORCE_DEMAND) >= 1
+        # (found at its first periodic announcement at worst: 3 s here)
+        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 1, 30,
+                       "the player's demand")
         names = {st.name for _, arr in probe.messages(ifc.DIAGNOSTICS) for st in arr.status}
         probe.wait_for(lambda: {'/ewb_plant', '/ewb_controller', '/ewb_demand'} <= {
             st.name for _, arr in probe.messages(ifc.DIAGNOSTICS) for st in arr.status}, 10,
