@@ -65,6 +65,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mode', 'realtime', '--duration',
                                  str(duration), '--mu', '0.35', '--out', f'{tmp}/run',
+                                 '--timeout', str(duration + 300),
                                  '--record', f'{tmp}/bag'], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         pids: dict[str, int] = {}
@@ -95,15 +96,19 @@ def main() -> int:
     print(f'{"process":12s} {"RSS@1min MiB":>12s} {"RSS@end MiB":>12s} {"growth MiB":>10s} '
           f'{"MiB/h":>8s}')
     for name, s in samples.items():
-        after = [kib for t, kib in s if t >= 60.0]
+        # The run itself: from the first minute to its end. After it the launcher reads the
+        # whole bag back to write trace.csv and metrics.json - reported apart (max_after_run).
+        after = [kib for t, kib in s if 60.0 <= t <= duration]
+        later = [kib for t, kib in s if t > duration]
         if len(after) < 2:
             continue
         t_first = next(t for t, _ in s if t >= 60.0)
         growth = (after[-1] - after[0]) / 1024.0
-        hours = (s[-1][0] - t_first) / 3600.0
+        hours = (max(t for t, _ in s if t <= duration) - t_first) / 3600.0
         row = {'rss_after_1min_mib': after[0] / 1024.0, 'rss_end_mib': after[-1] / 1024.0,
                'growth_mib': growth, 'growth_mib_per_h': growth / hours if hours else None,
-               'max_mib': max(after) / 1024.0}
+               'max_mib': max(after) / 1024.0,
+               'max_after_run_mib': max(later) / 1024.0 if later else None}
         report['processes'][name] = row  # type: ignore[index]
         print(f'{name:12s} {row["rss_after_1min_mib"]:12.1f} {row["rss_end_mib"]:12.1f} '
               f'{growth:10.2f} {row["growth_mib_per_h"] or 0.0:8.2f}')

@@ -153,7 +153,8 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
             from ewb_recorder.bag import read_messages
             for topic, _, _, arr in read_messages(Path(out) / 'bag'):
                 if topic == '/diagnostics':
-                    errors += sum(1 for st in arr.status if st.level == b'\x02')
+                    # (the bag reader gives the level as an int, rclpy as one byte)
+                    errors += sum(1 for st in arr.status if st.level in (2, b'\x02'))
         res['error_statuses'] = errors
         if r.returncode != 0:
             res['stderr'] = r.stderr[-1500:]
