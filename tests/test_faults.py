@@ -335,10 +335,11 @@ def test_bad_stamps_in_a_live_run_are_refused(loop_factory, report):
 def test_a_clock_jump_in_lockstep_leaves_the_run_exact(loop_factory, report, tmp_path):
     import subprocess
     from ros_support import BIN
-    # 3 s: the jump comes at 0.3 s of simulated time, well inside the run, however long the
-    # nodes took to start (the comparison is on the first second).
+    # 6 s: the jump lands well inside the run however long the clock writer took to be matched
+    # (up to one participant announcement period, 3 s, while the run goes on); the comparison is
+    # on the first second.
     loop = loop_factory(mode='lockstep', demand='step:30000', pad_mu='0.6',
-                        plant={'duration_s': 3.0})
+                        plant={'duration_s': 6.0})
     # The jumping clock's writer is matched before the run gets there (a writer that joins
     # mid-run is discovered in 0.02-0.7 s here - the lockstep run could be over by then).
     pub = loop.probe.node.create_publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
@@ -348,9 +349,9 @@ def test_a_clock_jump_in_lockstep_leaves_the_run_exact(loop_factory, report, tmp
     t_fault = time.monotonic()
     sim_at_fault = loop.probe.last_stamp_s(ifc.ENCODER)
     pub.publish(cdr.encode_clock(3600 * 10**9 + 300_000_000))
-    assert sim_at_fault < 2.0, 'the jump came too late in the run'
-    loop.probe.wait_for(lambda: loop.probe.count(ifc.ENCODER) >= 3002
-                        and loop.probe.count(ifc.CLAMP_FORCE) >= 3001, 60, 'the end of the run')
+    assert sim_at_fault < 5.0, 'the jump came too late in the run'
+    loop.probe.wait_for(lambda: loop.probe.count(ifc.ENCODER) >= 6002
+                        and loop.probe.count(ifc.CLAMP_FORCE) >= 6001, 60, 'the end of the run')
     fig = loop.figures('/clock jump of +3600 s (lockstep)', t_fault, None)
 
     def jump_reports() -> list[str]:
