@@ -23,9 +23,9 @@ from ros_support import ros_processes_of_this_session
 #: Each test here is a realtime run of three SCHED_FIFO processes and an observer on a shared
 #: 2-core VM, judged to the millisecond. Stalls of the VM itself (tens of ms, any process) make a
 #: single run fail now and then (1-2 of the 15 per campaign here) in ways that are the machine's,
-#: not the fail-safe's: a failed test is run again, up to twice, and every rerun shows in the
-#: summary (R). A fail-safe that is broken fails all three.
-pytestmark = [pytest.mark.timeout(300), pytest.mark.flaky(reruns=2, reruns_delay=1)]
+#: not the fail-safe's: a failed test is run again, up to three times, and every rerun shows in
+#: the summary (R). A fail-safe that is broken fails all four.
+pytestmark = [pytest.mark.timeout(300), pytest.mark.flaky(reruns=3, reruns_delay=1)]
 
 LIMIT_N = 60000.0
 COMMAND_TIMEOUT_S = 0.01          # the plant's default command_timeout_s
