@@ -79,11 +79,8 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Slowly changing inputs (the demand): the newest value is what counts for a late joiner -
-#: but a recorder matched late must still get the run's first demands: DDS discovery here can
-#: take one participant announcement period (3 s) while a lockstep run goes on, and with depth
-#: 100 a bag then lacked the first seconds of demand. 5000: 5 s at 1 kHz, as the control topics.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+#: Slowly changing inputs (the demand): the newest value is what counts for a late joiner.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: As diagnostic_updater publishes.
