@@ -167,3 +167,72 @@ def test_a_node_dying_before_the_run_stops_everything_at_once(tmp_path):
     assert t_exit - t_kill < 10.0
     time.sleep(0.5)
     assert ros_processes_of_this_session() == []
+
+
+def test_the_run_starts_only_once_every_writer_reaches_every_reader(ros, tmp_path):
+    """DDS matching is one-sided: a reader the graph shows can still be unknown to its writer,
+    and what is sent before the writer knows it is lost beyond the writer's history (a
+    recorder matched late lost a lockstep run's first demands). A reader that the demand
+    writer can never match (it asks for a deadline the writer does not offer) holds the start
+    until it goes; then the run starts and loses nothing."""
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile
+    from ewb_msgs_py import interface as ifc
+    from ros_support import Probe, status_values
+    probe = Probe((ifc.DIAGNOSTICS,))
+    unmatchable = QoSProfile(depth=10, deadline=Duration(nanoseconds=1_000_000))
+    sub = probe.node.create_subscription(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
+                                         lambda m: None, unmatchable)
+    t0 = time.monotonic()
+    proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mode', 'lockstep', '--duration',
+                             '0.3', '--out', str(tmp_path / 'out'), '--record',
+                             str(tmp_path / 'bag')], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        key = 'readers:' + ifc.topic_in('', ifc.CLAMP_FORCE_DEMAND)
+
+        def demand_readers():
+            sts = probe.statuses('/ewb_demand')
+            return int(status_values(sts[-1][1]).get(key, -1)) if sts else -1
+        # Controller and recorder matched by the writer; the graph shows a third reader.
+        probe.wait_for(lambda: demand_readers() == 2, 60, 'the demand writer matched twice')
+        time.sleep(2.0)
+        probe.wait_for(lambda: probe.statuses('/ewb_plant'), 10, 'a status of the plant')
+        plant = [st.message for _, st in probe.statuses('/ewb_plant')]
+        assert plant and plant[-1] == 'waiting for start', plant[-3:]
+        assert proc.poll() is None
+        probe.node.destroy_subscription(sub)
+        t_gone = time.monotonic() - t0
+        out, err = proc.communicate(timeout=120)
+    finally:
+        probe.close()
+        _stop_bringup(proc)
+    assert proc.returncode == 0, out + err
+    phases = json.loads((tmp_path / 'out' / 'overhead.json').read_text())
+    # bringup's clock starts after t0 (process start), so its start time is an upper bound.
+    assert phases['run_started_s'] >= t_gone - 1.0, (phases, t_gone)
+    trace = read_trace_csv(tmp_path / 'out' / 'trace.csv')
+    assert trace.shape[0] == 300 and not np.isnan(trace).any()
+
+
+def test_sigint_stops_the_nodes_and_keeps_what_was_recorded(ros, tmp_path):
+    """Ctrl-C mid-run: every node stopped in order, the outputs of the part that ran, one line
+    saying so, exit 130 (no 'context is invalid' from a middleware shut down underneath)."""
+    proc, children = _start_realtime_bringup(tmp_path)
+    try:
+        assert {'plant', 'controller', 'demand', 'recorder'} <= set(children), children
+        time.sleep(1.5)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        _stop_bringup(proc)
+    assert proc.returncode == 130, out + err
+    assert 'interrupted by SIGINT' in err and 'context' not in err, err
+    trace = read_trace_csv(tmp_path / 'trace.csv')
+    # The part that ran (at least the 1.5 s after the plant said running), and no more.
+    assert 1400 <= trace.shape[0] < 60000, trace.shape
+    time.sleep(0.5)
+    assert ros_processes_of_this_session() == []
+    for name in children:
+        log = (tmp_path / f'{name}.log').read_text(errors='replace')
+        assert 'Traceback' not in log, (name, log[-2000:])

@@ -98,9 +98,12 @@ def test_refused_parameter_changes_leave_the_old_values(loop_20kN):
     probe.wait_for(lambda: probe.last_stamp_s(ifc.ENCODER) >= t_now + 0.5, 60, '0.5 s more')
     ok, where = all_finite(probe, ALL_TOPICS)
     assert ok, where
-    # Four nodes' diagnostics, each under its fully qualified name.
-    names = {st.name for _, arr in probe.messages(ifc.DIAGNOSTICS) for st in arr.status}
-    assert {PLANT, CONTROLLER, DEMAND} <= names
+    # Each node's diagnostics under its fully qualified name. Statuses come at 1 Hz and the
+    # probe may have matched one node's diagnostics writer an announcement period late.
+    def names():
+        return {st.name for _, arr in probe.messages(ifc.DIAGNOSTICS) for st in arr.status}
+    probe.wait_for(lambda: {PLANT, CONTROLLER, DEMAND} <= names(), 10,
+                   'a status from each node')
 
 
 class EncoderStream:
@@ -159,9 +162,10 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
     probe, ctrl = lone_controller
     timeout, period = 0.05, 1e-3
     stream = EncoderStream(probe)
-    stream.run(0.3)
+    # The silence counts from the controller's receipt of this sample, never before its
+    # publication: the moment run() returns is up to a period later.
+    last_valid = stream.run(0.3)
     # The plant "dies" into garbage: a NaN sample every 10 ms, no valid one.
-    last_valid = time.monotonic()
     garbage_end = last_valid + 0.25
     enc = cdr.EncoderWriter(probe.node.get_fully_qualified_name())
     while time.monotonic() < garbage_end:

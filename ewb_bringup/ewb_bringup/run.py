@@ -135,15 +135,46 @@ class _Failure(Exception):
     pass
 
 
+class _Interrupted(Exception):
+    """SIGINT or SIGTERM to the launcher: stop the nodes, write what was recorded, exit 130."""
+
+
+class _Signals:
+    """SIGINT/SIGTERM raise :class:`_Interrupted` in the main thread while armed, once; once
+    the stop is under way (disarmed) a signal is ignored - the nodes are being stopped and the
+    outputs written already. rclpy's own handler would shut its context down under the
+    launcher's feet (the next graph call fails with 'context is invalid')."""
+
+    def __init__(self) -> None:
+        import signal
+        self.armed = True
+        self._previous = {sig: signal.signal(sig, self._handler)
+                          for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        import signal
+        if self.armed:
+            self.armed = False
+            raise _Interrupted(signal.Signals(signum).name)
+
+    def restore(self) -> None:
+        import signal
+        self.armed = False
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
                  say: Callable[[str], None], progress: Callable[[dict[str, Any]], None],
                  live_port: int | None = None) -> int:
-    """Run ``sc``; outputs into ``out``. Returns the exit code (0, or 1 on any failure).
+    """Run ``sc``; outputs into ``out``. Returns the exit code: 0, 1 on any failure, 130 when
+    interrupted by SIGINT/SIGTERM (the nodes stopped, the outputs of what was recorded).
 
     ``progress`` gets the plants' latest diagnostics values about every 20 ms, and
     ``{'done': True}`` once the run loop ends. ``live_port``: also start ``ewb-live`` there.
     """
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from ewb_bringup.watch import GraphWatch
     out.mkdir(parents=True, exist_ok=True)
     bag = record if record is not None else out / f'.bag-{time.time_ns()}'
@@ -154,8 +185,10 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
 
     def mark(name: str) -> None:
         phases[name] = time.monotonic() - t_begin
-    rclpy.init()
+    signals = _Signals()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     watch = None
+    codes: dict[str, Any] = {}
     try:
         watch = GraphWatch()
         commands = node_commands(sc, bag, live_port, out)
@@ -183,7 +216,11 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
     except (RuntimeError, FileNotFoundError) as exc:
         say(str(exc))
         status = 1
+    except _Interrupted as exc:
+        say(f'interrupted by {exc}: stopping the nodes, writing what was recorded')
+        status, died = 130, True
     finally:
+        signals.armed = False
         mark('run_ended_s')
         progress({'done': True})
         # Every node at once, the recorder last: stopping together, plant and controller still
@@ -207,6 +244,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         status = 1
     if record is None:
         shutil.rmtree(bag, ignore_errors=True)
+    signals.restore()
     mark('outputs_written_s')
     # Where the wall time went (issue 9's scenario overhead): the run itself is
     # run_ended - run_started; everything else is overhead.
@@ -230,9 +268,35 @@ def _check_dead(procs: NodeProcesses, when: str) -> None:
             for n, c in dead))
 
 
+def _writers_reaching(sc: Scenario, watch: Any) -> list[str]:
+    """What is still missing for every writer of the run to reach every reader the graph
+    shows: each plant, controller and demand player reports how many readers each of its
+    writers has matched (``readers:<topic>`` in its status). A reader the writer has not
+    matched loses what is sent before it is, beyond the writer's history - the first demands
+    of a lockstep run, for a recorder matched one announcement period late."""
+    from ewb_runtime.node import READERS_PREFIX
+    missing = []
+    for ns in sc.corners:
+        for node in ('ewb_plant', 'ewb_controller', 'ewb_demand'):
+            fqn = ifc.topic_in(ns, node)
+            st = watch.latest.get(fqn)
+            if st is None:
+                missing.append(f'{fqn}: no status yet')
+                continue
+            for key, value in st.values.items():
+                if not key.startswith(READERS_PREFIX):
+                    continue
+                topic = key[len(READERS_PREFIX):]
+                want = watch.subscribers(topic)
+                if int(value) < want:
+                    missing.append(f'{fqn} reaches {value} of {want} readers of {topic}')
+    return missing
+
+
 def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: float) -> None:
     """Until every reader of the run is matched: controller and recorder on each plant topic,
-    plant and recorder on the commands, controller and recorder on the demand."""
+    plant and recorder on the commands, controller and recorder on the demand - in the graph,
+    and by each writer itself (:func:`_writers_reaching`)."""
     needs = []
     for ns in sc.corners:
         t = lambda name, ns=ns: ifc.topic_in(ns, name)  # noqa: E731
@@ -242,13 +306,15 @@ def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: fl
                   (t(ifc.PAD_MU_ESTIMATE), 'sub', 1)]
     while True:
         _check_dead(procs, 'before the run')
-        missing = [(topic, kind) for topic, kind, n in needs
+        missing = [f'{kind} {topic}' for topic, kind, n in needs
                    if (watch.subscribers(topic) if kind == 'sub'
                        else watch.publishers(topic)) < n]
         if not missing:
-            break
+            missing = _writers_reaching(sc, watch)
+            if not missing:
+                break
         if time.monotonic() > deadline:
-            raise _Failure(f'nodes did not connect: {missing[:3]}')
+            raise _Failure(f'nodes did not connect: {"; ".join(missing[:3])}')
         watch.poll(0.02)
 
 
@@ -302,7 +368,8 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     elif metrics_all:
         write_metrics_json(out / 'metrics.json', metrics_all[sc.corners[0]])
         (out / 'timing.json').write_text(json.dumps(timing_all[sc.corners[0]], indent=2) + '\n')
-    print(f'metrics: {out / "metrics.json"}')
+    if metrics_all:
+        print(f'metrics: {out / "metrics.json"}')
     sys.stdout.flush()
     for spool in out.glob('.trace_*.f64'):
         spool.unlink()

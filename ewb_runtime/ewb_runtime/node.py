@@ -19,6 +19,7 @@ from typing import Any, Iterable
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 
 from ewb_msgs_py import interface as ifc
@@ -27,7 +28,7 @@ from ewb_runtime.process import running
 from ewb_runtime.status import Level, StatusBoard
 from ewb_runtime.take_loop import Handler, TakeLoop
 
-__all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name']
+__all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name', 'READERS_PREFIX']
 
 STATUS_PERIOD_S = 1.0
 #: Why the realtime nodes never query the graph: rclpy holds the GIL through
@@ -48,6 +49,16 @@ FLUSH_TIMEOUT_S = 3.0
 #: the 1 kHz loop for the GIL - the flood made the plant late (300 late periods in 4 s, one
 #: fail-safe release) although every sample was refused.
 EVENT_NOTIFY_S = 1.0
+#: Status value prefix: ``readers:<topic>`` is how many readers this node's writer on
+#: ``<topic>`` has matched. DDS matching is one-sided: a reader that the graph (or the reader
+#: itself) already knows can still be unknown to the writer, and what the writer sends before
+#: it knows the reader never reaches it beyond the writer's history. Only the writer can say
+#: when it reaches everyone, so each node says it - at once on every match or unmatch (the
+#: middleware's matched event) - and a launcher starts a run when every writer reaches every
+#: reader (ewb-bringup: no demand lost by a recorder matched late).
+READERS_PREFIX = 'readers:'
+#: Writers not reported: the middleware's own and the diagnostics themselves.
+_UNREPORTED = ('/rosout', '/parameter_events')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +108,30 @@ class EwbNode(Node):
         self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=self.steady)
         self._status_guard = self.create_guard_condition(self._flush_status)
         self._event_notified: dict[str, float] = {}
+
+    def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any,
+                         **kwargs: Any) -> Any:
+        """As rclpy's, and every match or unmatch of a reader publishes the status soon
+        (its ``readers:<topic>`` values, see :data:`READERS_PREFIX`)."""
+        kwargs.setdefault('event_callbacks', PublisherEventCallbacks(matched=self._on_matched))
+        return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+
+    def _on_matched(self, info: Any) -> None:
+        # Node.__init__ creates its parameter-events writer before this class is ready.
+        if getattr(self, '_status_guard', None) is not None:
+            self.request_status()
+
+    def readers(self) -> dict[str, int]:
+        """Readers matched by each of this node's writers, by resolved topic."""
+        out = {}
+        for pub in list(self.publishers):
+            try:
+                topic = pub.topic_name
+                if topic not in _UNREPORTED and topic != self.pub_diag.topic_name:
+                    out[topic] = pub.get_subscription_count()
+            except Exception:  # noqa: BLE001 - a writer being destroyed at exit
+                pass
+        return out
 
     # -- parameters (overridden by the nodes) ---------------------------------------------------
     def validate(self, values: dict[str, Any]) -> None:
@@ -226,6 +261,7 @@ class EwbNode(Node):
                 level, message = self.status.summary(self.now_s(), self.ok_message())
         values: dict[str, Any] = dict(self.counts)
         values.update(self.status_values())
+        values.update({READERS_PREFIX + t: n for t, n in self.readers().items()})
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(level=level.as_byte(), name=self.identity, message=message,
