@@ -56,6 +56,9 @@ def children(pid: int) -> dict[str, int]:
 
 
 def main() -> int:
+    # The nodes' middleware settings, for this process's participants too.
+    from ewb_runtime.middleware import choose_middleware
+    choose_middleware()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--minutes', type=float, default=10.0)
     args = ap.parse_args()

@@ -307,6 +307,9 @@ def live_rows(work: Path) -> dict:
 
 
 def main() -> int:
+    # The nodes' middleware settings, for this process's participants too.
+    from ewb_runtime.middleware import choose_middleware
+    choose_middleware()
     import rclpy
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     OUT.mkdir(parents=True, exist_ok=True)

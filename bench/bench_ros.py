@@ -7,7 +7,7 @@ Rows
 echo (baseline)
     Two processes ping-pong a serialized JointState (the encoder) and answer with a
     Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
-    through DDS goes here, over UDPv4 as the nodes run (``choose_transports``). Also through
+    through DDS goes here, over UDPv4 as the nodes run (``choose_middleware``). Also through
     rclpy's default executor, and over Fast DDS' default transports (shared memory), for
     the cost of that choice.
 lockstep
@@ -120,7 +120,7 @@ ECHO = textwrap.dedent("""
 
 def echo(kind: str, seconds: float = 5.0, transports: str = 'UDPv4') -> dict:
     """Round trips between two bare processes; ``transports`` as the nodes choose them
-    (``ewb_runtime.process.choose_transports``: UDPv4) or ``DEFAULT`` (shared memory)."""
+    (``ewb_runtime.middleware.choose_middleware``: UDPv4) or ``DEFAULT`` (shared memory)."""
     with tempfile.NamedTemporaryFile('w', suffix='.py', delete=False) as fh:
         fh.write(ECHO)
     env = {**os.environ, 'FASTDDS_BUILTIN_TRANSPORTS': transports}
@@ -162,6 +162,9 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
 
 
 def main() -> int:
+    # The nodes' middleware settings, for this process's participants too.
+    from ewb_runtime.middleware import choose_middleware
+    choose_middleware()
     ap = argparse.ArgumentParser()
     ap.add_argument('--realtime-s', type=float, default=120.0)
     ap.add_argument('--quick', action='store_true', help='short runs (a smoke test)')

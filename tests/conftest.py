@@ -50,11 +50,12 @@ def pytest_configure(config):
         os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 90)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    # The transports the nodes choose (ewb_runtime.process.choose_transports), for the test's
-    # own participant too: with Fast DDS' default (shared memory first) here, the probe matched a
-    # node's writers 3 s late in 3 of 3 runs (one participant announcement period), with UDPv4
-    # in 1 of 3.
-    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'UDPv4')
+    # The middleware settings the nodes choose (ewb_runtime.middleware), for the test's own
+    # participant too: with Fast DDS' default transports (shared memory first) here, the probe
+    # matched a node's writers 3 s late in 3 of 3 runs, with UDPv4 in 1 of 3; with the suite's
+    # profile a late participant is found within 0.25 s.
+    from ewb_runtime.middleware import choose_middleware
+    choose_middleware()
     config.ewb_reports = []
 
 

@@ -176,6 +176,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from ewb_bringup.watch import GraphWatch
+    from ewb_runtime.middleware import choose_middleware
     out.mkdir(parents=True, exist_ok=True)
     bag = record if record is not None else out / f'.bag-{time.time_ns()}'
     procs = NodeProcesses(out)
@@ -186,6 +187,8 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
     def mark(name: str) -> None:
         phases[name] = time.monotonic() - t_begin
     signals = _Signals()
+    # The nodes' middleware settings, for the launcher's participant too; the nodes inherit them.
+    choose_middleware()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     watch = None
     codes: dict[str, Any] = {}

@@ -17,33 +17,12 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from ewb_runtime.middleware import choose_middleware
 from ewb_runtime.signals import (PARENT_PID_ENV, STOP, install_stop_signals, stop_with_parent,
                                  stopping)
 
 __all__ = ['STOP', 'PARENT_PID_ENV', 'running', 'run_node_process', 'install_stop_signals',
-           'stop_with_parent', 'StartupRefused', 'choose_transports', 'TRANSPORTS_ENV']
-
-
-#: Fast DDS' own transport selection, read when the participant is created.
-TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
-_PROFILE_ENVS = ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE')
-
-
-def choose_transports() -> str | None:
-    """UDPv4 only, unless the user chose the transports (the variable, or an XML profile).
-
-    Why not Fast DDS' default (shared memory first): measured here (py-spy), a shared-memory
-    publish blocked inside the writer's send for 180-330 ms while another participant joined (2
-    of 6 runs), and the plant once applied a command for 206 ms while the controller was
-    stopped (SIGSTOP) - one stalled peer stalled the 1 kHz loop and its watchdog with it. Over
-    UDPv4: 1 join stall in 8 runs, none in 12 controller stops. Cost: ``bench/bench_ros.py``
-    (echo rows, both transports).
-    ``FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`` restores Fast DDS' choice. Returns what was set.
-    """
-    if os.environ.get(TRANSPORTS_ENV) or any(os.environ.get(e) for e in _PROFILE_ENVS):
-        return None
-    os.environ[TRANSPORTS_ENV] = 'UDPv4'
-    return 'UDPv4'
+           'stop_with_parent', 'StartupRefused']
 
 
 class StartupRefused(Exception):
@@ -64,7 +43,7 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
     from rclpy.signals import SignalHandlerOptions
     install_stop_signals()           # a no-op if the entry point did it already
     stop_with_parent()
-    choose_transports()
+    choose_middleware()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RuntimeError as exc:      # rcl's RCLError: e.g. an unparsable '-p name:=value'
