@@ -88,10 +88,12 @@ def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_pa
     angles = np.array([m.position[0] for _, m in probe.messages(ifc.ENCODER) if m.position])
     assert np.ptp(angles) > 10 * step                       # it moved
     assert np.allclose(angles / step, np.round(angles / step), atol=1e-9)
-    # The bus from the bridge's power balance U = (E + sqrt(E^2 - 4 R u i)) / 2, with the
-    # applied voltage u and the current i of the same step (ewb/plant/motor, same stamp): it
-    # sags while the motor draws power and rises while it regenerates (the driver's release
-    # when this probe, the controller here, is late on a loaded machine).
+    # The bus from the bridge's power balance U = (E + sqrt(E^2 - 4 R u i)) / 2 at the end of
+    # the step (its last sub-step's u, the end current i): it sags while the motor draws power
+    # and rises while it regenerates (the driver's release when this probe, the controller
+    # here, is late on a loaded machine). ewb/plant/motor carries the step's *mean* applied u,
+    # the last sub-step's unless the bridge limited one (|u| reaching E -/+ R i, as in a fast
+    # release; a limit only lowers |u|): exact in every step that applied this probe's 6 V.
     supply = {ifc.stamp_to_ns(m.header.stamp): m.vector.x
               for _, m in probe.messages(ifc.SUPPLY_VOLTAGE)}
     motor = {ifc.stamp_to_ns(m.header.stamp): (m.vector.y, m.vector.x)
@@ -99,8 +101,13 @@ def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_pa
     both = sorted(set(supply) & set(motor))
     assert len(both) > 100
     bus = np.array([supply[k] for k in both])
-    power = np.array([motor[k][0] * motor[k][1] for k in both])       # u i, W
+    u = np.array([motor[k][0] for k in both])
+    power = u * np.array([motor[k][1] for k in both])                   # u i, W
     expected = 0.5 * (11.0 + np.sqrt(np.maximum(11.0 ** 2 - 4 * 0.05 * power, 0.0)))
-    assert np.allclose(bus, expected, rtol=0, atol=1e-9)
+    free = u == 6.0
+    # Open loop the force soon reaches the driver's over-force guard, which takes over.
+    assert np.sum(free) >= 40, np.sum(free)
+    bad = np.flatnonzero(free & ~np.isclose(bus, expected, rtol=0, atol=1e-9))
+    assert not len(bad), [(both[k], bus[k], expected[k], motor[both[k]]) for k in bad[:5]]
     assert np.all(bus[power >= 0] <= 11.0) and np.min(bus) < 11.0 - 0.1   # sags under load
     assert 'encoder_counts_per_rev' in log
