@@ -72,6 +72,12 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
         name = os.path.basename(sys.argv[0])
         print(f'{name}: refused to start: {_one_line(refused)}', file=sys.stderr)
         raise SystemExit(2)
+    # Everything is closed and acknowledged (outputs flushed, node destroyed, rclpy shut down,
+    # logging finalised): the interpreter's own teardown adds nothing but 0.15-0.25 s per
+    # process (measured; the middleware's static destructors, module teardown) to every stop.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _one_line(exc: BaseException) -> str:

@@ -6,10 +6,10 @@ from __future__ import annotations
 import os
 import signal
 import threading
-from typing import Any
+from typing import Any, Callable
 
 __all__ = ['STOP', 'PARENT_PID_ENV', 'install_stop_signals', 'stop_with_parent', 'stopping',
-           'version_of']
+           'request_stop', 'on_stop', 'version_of']
 
 #: Set by SIGINT/SIGTERM in a node process; every loop checks it.
 STOP = threading.Event()
@@ -28,6 +28,28 @@ def stopping() -> bool:
     return stop_requested or STOP.is_set()
 
 
+_wakers: list[Callable[[], None]] = []
+
+
+def on_stop(waker: Callable[[], None]) -> None:
+    """Call ``waker`` when a stop is requested (from the requesting thread), so that a loop
+    blocked in a middleware wait returns at once rather than at its timeout (measured: a player
+    waiting 0.1 s on /clock, a recorder 0.1 s on its topics, at every stop of a run)."""
+    _wakers.append(waker)
+    if STOP.is_set():
+        waker()
+
+
+def request_stop() -> None:
+    """Set :data:`STOP` and wake every loop registered with :func:`on_stop`."""
+    STOP.set()
+    for waker in list(_wakers):
+        try:
+            waker()
+        except Exception:  # noqa: BLE001 - a loop whose middleware is already gone
+            pass
+
+
 def install_stop_signals() -> None:
     """SIGINT/SIGTERM set :data:`STOP`, by way of a pipe and a watcher thread.
 
@@ -44,7 +66,7 @@ def install_stop_signals() -> None:
 
     def watch() -> None:
         os.read(read_fd, 1)
-        STOP.set()
+        request_stop()
 
     threading.Thread(target=watch, name='ewb-stop-signal', daemon=True).start()
 
@@ -79,7 +101,7 @@ def stop_with_parent() -> None:
         return
     # The launcher may have died between our fork and the prctl: no signal would come then.
     if str(os.getppid()) != parent:
-        STOP.set()
+        request_stop()
 
 
 def version_of(package: str) -> str:

@@ -25,6 +25,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
+from ewb_runtime.signals import on_stop
+
 __all__ = ['TakeGroup', 'TakeLoop', 'Handler']
 
 #: A subscription's handler: the message (or its serialized bytes) and its message info dict
@@ -49,6 +51,10 @@ def _noop(_msg: Any) -> None:
     pass
 
 
+def _noop_guard() -> None:
+    pass
+
+
 class TakeLoop:
     """Wait on a set of subscriptions of ``node`` and dispatch each message to its handler."""
 
@@ -57,6 +63,9 @@ class TakeLoop:
         self.group = TakeGroup()
         self._subs: list[tuple[Subscription, Handler, bool]] = []
         self._wait_set: Any = None
+        # A stop request wakes the wait at once (ewb_runtime.signals.on_stop).
+        self._stop_guard = node.create_guard_condition(_noop_guard, callback_group=self.group)
+        on_stop(self._stop_guard.trigger)
         #: Where the last spin_once spent its time (monotonic): entered, woke, returned - for
         #: the loops' overrun reports.
         self.last_spin = (0.0, 0.0, 0.0)
@@ -81,11 +90,12 @@ class TakeLoop:
             return 0
         ws = self._wait_set
         if ws is None:
-            ws = self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0,
+            ws = self._wait_set = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0,
                                                  self._node.context.handle)
         ws.clear_entities()
         for sub, _, _ in self._subs:
             ws.add_subscription(sub.handle)
+        ws.add_guard_condition(self._stop_guard.handle)
         entered = time.monotonic()
         ws.wait(max(0, int(timeout_s * 1e9)))
         woke = time.monotonic()
