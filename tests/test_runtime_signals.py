@@ -48,3 +48,39 @@ def test_a_burst_of_stop_signals_always_stops_the_process(report):
     report(f'burst of 40 SIGTERM/SIGINT: {stopped}/{trials} processes stopped')
     assert stopped == trials
 
+
+
+WAITER = """
+import sys, time, rclpy
+from ewb_runtime import signals as runtime
+from ewb_runtime.take_loop import TakeLoop
+from ewb_msgs_py import interface as ifc
+from rclpy.signals import SignalHandlerOptions
+runtime.install_stop_signals()
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)     # as the nodes do
+node = rclpy.create_node('take_loop_waiter')
+loop = TakeLoop(node)
+loop.subscribe(ifc.Clock, '/take_loop_waiter_topic', ifc.CLOCK_QOS, lambda d, i: None)
+print('ready', flush=True)
+t0 = time.monotonic()
+loop.spin_once(30.0)            # nothing is ever published on that topic
+print(f'{time.monotonic() - t0:.3f} {runtime.STOP.is_set()}', flush=True)
+"""
+
+
+def test_a_stop_wakes_a_take_loop_blocked_in_its_wait():
+    """A loop blocked in the middleware's wait returns on SIGINT, not at its timeout (the stop
+    of every node used to wait out its loop's 0.1 s timeout)."""
+    proc = subprocess.Popen([sys.executable, '-c', WAITER], stdout=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+    try:
+        assert proc.stdout.readline().strip() == 'ready'
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    waited, stopped = out.split()
+    assert stopped == 'True'
+    assert 0.4 <= float(waited) < 10.0, waited      # woken by the stop, far from its 30 s

@@ -56,6 +56,9 @@ def install_stop_signals() -> None:
     A Python signal handler runs in the main thread between two bytecodes - possibly inside
     ``STOP.wait()`` with the event's lock held - so calling ``STOP.set()`` there can deadlock on
     that same lock (seen: nodes hung for good on SIGTERM). The handler only writes a byte.
+    And it runs only when the main thread is back in Python - never while the loop is blocked
+    in the middleware's wait - so the pipe is also the interpreter's wake-up fd, which its C
+    handler writes at once: the watcher wakes, and :func:`request_stop` wakes the loop.
     """
     global _installed
     if _installed:
@@ -63,6 +66,10 @@ def install_stop_signals() -> None:
     _installed = True
     read_fd, write_fd = os.pipe()
     os.set_blocking(write_fd, False)
+    try:
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    except ValueError:           # not the main thread: the handler's own byte still comes
+        pass
 
     def watch() -> None:
         os.read(read_fd, 1)
