@@ -28,9 +28,22 @@ Where the time goes (py-spy and the phase timestamps; see the README's performan
 the measured table): the lockstep period is two DDS hops in series (plant -> controller ->
 plant), each a publish, a wake-up of the reader's wait set and a take, plus the law and the
 exact plant step in Python; everything else a period publishes (ground truth, estimates,
-/clock, the demand) runs beside that path on the second core. Start-up is one Python process
-per node (interpreter, rclpy and numpy imports, a DDS participant: ~0.5-0.8 s of CPU each) on
-two cores, then discovery; stop is each node's flush of its reliable writers and exit.
+/clock, the demand) runs beside that path on the second core.
+
+Lockstep is CPU-bound, not latency-bound: during a lockstep run top shows 1.65 of the 2 cores
+busy (plant 55 %, controller 50 %, recorder 46 %, demand player 12 % of a core), i.e. ~0.94 ms
+of CPU per simulated ms for a 0.57 ms period. py-spy (250 Hz, idle samples included, main
+threads): the plant spends 58 % of its wall time in the take loop's wait and take (C, waiting
+for the controller), 28 % in its five rclpy publishes (~30 us each: rclpy, the 5000-deep
+reliable transient-local history, one UDP send per reader - the recorder doubles them), 5 % in
+the exact plant step; the controller 65 % waiting/taking, 25 % in its three publishes, 3 % in
+the law. The echo baseline publishes one message per side and has no recorder, which is why it
+is 3.4x faster; the law and the model are not where the time goes.
+
+Start-up is one Python process per node (imports ~0.25 s each, a DDS participant) - five on two
+cores - then discovery (the suite's profile: announcements every 0.25 s); stop is each node's
+flush of its reliable writers (one 0.1 s heartbeat) and exit (``os._exit`` after rclpy's
+shutdown), the recorder last.
 
 Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """
