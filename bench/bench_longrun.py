@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from ewb_bringup.processes import node_children
+
 BIN = Path(sys.executable).parent
 OUT = Path(__file__).resolve().parents[1] / 'out' / 'bench'
 NODES = ('plant', 'controller', 'demand', 'recorder')
@@ -34,25 +36,6 @@ def rss_kib(pid: int) -> int | None:
     except OSError:
         return None
     return None
-
-
-def children(pid: int) -> dict[str, int]:
-    found = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            ppid = int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
-            argv = (entry / 'cmdline').read_bytes().split(b'\0')
-        except (OSError, IndexError, ValueError):
-            continue
-        if ppid != pid:
-            continue
-        for arg in argv:
-            name = Path(arg.decode(errors='replace')).name
-            if name in NODES:
-                found[name] = int(entry.name)
-    return found
 
 
 def main() -> int:
@@ -74,7 +57,7 @@ def main() -> int:
         pids: dict[str, int] = {}
         deadline = time.monotonic() + 60
         while len(pids) < len(NODES) and time.monotonic() < deadline:
-            pids = children(proc.pid)
+            pids = node_children(proc.pid)
             time.sleep(0.5)
         pids['bringup'] = proc.pid
         samples: dict[str, list[tuple[float, int]]] = {n: [] for n in pids}

@@ -41,36 +41,8 @@ def ros_processes_of_this_session() -> list[int]:
     return found
 
 
-#: The node executables ewb-bringup starts (``ros2 run`` names).
-NODE_EXECUTABLES = ('plant', 'controller', 'demand', 'recorder', 'clock', 'live')
-
-
-def node_children(pid: int) -> dict[str, int]:
-    """The EWB node processes whose parent is ``pid``, by node name (plant, controller, ...).
-
-    Read from /proc, not ``ps``: ``ps`` cuts its ``args`` column to $COLUMNS when that is set,
-    and a long checkout path then hides the script name.
-    """
-    found = {}
-    for child, entry in _processes():
-        try:
-            ppid = int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
-            argv = (entry / 'cmdline').read_bytes().split(b'\0')
-        except (OSError, IndexError, ValueError):
-            continue
-        if ppid != pid:
-            continue
-        for arg in argv:
-            name = Path(arg.decode(errors='replace')).name
-            # A child between fork and exec still shows the launcher's own command line.
-            if name.startswith('ewb-') and name != 'ewb-bringup':
-                name = name[len('ewb-'):]
-            if name in NODE_EXECUTABLES:
-                ns = next((a.decode().split('__ns:=/')[1] for a in argv
-                           if a.startswith(b'__ns:=/')), '')
-                found[f'{ns}_{name}' if ns else name] = child
-                break
-    return found
+# The node processes an ewb-bringup started, by node name (shared with the long-run bench).
+from ewb_bringup.processes import node_children  # noqa: E402,F401
 
 
 class NodeProcess:

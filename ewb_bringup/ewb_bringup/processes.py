@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ['find_executable', 'NodeProcesses', 'describe_exit']
+__all__ = ['find_executable', 'NodeProcesses', 'describe_exit', 'node_children',
+           'NODE_EXECUTABLES']
 
 #: How long a node gets for each stop signal before the next, stronger one (SIGINT: longer than
 #: a node's output flush, ewb_runtime.node.FLUSH_TIMEOUT_S).
@@ -116,3 +117,38 @@ class NodeProcesses:
                     p.wait(max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
+
+
+#: The node executables ewb-bringup starts (``ros2 run`` names).
+NODE_EXECUTABLES = ('plant', 'controller', 'demand', 'recorder', 'clock', 'live')
+
+
+def node_children(pid: int) -> dict[str, int]:
+    """The EWB node processes whose parent is ``pid``, by node name (plant, controller, ...).
+
+    Read from /proc, not ``ps``: ``ps`` cuts its ``args`` column to $COLUMNS when that is set,
+    and a long checkout path then hides the script name.
+    """
+    found = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        child = int(entry.name)
+        try:
+            ppid = int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
+            argv = (entry / 'cmdline').read_bytes().split(b'\0')
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid != pid:
+            continue
+        for arg in argv:
+            name = Path(arg.decode(errors='replace')).name
+            # A child between fork and exec still shows the launcher's own command line.
+            if name.startswith('ewb-') and name != 'ewb-bringup':
+                name = name[len('ewb-'):]
+            if name in NODE_EXECUTABLES:
+                ns = next((a.decode().split('__ns:=/')[1] for a in argv
+                           if a.startswith(b'__ns:=/')), '')
+                found[f'{ns}_{name}' if ns else name] = child
+                break
+    return found

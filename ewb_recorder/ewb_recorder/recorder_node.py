@@ -302,27 +302,18 @@ class RecorderNode(EwbNode):
 
     def _bag_handler(self, topic: str) -> Callable[[bytes, dict[str, Any]], None]:
         assert self.writer is not None
-        write = self.writer.write
-        recorded = self.recorded
-        stamped = self.stamped[topic]
-        first = [True]
-
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
-            if self.paused:
-                self.paused_messages += 1
-                return
-            if first[0]:
-                self._first_message(topic)
-                first[0] = False
-            # Log time: when DDS received it; publish time: the message's own stamp.
-            now = info.get('received_timestamp') or time.time_ns()
-            write(topic, data, now, stamp_of_cdr(data) if stamped else now)
-            recorded[topic] += 1
-        return on_message
+        return self._storing_handler(topic, self.writer.write)
 
     def _ring_handler(self, topic: str) -> Callable[[bytes, dict[str, Any]], None]:
         assert self.snapper is not None
         append = self.snapper.ring.append
+        return self._storing_handler(
+            topic, lambda t, data, log_ns, pub_ns: append(log_ns, pub_ns, t, data))
+
+    def _storing_handler(self, topic: str, store: Callable[[str, bytes, int, int], None]
+                         ) -> Callable[[bytes, dict[str, Any]], None]:
+        """Every message of ``topic`` to ``store(topic, data, log_ns, publish_ns)``: the log
+        time is when DDS received it, the publish time the message's own stamp."""
         recorded = self.recorded
         stamped = self.stamped[topic]
         first = [True]
@@ -335,7 +326,7 @@ class RecorderNode(EwbNode):
                 self._first_message(topic)
                 first[0] = False
             now = info.get('received_timestamp') or time.time_ns()
-            append(now, stamp_of_cdr(data) if stamped else now, topic, data)
+            store(topic, data, now, stamp_of_cdr(data) if stamped else now)
             recorded[topic] += 1
         return on_message
 
