@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 from ewb_msgs_py import cdr, interface as ifc
 from ewb_runtime.node import EwbNode
-from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
 
 __all__ = ['ClockConfig', 'ClockNode', 'main']
@@ -33,8 +33,12 @@ class ClockConfig:
 
 
 class ClockNode(EwbNode):
+    @classmethod
+    def parameter_specs(cls) -> list[ParamSpec]:
+        return specs_of(ClockConfig)
+
     def __init__(self) -> None:
-        super().__init__('ewb_clock', specs_of(ClockConfig))
+        super().__init__('ewb_clock', self.parameter_specs())
         cfg = config_from_values(ClockConfig, self.values)
         self.corners = [c.strip() for c in cfg.corners.split(',') if c.strip()]
         self.times: dict[str, int] = {}

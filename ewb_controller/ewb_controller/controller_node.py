@@ -43,7 +43,7 @@ from ewb_plant.model import measurement_limits
 from ewb_plant.params import load_params
 from ewb_runtime.guards import SourceGate, StampGate, in_range
 from ewb_runtime.node import EwbNode, Level, resolve_name
-from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
 from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
@@ -95,11 +95,14 @@ _GAIN_FIELDS = ('lambda_per_s', 'adaptation_gain', 'boundary_layer_ratio', 'pad_
 
 
 class ControllerNode(EwbNode):
+    @classmethod
+    def parameter_specs(cls) -> list[ParamSpec]:
+        return [*specs_of(ControllerConfig),
+                *specs_of(DemandPolicy, runtime=('demand_timeout_s', 'demand_hold_s')),
+                *specs_of(SMCConfig), *specs_of(PIConfig)]
+
     def __init__(self) -> None:
-        super().__init__('ewb_controller', [*specs_of(ControllerConfig),
-                                            *specs_of(DemandPolicy, runtime=('demand_timeout_s',
-                                                                             'demand_hold_s')),
-                                            *specs_of(SMCConfig), *specs_of(PIConfig)])
+        super().__init__('ewb_controller', self.parameter_specs())
         v = self.values
         self.cfg: ControllerConfig = config_from_values(ControllerConfig, v)
         self.params = self._params

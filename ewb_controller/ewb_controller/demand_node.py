@@ -24,7 +24,7 @@ from typing import Any, Callable
 from ewb_controller.demand_profiles import parse_demand_profile
 from ewb_msgs_py import cdr, interface as ifc
 from ewb_runtime.node import EwbNode, Level
-from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
 
 __all__ = ['DemandConfig', 'DemandNode', 'main']
@@ -48,8 +48,12 @@ class DemandConfig:
 
 
 class DemandNode(EwbNode):
+    @classmethod
+    def parameter_specs(cls) -> list[ParamSpec]:
+        return specs_of(DemandConfig)
+
     def __init__(self) -> None:
-        super().__init__('ewb_demand', specs_of(DemandConfig))
+        super().__init__('ewb_demand', self.parameter_specs())
         self.cfg: DemandConfig = config_from_values(DemandConfig, self.values)
         self.profile: Callable[[float], float] = parse_demand_profile(self.values['profile'])
         self.mode = self.cfg.mode

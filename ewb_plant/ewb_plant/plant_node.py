@@ -149,9 +149,12 @@ class RoundTrips:
 
 
 class PlantNode(EwbNode):
+    @classmethod
+    def parameter_specs(cls) -> list[ParamSpec]:
+        return [*specs_of(PlantConfig), *specs_of(DriverConfig), *effect_specs()]
+
     def __init__(self) -> None:
-        super().__init__('ewb_plant', [*specs_of(PlantConfig), *specs_of(DriverConfig),
-                                       *effect_specs()])
+        super().__init__('ewb_plant', self.parameter_specs())
         v = self.values
         self.cfg: PlantConfig = config_from_values(PlantConfig, v)
         self.params = self._params

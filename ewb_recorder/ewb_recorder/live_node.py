@@ -43,7 +43,7 @@ from ewb_msgs_py import cdr, interface as ifc
 from ewb_recorder.bag import message_definition, stamp_of_cdr
 from ewb_recorder.recorder_node import reader_qos, recorded_topics
 from ewb_runtime.node import EwbNode
-from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import StartupRefused, running
 from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
@@ -93,8 +93,12 @@ class _Listener(ServerListener):
 
 
 class LiveNode(EwbNode):
+    @classmethod
+    def parameter_specs(cls) -> list[ParamSpec]:
+        return specs_of(LiveConfig)
+
     def __init__(self) -> None:
-        super().__init__('ewb_live', specs_of(LiveConfig))
+        super().__init__('ewb_live', self.parameter_specs())
         self.cfg: LiveConfig = config_from_values(LiveConfig, self.values)
         self.lockstep = self.cfg.mode == 'lockstep'
         self.lock = threading.Lock()

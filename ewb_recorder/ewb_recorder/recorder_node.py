@@ -56,7 +56,7 @@ from ewb_recorder.bag import (BagError, BagWriter, free_bytes, message_definitio
 from ewb_recorder.snapshot import (LEVEL_NAMES, LevelTrigger, Snapshot, Snapshotter,
                                    parse_levels, parse_names)
 from ewb_runtime.node import EwbNode, Level
-from ewb_runtime.parameters import config_from_values, param, specs_of
+from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
 from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
@@ -190,8 +190,12 @@ class _Request:
 
 
 class RecorderNode(EwbNode):
+    @classmethod
+    def parameter_specs(cls) -> list[ParamSpec]:
+        return specs_of(RecorderConfig)
+
     def __init__(self) -> None:
-        super().__init__('ewb_recorder', specs_of(RecorderConfig))
+        super().__init__('ewb_recorder', self.parameter_specs())
         v = self.values
         self.cfg: RecorderConfig = config_from_values(RecorderConfig, v)
         self.snapshot_mode = self.cfg.mode == 'snapshot'

@@ -18,13 +18,30 @@ __all__ = ['run']
 def run(module: str, node_class: str) -> None:
     """Import ``module`` and run its ``node_class`` as this process' node.
 
-    ``--version`` (before any ``--ros-args``) prints the package's version and exits.
+    Before any ``--ros-args``: ``--version`` prints the package's version, ``--help`` the
+    node's parameters, without starting the node; anything else there is refused (exit 2).
     """
     args = sys.argv[1:]
-    if '--version' in (args[:args.index('--ros-args')] if '--ros-args' in args else args):
+    own = args[:args.index('--ros-args')] if '--ros-args' in args else args
+    prog = os.path.basename(sys.argv[0])
+    if '--version' in own:
         from ewb_runtime.signals import version_of
-        print(version_of(module.split('.')[0]) % {'prog': os.path.basename(sys.argv[0])})
+        print(version_of(module.split('.')[0]) % {'prog': prog})
         return
+    if '--help' in own or '-h' in own:
+        # Without starting anything: the node class knows its parameters.
+        mod = importlib.import_module(module)
+        cls = getattr(mod, node_class)
+        about = ' '.join((mod.__doc__ or prog).strip().split('\n\n')[0].split())
+        print(f'usage: {prog} [--version] [--help] [--ros-args -p NAME:=VALUE ...]\n\n'
+              f'{about}\n\n'
+              f'parameters (-p NAME:=VALUE, or a params_file / --params-file):\n'
+              f'{cls.parameter_help()}')
+        return
+    if own:
+        print(f'{prog}: unknown argument {own[0]!r} (node options go after --ros-args; '
+              f'--help lists them)', file=sys.stderr)
+        raise SystemExit(2)
     install_stop_signals()
     mod = importlib.import_module(module)
     from ewb_runtime.process import run_node_process

@@ -109,6 +109,24 @@ class EwbNode(Node):
         self._status_guard = self.create_guard_condition(self._flush_status)
         self._event_notified: dict[str, float] = {}
 
+    @classmethod
+    def parameter_specs(cls) -> list[ParamSpec]:
+        """The node's own parameters (besides :class:`CommonConfig`'s); a node overrides it."""
+        return []
+
+    @classmethod
+    def parameter_help(cls) -> str:
+        """Every parameter with its default, range and description (``--help``)."""
+        lines = []
+        for spec in [*specs_of(CommonConfig), *cls.parameter_specs()]:
+            limits = (f' [{spec.range[0]:.12g}, {spec.range[1]:.12g}]' if spec.range
+                      else f' {{{", ".join(spec.choices)}}}' if spec.choices else '')
+            when = 'at start' if spec.read_only else 'also at runtime'
+            default = fmt_value(spec.default) or "''"
+            lines.append(f'  {spec.name} (default {default}{limits}; {when})\n'
+                         f'      {spec.description}')
+        return '\n'.join(lines)
+
     def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any,
                          **kwargs: Any) -> Any:
         """As rclpy's, and every match or unmatch of a reader publishes the status soon
