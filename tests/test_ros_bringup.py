@@ -213,6 +213,16 @@ def test_the_run_starts_only_once_every_writer_reaches_every_reader(ros, tmp_pat
     assert phases['run_started_s'] >= t_gone - 1.0, (phases, t_gone)
     trace = read_trace_csv(tmp_path / 'out' / 'trace.csv')
     assert trace.shape[0] == 300 and not np.isnan(trace).any()
+    # Each node's final status is its last word in the bag: the unmatches of its peers
+    # stopping beside it publish nothing after it.
+    from rclpy.serialization import deserialize_message
+    from ewb_recorder.bag import read_raw
+    last = {}
+    for topic, _, data in read_raw(tmp_path / 'bag'):
+        if topic == ifc.DIAGNOSTICS:
+            for st in deserialize_message(data, ifc.DiagnosticArray).status:
+                last[st.name] = st.message
+    assert last['/ewb_controller'] == last['/ewb_demand'] == 'stopped', last
 
 
 def test_sigint_stops_the_nodes_and_keeps_what_was_recorded(ros, tmp_path):

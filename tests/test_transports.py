@@ -13,9 +13,10 @@ from ewb_runtime import middleware
 
 
 @pytest.fixture
-def clean_env(monkeypatch):
-    for name in (middleware.TRANSPORTS_ENV, *middleware.PROFILE_ENVS):
+def clean_env(monkeypatch, tmp_path):
+    for name in (middleware.TRANSPORTS_ENV, *middleware.PROFILE_ENVS, 'SKIP_DEFAULT_XML_FILE'):
         monkeypatch.delenv(name, raising=False)
+    monkeypatch.chdir(tmp_path)          # no DEFAULT_FASTRTPS_PROFILES.xml of the checkout's
     return monkeypatch
 
 
@@ -48,6 +49,14 @@ def test_an_xml_profile_of_the_users_stands(clean_env, profile_env):
     assert middleware.choose_middleware() == {}
     assert middleware.TRANSPORTS_ENV not in os.environ
     assert os.environ[profile_env] == '/somewhere/profile.xml'
+
+
+def test_a_profile_in_the_working_directory_is_the_users_too(clean_env, tmp_path):
+    (tmp_path / middleware.CWD_PROFILE).write_text('<profiles/>')
+    assert middleware.choose_middleware() == {}
+    assert middleware.TRANSPORTS_ENV not in os.environ
+    clean_env.setenv('SKIP_DEFAULT_XML_FILE', '1')      # Fast DDS ignores it then: so do we
+    assert middleware.choose_middleware()[middleware.TRANSPORTS_ENV] == 'UDPv4'
 
 
 def test_fast_dds_loads_the_profile_without_complaint(clean_env, tmp_path):

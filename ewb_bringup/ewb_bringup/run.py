@@ -140,22 +140,28 @@ class _Interrupted(Exception):
 
 
 class _Signals:
-    """SIGINT/SIGTERM raise :class:`_Interrupted` in the main thread while armed, once; once
-    the stop is under way (disarmed) a signal is ignored - the nodes are being stopped and the
-    outputs written already. rclpy's own handler would shut its context down under the
-    launcher's feet (the next graph call fails with 'context is invalid')."""
+    """SIGINT/SIGTERM are noted, never acted on inside whatever line runs (a process being
+    started, rclpy's own code): :meth:`check`, called where the launcher waits, raises
+    :class:`_Interrupted` - once; during the stop and the outputs a signal is ignored. rclpy's
+    own handler would shut its context down under the launcher's feet (the next graph call
+    fails with 'context is invalid')."""
 
     def __init__(self) -> None:
         import signal
+        self.fired: str | None = None
         self.armed = True
         self._previous = {sig: signal.signal(sig, self._handler)
                           for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def _handler(self, signum: int, frame: Any) -> None:
         import signal
-        if self.armed:
+        if self.fired is None:
+            self.fired = signal.Signals(signum).name
+
+    def check(self) -> None:
+        if self.armed and self.fired is not None:
             self.armed = False
-            raise _Interrupted(signal.Signals(signum).name)
+            raise _Interrupted(self.fired)
 
     def restore(self) -> None:
         import signal
@@ -199,14 +205,16 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
             procs.start(name, argv)
         mark('started_processes_s')
         deadline = time.monotonic() + timeout_s
-        _wait_connected(sc, watch, procs, deadline)
+        _wait_connected(sc, watch, procs, deadline, signals.check)
         mark('connected_s')
         for ns in sc.corners:
+            signals.check()
             watch.start(ifc.topic_in(ns, 'ewb_plant'))
         mark('run_started_s')
         t_run = time.monotonic()
         plants = [ifc.topic_in(ns, 'ewb_plant') for ns in sc.corners]
         while not all(_said(watch, p, 'finished') for p in plants):
+            signals.check()
             watch.poll(0.02)
             _check_dead(procs, 'during the run')
             if time.monotonic() > deadline:
@@ -273,45 +281,67 @@ def _check_dead(procs: NodeProcesses, when: str) -> None:
 
 def _writers_reaching(sc: Scenario, watch: Any) -> list[str]:
     """What is still missing for every writer of the run to reach every reader the graph
-    shows: each plant, controller and demand player reports how many readers each of its
-    writers has matched (``readers:<topic>`` in its status). A reader the writer has not
-    matched loses what is sent before it is, beyond the writer's history - the first demands
-    of a lockstep run, for a recorder matched one announcement period late."""
+    shows: each plant, controller and demand player (and the clock authority) reports how many
+    readers each of its writers has matched (``readers:<topic>`` in its status). A reader the
+    writer has not matched loses what is sent before it is, beyond the writer's history - the
+    first demands of a lockstep run, for a recorder matched one announcement period late."""
     from ewb_runtime.node import READERS_PREFIX
+    writers = [ifc.topic_in(ns, node) for ns in sc.corners
+               for node in ('ewb_plant', 'ewb_controller', 'ewb_demand')]
+    if _clock_node(sc):
+        writers.append('/ewb_clock')
     missing = []
-    for ns in sc.corners:
-        for node in ('ewb_plant', 'ewb_controller', 'ewb_demand'):
-            fqn = ifc.topic_in(ns, node)
-            st = watch.latest.get(fqn)
-            if st is None:
-                missing.append(f'{fqn}: no status yet')
+    for fqn in writers:
+        st = watch.latest.get(fqn)
+        if st is None:
+            missing.append(f'{fqn}: no status yet')
+            continue
+        for key, value in st.values.items():
+            if not key.startswith(READERS_PREFIX):
                 continue
-            for key, value in st.values.items():
-                if not key.startswith(READERS_PREFIX):
-                    continue
-                topic = key[len(READERS_PREFIX):]
-                want = watch.subscribers(topic)
-                if int(value) < want:
-                    missing.append(f'{fqn} reaches {value} of {want} readers of {topic}')
+            topic = key[len(READERS_PREFIX):]
+            want = watch.subscribers(topic)
+            if int(value) < want:
+                readers = ', '.join(sorted(watch.subscriber_nodes(topic)))
+                missing.append(f'{fqn} reaches {value} of the {want} readers of {topic} '
+                               f'({readers}); a reader it cannot match (incompatible QoS) '
+                               f'holds the start')
     return missing
 
 
-def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: float) -> None:
-    """Until every reader of the run is matched: controller and recorder on each plant topic,
-    plant and recorder on the commands, controller and recorder on the demand - in the graph,
-    and by each writer itself (:func:`_writers_reaching`)."""
-    needs = []
+def _clock_node(sc: Scenario) -> bool:
+    return len(sc.corners) > 1 and sc.mode != 'realtime'
+
+
+def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: float,
+                    check: Callable[[], None]) -> None:
+    """Until every reader of the run is in the graph - by node, not by count (a stranger's
+    reader must not stand in for the recorder) - and every writer has matched every reader
+    the graph shows (:func:`_writers_reaching`)."""
+    needs: list[tuple[str, str, set[str]]] = []
+    rec = '/ewb_recorder'
     for ns in sc.corners:
         t = lambda name, ns=ns: ifc.topic_in(ns, name)  # noqa: E731
-        needs += [(t(ifc.ENCODER), 'sub', 2), (t(ifc.MOTOR_VOLTAGE), 'sub', 2),
-                  (t(ifc.MOTOR_VOLTAGE), 'pub', 1), (t(ifc.CLAMP_FORCE_DEMAND), 'pub', 1),
-                  (t(ifc.CLAMP_FORCE_DEMAND), 'sub', 2), (t(ifc.CLAMP_FORCE), 'sub', 1),
-                  (t(ifc.PAD_MU_ESTIMATE), 'sub', 1)]
+        plant, ctrl, demand = t('ewb_plant'), t('ewb_controller'), t('ewb_demand')
+        needs += [(t(ifc.ENCODER), 'sub', {ctrl, rec}),
+                  (t(ifc.MOTOR_VOLTAGE), 'sub', {plant, rec}),
+                  (t(ifc.MOTOR_VOLTAGE), 'pub', {ctrl}),
+                  (t(ifc.CLAMP_FORCE_DEMAND), 'pub', {demand}),
+                  (t(ifc.CLAMP_FORCE_DEMAND), 'sub', {ctrl, rec}),
+                  (t(ifc.CLAMP_FORCE), 'sub', {rec}), (t(ifc.PAD_MU_ESTIMATE), 'sub', {rec})]
+        if _clock_node(sc):
+            needs += [(t(ifc.CORNER_CLOCK), 'sub', {'/ewb_clock'}),
+                      (ifc.CLOCK, 'sub', {demand})]
     while True:
+        check()
         _check_dead(procs, 'before the run')
-        missing = [f'{kind} {topic}' for topic, kind, n in needs
-                   if (watch.subscribers(topic) if kind == 'sub'
-                       else watch.publishers(topic)) < n]
+        missing = []
+        for topic, kind, nodes in needs:
+            have = (watch.subscriber_nodes(topic) if kind == 'sub'
+                    else watch.publisher_nodes(topic))
+            if not nodes <= have:
+                missing.append(f'{", ".join(sorted(nodes - have))} not yet '
+                               f'{"reading" if kind == "sub" else "writing"} {topic}')
         if not missing:
             missing = _writers_reaching(sc, watch)
             if not missing:

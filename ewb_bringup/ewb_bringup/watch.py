@@ -56,6 +56,15 @@ class GraphWatch:
     def publishers(self, topic: str) -> int:
         return self.node.count_publishers(topic)
 
+    def subscriber_nodes(self, topic: str) -> set[str]:
+        """Fully qualified names of the nodes with a reader on ``topic``."""
+        return {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                for i in self.node.get_subscriptions_info_by_topic(topic)}
+
+    def publisher_nodes(self, topic: str) -> set[str]:
+        return {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                for i in self.node.get_publishers_info_by_topic(topic)}
+
     def node_names(self) -> set[str]:
         out = set()
         for name, ns in self.node.get_node_names_and_namespaces():

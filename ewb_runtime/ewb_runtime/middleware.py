@@ -13,8 +13,9 @@ and the node processes a launcher starts inherit it.
   ``FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`` restores Fast DDS' choice.
 * **Profile: discovery and heartbeat timings** (``fastdds_profile.xml`` next to this module,
   its comments say what was measured). A profile of the user's own
-  (``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE``) stands, and then
-  the transports are left to it as well.
+  (``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE``, or a
+  ``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory, which Fast DDS loads by itself)
+  stands, and then the transports are left to it as well.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['choose_middleware', 'TRANSPORTS_ENV', 'PROFILE_ENVS', 'PROFILE_PATH']
+__all__ = ['choose_middleware', 'users_profile', 'TRANSPORTS_ENV', 'PROFILE_ENVS',
+           'PROFILE_PATH', 'CWD_PROFILE']
 
 #: Fast DDS' own transport selection, read when the participant is created.
 TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
@@ -31,9 +33,24 @@ PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE
 PROFILE_PATH = Path(__file__).with_name('fastdds_profile.xml')
 
 
+#: Fast DDS also loads this file from the working directory (unless ``SKIP_DEFAULT_XML_FILE``
+#: is 1): a profile of the user's as well - its default profiles would replace the suite's.
+CWD_PROFILE = 'DEFAULT_FASTRTPS_PROFILES.xml'
+
+
+def users_profile() -> str | None:
+    """The user's own Fast DDS profile, if any: a variable, or the working directory's file."""
+    for env in PROFILE_ENVS:
+        if os.environ.get(env):
+            return os.environ[env]
+    if os.environ.get('SKIP_DEFAULT_XML_FILE') != '1' and Path(CWD_PROFILE).is_file():
+        return str(Path(CWD_PROFILE).resolve())
+    return None
+
+
 def choose_middleware() -> dict[str, str]:
     """Set what the user has not (see the module docstring); returns what was set."""
-    if any(os.environ.get(e) for e in PROFILE_ENVS):
+    if users_profile() is not None:
         return {}
     chosen = {e: str(PROFILE_PATH) for e in PROFILE_ENVS}
     if not os.environ.get(TRANSPORTS_ENV):

@@ -19,7 +19,7 @@ from typing import Any, Iterable
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 
 from ewb_msgs_py import interface as ifc
@@ -49,6 +49,9 @@ FLUSH_TIMEOUT_S = 3.0
 #: the 1 kHz loop for the GIL - the flood made the plant late (300 late periods in 4 s, one
 #: fail-safe release) although every sample was refused.
 EVENT_NOTIFY_S = 1.0
+#: Reader matches and unmatches publish the status at most this often, s (the last change
+#: always, after the wait).
+MATCHED_NOTIFY_S = 0.05
 #: Status value prefix: ``readers:<topic>`` is how many readers this node's writer on
 #: ``<topic>`` has matched. DDS matching is one-sided: a reader that the graph (or the reader
 #: itself) already knows can still be unknown to the writer, and what the writer sends before
@@ -108,6 +111,9 @@ class EwbNode(Node):
         self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=self.steady)
         self._status_guard = self.create_guard_condition(self._flush_status)
         self._event_notified: dict[str, float] = {}
+        self._matched_notified = 0.0
+        self._matched_timer: Any = None
+        self._final_sent = False
 
     @classmethod
     def parameter_specs(cls) -> list[ParamSpec]:
@@ -131,13 +137,37 @@ class EwbNode(Node):
                          **kwargs: Any) -> Any:
         """As rclpy's, and every match or unmatch of a reader publishes the status soon
         (its ``readers:<topic>`` values, see :data:`READERS_PREFIX`)."""
-        kwargs.setdefault('event_callbacks', PublisherEventCallbacks(matched=self._on_matched))
-        return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        if 'event_callbacks' in kwargs:
+            return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        try:
+            return super().create_publisher(
+                msg_type, topic, qos_profile,
+                event_callbacks=PublisherEventCallbacks(matched=self._on_matched), **kwargs)
+        except UnsupportedEventTypeError:
+            # A middleware without matched events: the 1 s status still carries the counts.
+            return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
 
     def _on_matched(self, info: Any) -> None:
+        """At most every :data:`MATCHED_NOTIFY_S`, the last change never dropped: a peer that
+        keeps creating and dropping readers must not keep the executor thread (and the GIL)
+        busy beside a 1 kHz loop."""
         # Node.__init__ creates its parameter-events writer before this class is ready.
-        if getattr(self, '_status_guard', None) is not None:
+        if getattr(self, '_status_guard', None) is None or self._final_sent:
+            return
+        wait = self._matched_notified + MATCHED_NOTIFY_S - time.monotonic()
+        if wait <= 0:
+            self._matched_notified = time.monotonic()
             self.request_status()
+        elif self._matched_timer is None:
+            self._matched_timer = self.create_timer(wait, self._matched_trailing,
+                                                    clock=self.steady)
+
+    def _matched_trailing(self) -> None:
+        if self._matched_timer is not None:
+            self.destroy_timer(self._matched_timer)
+            self._matched_timer = None
+        self._matched_notified = time.monotonic()
+        self.request_status()
 
     def readers(self) -> dict[str, int]:
         """Readers matched by each of this node's writers, by resolved topic."""
@@ -274,6 +304,8 @@ class EwbNode(Node):
         return {}
 
     def publish_status(self, level: Level | None = None, message: str | None = None) -> None:
+        if self._final_sent and (level is None or message is None):
+            return                      # the final "stopped" status is the last word
         if level is None or message is None:
             with self._status_lock:
                 level, message = self.status.summary(self.now_s(), self.ok_message())
@@ -309,6 +341,9 @@ class EwbNode(Node):
                 # The last word, as a stop (never as a fault): final counters for whoever
                 # checks a recording against them.
                 self.publish_status(Level.OK, self.stop_message())
+                # Nothing after it: peers that stop at the same time unmatch our writers, and
+                # each unmatch would publish the ordinary summary ("running") after "stopped".
+                self._final_sent = True
             self.flush_outputs(FLUSH_TIMEOUT_S)
 
     def flush_outputs(self, timeout_s: float) -> None:

@@ -72,11 +72,17 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
         name = os.path.basename(sys.argv[0])
         print(f'{name}: refused to start: {_one_line(refused)}', file=sys.stderr)
         raise SystemExit(2)
-    # Everything is closed and acknowledged (outputs flushed, node destroyed, rclpy shut down,
-    # logging finalised): the interpreter's own teardown adds nothing but 0.15-0.25 s per
-    # process (measured; the middleware's static destructors, module teardown) to every stop.
+    # Everything is closed (outputs acknowledged or FLUSH_TIMEOUT_S spent, node destroyed,
+    # rclpy shut down, logging finalised): the interpreter's own teardown adds nothing but
+    # 0.15-0.25 s per process (measured; the middleware's static destructors, module
+    # teardown) to every stop. Coverage of node subprocesses is not collected (atexit skipped).
     sys.stdout.flush()
     sys.stderr.flush()
+    try:                         # C stdio too (rcutils' buffered console output)
+        import ctypes
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
     os._exit(0)
 
 

@@ -71,8 +71,12 @@ def install_stop_signals() -> None:
     except ValueError:           # not the main thread: the handler's own byte still comes
         pass
 
+    stops = {0, int(signal.SIGINT), int(signal.SIGTERM)}
+
     def watch() -> None:
-        os.read(read_fd, 1)
+        # The wake-up fd gets the number of any signal with a Python handler: only ours stop.
+        while os.read(read_fd, 1)[0] not in stops:
+            pass
         request_stop()
 
     threading.Thread(target=watch, name='ewb-stop-signal', daemon=True).start()
