@@ -36,9 +36,7 @@ def _graph_watch(stop: threading.Event, topics: set[str], nodes: set[str]) -> No
 
 
 @pytest.fixture(scope='module')
-def four_corners(tmp_path_factory):
-    import rclpy
-    rclpy.init()
+def four_corners(ros, tmp_path_factory):
     out = tmp_path_factory.mktemp('corners')
     stop, topics, nodes = threading.Event(), set(), set()
     watcher = threading.Thread(target=_graph_watch, args=(stop, topics, nodes), daemon=True)
@@ -53,7 +51,6 @@ def four_corners(tmp_path_factory):
     finally:
         stop.set()
         watcher.join(5)
-        rclpy.try_shutdown()
     return r, out, topics, nodes
 
 

@@ -272,3 +272,28 @@ def test_ewb_sim_bode_writes_png_and_json(bin_dir, tmp_path):
     assert curve['rows'][1]['amplitude_ratio'] == pytest.approx(m['amplitude_ratio'], rel=1e-12)
     r = ewb_sim(bin_dir, 'bode', '--mean', '1000', '--out', str(tmp_path / 'never'))
     assert r.returncode == 2 and '--mean' in r.stderr and not (tmp_path / 'never').exists()
+
+
+def test_the_trace_takes_demands_logged_out_of_stamp_order():
+    """A recorder logs by reception time; a reliable reader's repair of a lost demand is
+    received after the demands behind it. Each row still gets the demand stamped at or
+    before its sample, as the controller (which waits for it) answered."""
+    from ewb_msgs_py import cdr
+    from ewb_sim.trace import TraceAssembler
+    enc, dem = cdr.EncoderWriter('/ewb_plant'), cdr.WrenchWriter('/ewb_demand')
+    period = 1_000_000
+    msgs = []
+    for k in range(100):
+        msgs.append(('/ewb/encoder', enc(k * period, 0.001 * k, 0.0)))
+        if not 40 <= k < 65:                                   # lost, repaired below
+            msgs.append(('/ewb/clamp_force_demand', dem(k * period, 100.0 * k)))
+        if k == 80:
+            msgs += [('/ewb/clamp_force_demand', dem(j * period, 100.0 * j))
+                     for j in range(40, 65)]
+    msgs.append(('/ewb/clamp_force_demand', dem(50 * period, -1.0)))   # a repeat: ignored
+    asm = TraceAssembler()
+    for topic, data in msgs:
+        asm.add(topic, data)
+    trace = asm.traces()['']
+    assert len(trace.t) == 99
+    assert np.array_equal(trace.demand_N, 100.0 * np.arange(99))

@@ -49,9 +49,6 @@ FLUSH_TIMEOUT_S = 3.0
 #: the 1 kHz loop for the GIL - the flood made the plant late (300 late periods in 4 s, one
 #: fail-safe release) although every sample was refused.
 EVENT_NOTIFY_S = 1.0
-#: Reader matches and unmatches publish the status at most this often, s (the last change
-#: always, after the wait).
-MATCHED_NOTIFY_S = 0.05
 #: Status value prefix: ``readers:<topic>`` is how many readers this node's writer on
 #: ``<topic>`` has matched. DDS matching is one-sided: a reader that the graph (or the reader
 #: itself) already knows can still be unknown to the writer, and what the writer sends before
@@ -111,8 +108,6 @@ class EwbNode(Node):
         self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=self.steady)
         self._status_guard = self.create_guard_condition(self._flush_status)
         self._event_notified: dict[str, float] = {}
-        self._matched_notified = 0.0
-        self._matched_timer: Any = None
         self._final_sent = False
 
     @classmethod
@@ -148,25 +143,12 @@ class EwbNode(Node):
             return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
 
     def _on_matched(self, info: Any) -> None:
-        """At most every :data:`MATCHED_NOTIFY_S`, the last change never dropped: a peer that
-        keeps creating and dropping readers must not keep the executor thread (and the GIL)
-        busy beside a 1 kHz loop."""
-        # Node.__init__ creates its parameter-events writer before this class is ready.
+        # Node.__init__ creates its parameter-events writer before this class is ready, and
+        # after the final status nothing is published (peers stopping beside us unmatch).
+        # Not throttled: discovery events come at the pace of participants joining and
+        # leaving, and requests that find the executor busy coalesce into one publish.
         if getattr(self, '_status_guard', None) is None or self._final_sent:
             return
-        wait = self._matched_notified + MATCHED_NOTIFY_S - time.monotonic()
-        if wait <= 0:
-            self._matched_notified = time.monotonic()
-            self.request_status()
-        elif self._matched_timer is None:
-            self._matched_timer = self.create_timer(wait, self._matched_trailing,
-                                                    clock=self.steady)
-
-    def _matched_trailing(self) -> None:
-        if self._matched_timer is not None:
-            self.destroy_timer(self._matched_timer)
-            self._matched_timer = None
-        self._matched_notified = time.monotonic()
         self.request_status()
 
     def readers(self) -> dict[str, int]:

@@ -78,11 +78,6 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
     # teardown) to every stop. Coverage of node subprocesses is not collected (atexit skipped).
     sys.stdout.flush()
     sys.stderr.flush()
-    try:                         # C stdio too (rcutils' buffered console output)
-        import ctypes
-        ctypes.CDLL(None).fflush(None)
-    except (OSError, AttributeError):
-        pass
     os._exit(0)
 
 

@@ -13,6 +13,7 @@ Plain Python and numpy: no rclpy.
 
 from __future__ import annotations
 
+import bisect
 import collections
 import math
 from pathlib import Path
@@ -181,9 +182,16 @@ class TraceAssembler:
             c.mu_hat[t] = x
         elif rel == CLAMP_FORCE_DEMAND:
             t, _, fz, _ = cdr.decode_wrench(data)
-            if c.demands and t < c.demands[-1][0]:
-                return
-            c.demands.append((t, fz))
+            if not c.demands or t > c.demands[-1][0]:
+                c.demands.append((t, fz))
+            else:
+                # Logged out of stamp order: a reliable reader's repair of a lost sample
+                # arrives after the samples behind it, which were received (and logged, by
+                # reception time) first. Seen: 25 demands of a lockstep run repaired after
+                # the 26th - dropping them held the 25 rows at the previous demand.
+                i = bisect.bisect_left(c.demands, (t, -math.inf))
+                if i == len(c.demands) or c.demands[i][0] != t:
+                    c.demands.insert(i, (t, fz))
 
     def traces(self, steps: int | None = None) -> dict[str, Trace]:
         """The finished trace of every corner (``''`` without namespace); ``steps`` caps rows.
