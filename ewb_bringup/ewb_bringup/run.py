@@ -280,31 +280,40 @@ def _check_dead(procs: NodeProcesses, when: str) -> None:
 
 
 def _writers_reaching(sc: Scenario, watch: Any) -> list[str]:
-    """What is still missing for every writer of the run to reach every reader the graph
-    shows: each plant, controller and demand player (and the clock authority) reports how many
-    readers each of its writers has matched (``readers:<topic>`` in its status). A reader the
-    writer has not matched loses what is sent before it is, beyond the writer's history - the
-    first demands of a lockstep run, for a recorder matched one announcement period late."""
-    from ewb_runtime.node import READERS_PREFIX
-    writers = [ifc.topic_in(ns, node) for ns in sc.corners
-               for node in ('ewb_plant', 'ewb_controller', 'ewb_demand')]
+    """What is still missing for every writer and reader of the run to have matched every peer
+    the graph shows: each node reports how many readers each of its writers and how many
+    writers each of its readers has matched (``readers:<topic>``, ``writers:<topic>`` in its
+    status). Both sides must have matched for a sample to get through; what is sent before
+    that is lost beyond the writer's history - the first demands of a lockstep run, for a
+    recorder matched one announcement period late."""
+    from ewb_runtime.node import READERS_PREFIX, WRITERS_PREFIX
+    nodes = [ifc.topic_in(ns, node) for ns in sc.corners
+             for node in ('ewb_plant', 'ewb_controller', 'ewb_demand')]
+    nodes.append('/ewb_recorder')
     if _clock_node(sc):
-        writers.append('/ewb_clock')
+        nodes.append('/ewb_clock')
+    if '/ewb_live' in watch.latest:
+        nodes.append('/ewb_live')
     missing = []
-    for fqn in writers:
+    for fqn in nodes:
         st = watch.latest.get(fqn)
         if st is None:
             missing.append(f'{fqn}: no status yet')
             continue
         for key, value in st.values.items():
-            if not key.startswith(READERS_PREFIX):
+            if key.startswith(READERS_PREFIX):
+                topic, side = key[len(READERS_PREFIX):], 'readers'
+                want, who = watch.subscribers(topic), watch.subscriber_nodes
+            elif key.startswith(WRITERS_PREFIX) and fqn == '/ewb_recorder':
+                # The loop's own readers need no check: the loop does not advance without them.
+                topic, side = key[len(WRITERS_PREFIX):], 'writers'
+                want, who = watch.publishers(topic), watch.publisher_nodes
+            else:
                 continue
-            topic = key[len(READERS_PREFIX):]
-            want = watch.subscribers(topic)
             if int(value) < want:
-                readers = ', '.join(sorted(watch.subscriber_nodes(topic)))
-                missing.append(f'{fqn} reaches {value} of the {want} readers of {topic} '
-                               f'({readers}); a reader it cannot match (incompatible QoS) '
+                peers = ', '.join(sorted(who(topic)))
+                missing.append(f'{fqn} matches {value} of the {want} {side} of {topic} '
+                               f'({peers}); a peer it cannot match (incompatible QoS) '
                                f'holds the start')
     return missing
 

@@ -553,7 +553,8 @@ class RecorderNode(EwbNode):
                     self.check_space()
                     next_space = now_mono + STATUS_PERIOD_S
                 wait = self._serve_snapshots() if self.snapper is not None else 0.1
-                self.loop.spin_once(wait)
+                self.poll_writers()          # ewb-bringup starts a run once we hear every writer
+                self.loop.spin_once(min(wait, 0.05))
         except (OSError, BagError) as exc:
             if self.writer is None:
                 raise

@@ -28,7 +28,8 @@ from ewb_runtime.process import running
 from ewb_runtime.status import Level, StatusBoard
 from ewb_runtime.take_loop import Handler, TakeLoop
 
-__all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name', 'READERS_PREFIX']
+__all__ = ['EwbNode', 'CommonConfig', 'Level', 'resolve_name', 'READERS_PREFIX',
+           'WRITERS_PREFIX']
 
 STATUS_PERIOD_S = 1.0
 #: Why the realtime nodes never query the graph: rclpy holds the GIL through
@@ -57,6 +58,16 @@ EVENT_NOTIFY_S = 1.0
 #: middleware's matched event) - and a launcher starts a run when every writer reaches every
 #: reader (ewb-bringup: no demand lost by a recorder matched late).
 READERS_PREFIX = 'readers:'
+#: And ``writers:<topic>``: how many writers this node's reader on ``<topic>`` has matched.
+#: Both sides must have matched before a sample gets through: a writer that knows a reader
+#: sends to it, but a reader drops what comes from a writer it does not know yet, and gets
+#: only the writer's history (the demand's: 100 samples) once it does.
+WRITERS_PREFIX = 'writers:'
+#: A node whose readers must not miss the start (the recorder) calls :meth:`EwbNode.poll_writers`
+#: from its loop: reported on change, at most this often, s. Not the middleware's matched event
+#: for readers: here it stayed ready once fired and kept the executor thread spinning (a 0.2 s
+#: lockstep run took 3-10 s).
+WRITERS_POLL_S = 0.05
 #: Writers not reported: the middleware's own and the diagnostics themselves.
 _UNREPORTED = ('/rosout', '/parameter_events')
 
@@ -109,6 +120,8 @@ class EwbNode(Node):
         self._status_guard = self.create_guard_condition(self._flush_status)
         self._event_notified: dict[str, float] = {}
         self._final_sent = False
+        self._writers_polled = 0.0
+        self._writers_seen: dict[str, int] = {}
 
     @classmethod
     def parameter_specs(cls) -> list[ParamSpec]:
@@ -150,6 +163,29 @@ class EwbNode(Node):
         if getattr(self, '_status_guard', None) is None or self._final_sent:
             return
         self.request_status()
+
+    def poll_writers(self) -> None:
+        """Publish the status soon if a reader's matched writers changed (rate-limited)."""
+        now = time.monotonic()
+        if now < self._writers_polled + WRITERS_POLL_S:
+            return
+        self._writers_polled = now
+        current = self.writers()
+        if current != self._writers_seen:
+            self._writers_seen = current
+            self.request_status()
+
+    def writers(self) -> dict[str, int]:
+        """Writers matched by each of this node's readers, by resolved topic."""
+        out = {}
+        for sub in list(self.subscriptions):
+            try:
+                topic = sub.topic_name
+                if topic not in _UNREPORTED:
+                    out[topic] = sub.get_publisher_count()
+            except Exception:  # noqa: BLE001 - a reader being destroyed at exit
+                pass
+        return out
 
     def readers(self) -> dict[str, int]:
         """Readers matched by each of this node's writers, by resolved topic."""
@@ -294,6 +330,7 @@ class EwbNode(Node):
         values: dict[str, Any] = dict(self.counts)
         values.update(self.status_values())
         values.update({READERS_PREFIX + t: n for t, n in self.readers().items()})
+        values.update({WRITERS_PREFIX + t: n for t, n in self.writers().items()})
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(level=level.as_byte(), name=self.identity, message=message,
