@@ -329,7 +329,11 @@ def test_the_progress_line_is_drawn_on_a_terminal_only():
         for p in (on_tty, on_pipe):
             p({'wall_s': 1.0, 'plants': plants})
             p({'done': True})
-    drawn = os.read(master, 4096).decode()
+    # A pty hands its bytes over in pieces: read until the line's end (or 5 s).
+    drawn, deadline = '', time.monotonic() + 5
+    while not drawn.endswith('\n') and time.monotonic() < deadline:
+        if select.select([master], [], [], 0.1)[0]:
+            drawn += os.read(master, 4096).decode()
     os.close(master)
     assert drawn.startswith('\rsim    1.500 s') and drawn.endswith('\n')
     assert os.read(read_fd, 4096) == b''
