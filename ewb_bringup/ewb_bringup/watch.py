@@ -15,6 +15,7 @@ from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from ewb_msgs_py import interface as ifc
+from ewb_runtime.node import resolve_name
 from ewb_runtime.take_loop import TakeLoop
 
 __all__ = ['Status', 'GraphWatch']
@@ -58,11 +59,11 @@ class GraphWatch:
 
     def subscriber_nodes(self, topic: str) -> set[str]:
         """Fully qualified names of the nodes with a reader on ``topic``."""
-        return {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+        return {resolve_name(i.node_name, i.node_namespace)
                 for i in self.node.get_subscriptions_info_by_topic(topic)}
 
     def publisher_nodes(self, topic: str) -> set[str]:
-        return {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+        return {resolve_name(i.node_name, i.node_namespace)
                 for i in self.node.get_publishers_info_by_topic(topic)}
 
     def node_names(self) -> set[str]:

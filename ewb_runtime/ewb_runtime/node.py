@@ -84,6 +84,18 @@ class CommonConfig:
         'A WARN/ERROR clears this long after its cause is gone, s.', range=(0.0, 3600.0)))
 
 
+def _matched(entities: Iterable[Any], count: Any, skip: tuple[str, ...]) -> dict[str, int]:
+    out = {}
+    for entity in list(entities):
+        try:
+            topic = entity.topic_name
+            if topic not in _UNREPORTED and topic not in skip:
+                out[topic] = count(entity)
+        except Exception:  # noqa: BLE001 - an entity being destroyed at exit
+            pass
+    return out
+
+
 def _fqn(name: str, namespace: str) -> str:
     return f'{namespace.rstrip("/")}/{name}'
 
@@ -177,27 +189,12 @@ class EwbNode(Node):
 
     def writers(self) -> dict[str, int]:
         """Writers matched by each of this node's readers, by resolved topic."""
-        out = {}
-        for sub in list(self.subscriptions):
-            try:
-                topic = sub.topic_name
-                if topic not in _UNREPORTED:
-                    out[topic] = sub.get_publisher_count()
-            except Exception:  # noqa: BLE001 - a reader being destroyed at exit
-                pass
-        return out
+        return _matched(self.subscriptions, lambda sub: sub.get_publisher_count(), ())
 
     def readers(self) -> dict[str, int]:
         """Readers matched by each of this node's writers, by resolved topic."""
-        out = {}
-        for pub in list(self.publishers):
-            try:
-                topic = pub.topic_name
-                if topic not in _UNREPORTED and topic != self.pub_diag.topic_name:
-                    out[topic] = pub.get_subscription_count()
-            except Exception:  # noqa: BLE001 - a writer being destroyed at exit
-                pass
-        return out
+        return _matched(self.publishers, lambda pub: pub.get_subscription_count(),
+                        (self.pub_diag.topic_name,))
 
     # -- parameters (overridden by the nodes) ---------------------------------------------------
     def validate(self, values: dict[str, Any]) -> None:
@@ -330,7 +327,8 @@ class EwbNode(Node):
         values: dict[str, Any] = dict(self.counts)
         values.update(self.status_values())
         values.update({READERS_PREFIX + t: n for t, n in self.readers().items()})
-        values.update({WRITERS_PREFIX + t: n for t, n in self.writers().items()})
+        # What poll_writers last saw (nodes that do not poll report no writers).
+        values.update({WRITERS_PREFIX + t: n for t, n in self._writers_seen.items()})
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(level=level.as_byte(), name=self.identity, message=message,
