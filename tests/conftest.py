@@ -51,9 +51,9 @@ def pytest_configure(config):
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     # The middleware settings the nodes choose (ewb_runtime.middleware), for the test's own
-    # participant too: with Fast DDS' default transports (shared memory first) here, the probe
-    # matched a node's writers 3 s late in 3 of 3 runs, with UDPv4 in 1 of 3; with the suite's
-    # profile a late participant is found within 0.25 s.
+    # participant too: with Fast DDS' default announcement period the probe matched a node's
+    # writers 3 s late in 3 of 3 runs; with the suite's profile a late participant is found
+    # within 0.25 s.
     from ewb_runtime.middleware import choose_middleware
     choose_middleware()
     config.ewb_reports = []

@@ -416,12 +416,11 @@ def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, rep
     """30 % random loss on the demand link, then a 500 ms partition: the loop holds its force,
     and the partition is an ERROR on /diagnostics while it lasts."""
     ns, host_ip, ns_ip, sh = demand_netns
-    # The player in the namespace must not use shared memory (/dev/shm is shared across network
-    # namespaces: the partition would not cut it); the controller keeps it for the plant and
-    # reaches the player over UDP, a unicast peer (no multicast leaves this host).
+    # The controller reaches the player in the namespace over UDP, a unicast peer (no multicast
+    # leaves this host); the partition must cut that link, which the ERROR below shows it does
+    # (under LOCALHOST rmw chooses the transports: FASTDDS_BUILTIN_TRANSPORTS has no effect).
     loop = Loop(tmp_path, env={'controller': {'ROS_STATIC_PEERS': ns_ip},
-                               'demand': {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
-                                          'ROS_STATIC_PEERS': host_ip}},
+                               'demand': {'ROS_STATIC_PEERS': host_ip}},
                 prefix={'demand': ['ip', 'netns', 'exec', ns]})
     loop.wait_sim_time(1.0)
     rule = ('meta', 'l4proto', 'udp', 'numgen', 'random', 'mod', '10', '<', '3', 'drop')

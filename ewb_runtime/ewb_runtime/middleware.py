@@ -1,21 +1,30 @@
 """The middleware settings every EWB process starts with (no rclpy import: it runs before).
 
-Fast DDS reads its transports and its XML profile when a participant is created, from the
-environment; :func:`choose_middleware` fills the environment in unless the user already did,
-and the node processes a launcher starts inherit it.
+Fast DDS reads its XML profile when a participant is created, from the environment;
+:func:`choose_middleware` fills the environment in unless the user already did, and the node
+processes a launcher starts inherit it.
 
-* **Transports: UDPv4 only** (``FASTDDS_BUILTIN_TRANSPORTS``). Why not Fast DDS' default
-  (shared memory first): measured here (py-spy), a shared-memory publish blocked inside the
-  writer's send for 180-330 ms while another participant joined (2 of 6 runs), and the plant
-  once applied a command for 206 ms while the controller was stopped (SIGSTOP) - one stalled
-  peer stalled the 1 kHz loop and its watchdog with it. Over UDPv4: 1 join stall in 8 runs,
-  none in 12 controller stops. Cost: ``bench/bench_ros.py`` (echo rows, both transports).
-  ``FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`` restores Fast DDS' choice.
 * **Profile: discovery and heartbeat timings** (``fastdds_profile.xml`` next to this module,
   its comments say what was measured). A profile of the user's own
   (``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE``, or a
   ``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory, which Fast DDS loads by itself)
-  stands, and then the transports are left to it as well.
+  stands instead.
+* **Transports: left to Fast DDS and rmw** - on one host shared memory, with UDPv4 beside it
+  (``FASTDDS_BUILTIN_TRANSPORTS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are the user's).
+
+  The suite used to set ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``. Under
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (the tests, ``make demo``, the benches) that had
+  no effect: rmw_fastrtps (Jazzy, participant.cpp) then replaces the transports with shared
+  memory plus UDPv4 itself, so what was tested and measured was shared memory throughout.
+  UDPv4 alone, tried properly on 2026-12-14 (loopback-only profile, ``bench/`` keeps it for
+  the echo comparison): the stop test of the fault campaign was cleaner (a SIGSTOPped
+  controller held the plant's status publishes back for a second in 0 of 12 stops, against 1
+  of 12 with shared memory), lockstep as fast (1.77-1.83x against 1.79-1.80x), but the full
+  suite took 17.5 min instead of 8-9 and a 60 s realtime run with two recorders never ended:
+  1.3 million datagrams dropped for full socket receive buffers (``RcvbufErrors``), each loss
+  repaired by the reliable writers, whose 5000-deep histories the repairs and late joiners
+  replay in bursts. Shared memory delivers those bursts; UDPv4 would need larger socket
+  buffers and shallower histories first.
 """
 
 from __future__ import annotations
@@ -23,11 +32,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['choose_middleware', 'users_profile', 'TRANSPORTS_ENV', 'PROFILE_ENVS',
-           'PROFILE_PATH', 'CWD_PROFILE']
+__all__ = ['choose_middleware', 'users_profile', 'PROFILE_ENVS', 'PROFILE_PATH', 'CWD_PROFILE']
 
-#: Fast DDS' own transport selection, read when the participant is created.
-TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
 #: The XML profile variables: Fast DDS 2.x reads the first, 3.x the second.
 PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 PROFILE_PATH = Path(__file__).with_name('fastdds_profile.xml')
@@ -53,7 +59,5 @@ def choose_middleware() -> dict[str, str]:
     if users_profile() is not None:
         return {}
     chosen = {e: str(PROFILE_PATH) for e in PROFILE_ENVS}
-    if not os.environ.get(TRANSPORTS_ENV):
-        chosen[TRANSPORTS_ENV] = 'UDPv4'
     os.environ.update(chosen)
     return chosen
