@@ -4,20 +4,32 @@ machine (issue 9). Every row is reported next to its baseline and written to
 
 Rows
 ----
+machine (baseline)
+    ``hiccup.py``: a single-threaded SCHED_FIFO process above every node's priority sleeps to
+    each 1 ms deadline and records how late it wakes - alone (``machine_idle``, 60 s) and
+    beside the realtime row (``machine_during_realtime``). Its stalls are the kernel's or the
+    hypervisor's; the realtime row counts how many of its ERROR onsets came within 0.3 s
+    after one.
 echo (baseline)
     Two processes ping-pong a serialized JointState (the encoder) and answer with a
     Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
-    through DDS goes here, over UDPv4 as the nodes run (``choose_middleware``). Also through
-    rclpy's default executor, and over Fast DDS' default transports (shared memory), for
-    the cost of that choice.
+    through DDS goes here, as the nodes run (``choose_middleware``: shared memory on one host).
+    Also through rclpy's default executor, and over UDPv4 on loopback only
+    (``fastdds_udpv4_loopback.xml``), for the cost of that choice.
+pattern floor (baseline)
+    ``pattern_floor.py``: the lockstep's messages per period (the plant's four samples, the
+    controller's command and two estimates, a demand; a sink that takes them all, as the
+    recorder) between processes that do nothing else - what the middleware alone allows with
+    this message pattern.
 lockstep
     Simulated seconds per wall second of ``ewb-bringup`` (recorder on: it is the collector);
     goal >= 0.8 of the echo's round trips per second (the echo is 1000 round trips per
-    simulated second at 1 kHz).
+    simulated second at 1 kHz); also as a share of the pattern floor.
 realtime
     ``ewb-bringup --mode realtime`` for ``--realtime-s`` (120 s by default) with the recorder:
     share of late periods, the encoder -> command round trip measured by the plant (p50/p99/
-    max) against the echo's, and the number of ERRORs on /diagnostics (none is expected).
+    max) against the echo's, and the number of ERRORs on /diagnostics (none is expected),
+    with the onsets that followed a machine stall.
 four corners
     Lockstep with ``--corners fl,fr,rl,rr``: simulated seconds per wall second.
 overhead
@@ -126,17 +138,26 @@ ECHO = textwrap.dedent("""
         import os
         print(json.dumps({'round_trips': n, 'per_s': n / seconds,
                           'p50_us': 1e6 * rtt[n // 2], 'p99_us': 1e6 * rtt[int(0.99 * n)],
-                          'max_us': 1e6 * rtt[-1]}), flush=True)
+                          'max_us': 1e6 * rtt[-1],
+                          'shared_memory': '/dev/shm/fastrtps' in open('/proc/self/maps').read()}),
+              flush=True)
         os._exit(0)
 """)
 
 
-def echo(kind: str, seconds: float = 5.0, transports: str = 'UDPv4') -> dict:
-    """Round trips between two bare processes; ``transports`` as the nodes choose them
-    (``ewb_runtime.middleware.choose_middleware``: UDPv4) or ``DEFAULT`` (shared memory)."""
+def echo(kind: str, seconds: float = 5.0, transports: str = 'as the nodes') -> dict:
+    """Round trips between two bare processes; ``transports`` as the nodes run (the suite's
+    profile, Fast DDS' and rmw's transports: shared memory on one host) or ``UDPv4`` (UDPv4 on
+    loopback only, ``fastdds_udpv4_loopback.xml``, for the cost of that choice). The result
+    says whether shared memory was mapped."""
+    from ewb_runtime.middleware import PROFILE_ENVS
     with tempfile.NamedTemporaryFile('w', suffix='.py', delete=False) as fh:
         fh.write(ECHO)
-    env = {**os.environ, 'FASTDDS_BUILTIN_TRANSPORTS': transports}
+    env = dict(os.environ)
+    if transports == 'UDPv4':
+        xml = Path(__file__).with_name('fastdds_udpv4_loopback.xml')
+        env.update({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+                    **{e: str(xml) for e in PROFILE_ENVS}})
     server = subprocess.Popen([sys.executable, fh.name, 'server', kind, str(seconds)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     try:
@@ -147,6 +168,36 @@ def echo(kind: str, seconds: float = 5.0, transports: str = 'UDPv4') -> dict:
         server.kill()
         server.wait()
         os.unlink(fh.name)
+
+
+def pattern_floor(seconds: float = 5.0) -> dict:
+    """The lockstep's message pattern without the nodes' work (``pattern_floor.py``): periods
+    per second of a plant, controller, player and sink that only publish and take."""
+    script = str(Path(__file__).with_name('pattern_floor.py'))
+    others = [subprocess.Popen([sys.executable, script, role, str(seconds)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+              for role in ('controller', 'player', 'sink')]
+    try:
+        out = subprocess.run([sys.executable, script, 'plant', str(seconds)],
+                             capture_output=True, text=True, timeout=seconds + 60)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+    finally:
+        for p in others:
+            p.kill()
+            p.wait()
+
+
+def hiccup_probe(seconds: float) -> subprocess.Popen:
+    """The machine's scheduling stalls (``hiccup.py``), measured beside a run."""
+    return subprocess.Popen([sys.executable, str(Path(__file__).with_name('hiccup.py')),
+                             str(seconds)], stdout=subprocess.PIPE, text=True)
+
+
+def stalls_at(errors_s: list[float], probe: dict, before_s: float = 0.3) -> int:
+    """How many ERROR onsets came at most ``before_s`` after a machine stall began (a late
+    command is judged 10 ms after it was due, the silence of the encoder after 50 ms)."""
+    starts = [e['wall_s'] for e in probe.get('events', [])]
+    return sum(1 for t in errors_s if any(0.0 <= t - s0 <= before_s for s0 in starts))
 
 
 def bringup(*args: str, duration: float, keep: bool = True) -> dict:
@@ -161,17 +212,33 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
         for name in ('timing', 'metrics', 'overhead'):
             p = run / f'{name}.json'
             res[name] = json.loads(p.read_text()) if p.exists() else {}
-        errors = 0
+        errors, onsets, last = 0, [], -1.0
         if keep and (Path(out) / 'bag' / 'metadata.yaml').exists():
             from ewb_recorder.bag import read_messages
-            for topic, _, _, arr in read_messages(Path(out) / 'bag'):
+            for topic, log_ns, _, arr in read_messages(Path(out) / 'bag'):
                 if topic == '/diagnostics':
                     # (the bag reader gives the level as an int, rclpy as one byte)
-                    errors += sum(1 for st in arr.status if st.level in (2, b'\x02'))
+                    n = sum(1 for st in arr.status if st.level in (2, b'\x02'))
+                    errors += n
+                    # An onset: an ERROR with none in the second before it (a fault's
+                    # ERRORs from several nodes are one onset).
+                    if n and log_ns * 1e-9 - last > 1.0:
+                        onsets.append(log_ns * 1e-9)
+                    if n:
+                        last = log_ns * 1e-9
         res['error_statuses'] = errors
+        res['error_onsets_wall_s'] = onsets
         if r.returncode != 0:
             res['stderr'] = r.stderr[-1500:]
     return res
+
+
+def _stalls(m: dict) -> str:
+    if not m:
+        return 'no probe result'
+    return (f'{m["seconds"]:.0f} s: max {m["max_ms"]:.1f} ms, {m["stalls_over_5ms"]} stalls '
+            f'>= 5 ms, {m["stalls_over_20ms"]} >= 20 ms; p99 {m["p99_us"]:.0f} us '
+            f'(FIFO: {m["fifo"]})')
 
 
 def main() -> int:
@@ -184,18 +251,27 @@ def main() -> int:
     args = ap.parse_args()
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     rt_s = 10.0 if args.quick else args.realtime_s
-    report: dict = {'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
-                    'echo_take_loop_shared_memory': echo('take', transports='DEFAULT')}
+    idle_s = 10.0 if args.quick else 60.0
+    report: dict = {'machine_idle': json.loads(hiccup_probe(idle_s).communicate()[0]),
+                    'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
+                    'echo_take_loop_udpv4': echo('take', transports='UDPv4'),
+                    'pattern_floor': pattern_floor()}
     e = report['echo_take_loop']
     lock = bringup('--mode', 'lockstep', '--mu', '0.6', duration=5.0)
     lock['sim_s_per_wall_s'] = 5.0 / lock['timing'].get('run_wall_s', float('inf'))
     lock['ratio_to_echo'] = lock['sim_s_per_wall_s'] * 1000.0 / e['per_s']
+    lock['ratio_to_floor'] = lock['sim_s_per_wall_s'] * 1000.0 / report['pattern_floor']['per_s']
     report['lockstep'] = lock
+    probe = hiccup_probe(rt_s + 120.0)
     rt = bringup('--mode', 'realtime', '--mu', '0.35', duration=rt_s)
+    probe.terminate()
+    out = probe.communicate()[0]
     t = rt['timing']
     rt['late_share'] = t.get('late_share')
     rt['rtt_p99_to_echo_p99'] = t.get('rtt_p99_us', float('nan')) / e['p99_us']
     report['realtime'] = rt
+    report['machine_during_realtime'] = m_rt = json.loads(out) if out.strip() else {}
+    rt['error_onsets_after_a_machine_stall'] = stalls_at(rt['error_onsets_wall_s'], m_rt)
     four = bringup('--mode', 'lockstep', '--corners', 'fl,fr,rl,rr',
                    '--mu', 'fl=0.6,fr=0.6,rl=0.3,rr=0.3', duration=2.0)
     walls = [c.get('run_wall_s', float('inf')) for c in four['timing'].values()] \
@@ -212,7 +288,7 @@ def main() -> int:
     (OUT / 'ros.json').write_text(json.dumps(report, indent=2) + '\n')
 
     x = report['echo_default_executor']
-    m = report['echo_take_loop_shared_memory']
+    m = report['echo_take_loop_udpv4']
     late = 100 * (rt['late_share'] or 0)
     rtt = f'rtt p50 {t.get("rtt_p50_us")} p99 {t.get("rtt_p99_us")} max {t.get("rtt_max_us")} us'
     rows = [
@@ -220,15 +296,21 @@ def main() -> int:
                             f'p99 {e["p99_us"]:6.0f} us  max {e["max_us"]:7.0f} us'),
         ('echo, default executor', f'{x["per_s"]:7.0f} round trips/s  '
                                    f'p50 {x["p50_us"]:6.0f} us  p99 {x["p99_us"]:6.0f} us'),
-        ('echo, take loop, shm', f'{m["per_s"]:7.0f} round trips/s  p50 {m["p50_us"]:6.0f} us  '
+        ('echo, take loop, UDPv4', f'{m["per_s"]:7.0f} round trips/s  p50 {m["p50_us"]:6.0f} us  '
                                  f'p99 {m["p99_us"]:6.0f} us  max {m["max_us"]:7.0f} us'),
+        ('pattern floor', f'{report["pattern_floor"]["per_s"]:7.0f} periods/s (the lockstep\'s '
+                          'messages, no work)'),
         ('lockstep', f'{lock["sim_s_per_wall_s"]:.2f} x real time = '
-                     f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8)'),
+                     f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8), '
+                     f'{lock["ratio_to_floor"]:.2f} of the pattern floor'),
         (f'realtime 1 kHz, {rt_s:g} s',
          f'late {late:.2f} % (goal <= 0.5 %), {rtt}; '
          f'p99 / echo p99 {rt["rtt_p99_to_echo_p99"]:.2f} (goal <= 1.2); '
-         f'ERROR statuses {rt["error_statuses"]}, '
+         f'ERROR statuses {rt["error_statuses"]} ({len(rt["error_onsets_wall_s"])} onsets, '
+         f'{rt["error_onsets_after_a_machine_stall"]} after a machine stall), '
          f'fail-safe entries {t.get("failsafe_entries")}'),
+        ('machine stalls, idle', _stalls(report['machine_idle'])),
+        ('machine stalls, realtime', _stalls(m_rt)),
         ('four corners, lockstep', f'{four["sim_s_per_wall_s"]:.2f} x real time (goal >= 0.6)'),
     ]
     for name, text in rows:
