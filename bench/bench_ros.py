@@ -212,14 +212,17 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
         for name in ('timing', 'metrics', 'overhead'):
             p = run / f'{name}.json'
             res[name] = json.loads(p.read_text()) if p.exists() else {}
-        errors, onsets, last = 0, [], -1.0
+        errors, onsets, last, messages = 0, [], -1.0, []
         if keep and (Path(out) / 'bag' / 'metadata.yaml').exists():
             from ewb_recorder.bag import read_messages
             for topic, log_ns, _, arr in read_messages(Path(out) / 'bag'):
                 if topic == '/diagnostics':
                     # (the bag reader gives the level as an int, rclpy as one byte)
-                    n = sum(1 for st in arr.status if st.level in (2, b'\x02'))
+                    bad = [st for st in arr.status if st.level in (2, b'\x02')]
+                    n = len(bad)
                     errors += n
+                    if n and len(messages) < 20:
+                        messages.append([log_ns * 1e-9, bad[0].name, bad[0].message[:160]])
                     # An onset: an ERROR with none in the second before it (a fault's
                     # ERRORs from several nodes are one onset).
                     if n and log_ns * 1e-9 - last > 1.0:
@@ -228,6 +231,7 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
                         last = log_ns * 1e-9
         res['error_statuses'] = errors
         res['error_onsets_wall_s'] = onsets
+        res['error_messages'] = messages
         if r.returncode != 0:
             res['stderr'] = r.stderr[-1500:]
     return res
