@@ -36,21 +36,26 @@ overhead
     ``ewb-bringup`` wall time minus the run itself, for 0.2, 1 and 3 s scenarios, with the
     phases from its ``overhead.json``.
 
-Where the time goes (py-spy and the phase timestamps; see the README's performance section for
-the measured table): the lockstep period is two DDS hops in series (plant -> controller ->
-plant), each a publish, a wake-up of the reader's wait set and a take, plus the law and the
-exact plant step in Python; everything else a period publishes (ground truth, estimates,
-/clock, the demand) runs beside that path on the second core.
+Where the time goes (py-spy, the phase timestamps and the two baselines built for it; the
+README's performance section has the measured table): the lockstep period is two DDS hops in
+series (plant -> controller -> plant), each a publish, a wake-up of the reader's wait set and a
+take, plus the law and the exact plant step in Python; the rest of a period's samples (ground
+truth, estimates, /clock, the demand) are published beside that path, and every sample also
+goes to the recorder.
 
-Lockstep is CPU-bound, not latency-bound: during a lockstep run top shows 1.65 of the 2 cores
-busy (plant 55 %, controller 50 %, recorder 46 %, demand player 12 % of a core), i.e. ~0.94 ms
-of CPU per simulated ms for a 0.57 ms period. py-spy (250 Hz, idle samples included, main
-threads): the plant spends 58 % of its wall time in the take loop's wait and take (C, waiting
-for the controller), 28 % in its five rclpy publishes (~30 us each: rclpy, the 5000-deep
-reliable transient-local history, one UDP send per reader - the recorder doubles them), 5 % in
-the exact plant step; the controller 65 % waiting/taking, 25 % in its three publishes, 3 % in
-the law. The echo baseline publishes one message per side and has no recorder, which is why it
-is 3.4x faster; the law and the model are not where the time goes.
+Lockstep is CPU-bound (~1.65 of the 2 cores busy), and most of the CPU is the middleware's per
+message: the pattern floor - the same eight samples per period between processes that do
+nothing else - reached 0.57-0.63 of the one-message echo (2 runs, 2026-12-14), and the nodes
+0.61-0.72 of the floor; 0.8 of the echo is out of reach with this message pattern. py-spy
+(200 Hz, main threads, shared memory): the plant spends 50 % of its wall time in its publishes,
+36 % waiting for and taking the command, 7 % in the exact plant step; the controller 39 % in its
+publishes (29 % the command alone), 49 % waiting/taking, 2 % in the law; the recorder's main
+thread is 60-70 % idle, its CPU is Fast DDS' delivery threads.
+
+The realtime misses (late periods, the round trip's max, the fail-safe releases) come with
+stalls of the machine itself: the FIFO sleeper beside the run is woken up to 105 ms late (up to
+~10 ms on the idle VM, 46 ms once), and every release matched so far followed one of its
+stalls.
 
 Start-up is one Python process per node (imports ~0.25 s each, a DDS participant) - five on two
 cores - then discovery (the suite's profile: announcements every 0.25 s); stop is each node's
