@@ -175,15 +175,16 @@ def echo(kind: str, seconds: float = 5.0, transports: str = 'as the nodes') -> d
         os.unlink(fh.name)
 
 
-def pattern_floor(seconds: float = 5.0) -> dict:
+def pattern_floor(seconds: float = 5.0, rate_hz: float = 0.0) -> dict:
     """The lockstep's message pattern without the nodes' work (``pattern_floor.py``): periods
-    per second of a plant, controller, player and sink that only publish and take."""
+    per second of a plant, controller, player and sink that only publish and take; with
+    ``rate_hz`` paced as the realtime plant, for its round trips."""
     script = str(Path(__file__).with_name('pattern_floor.py'))
-    others = [subprocess.Popen([sys.executable, script, role, str(seconds)],
+    others = [subprocess.Popen([sys.executable, script, role, str(seconds), str(rate_hz)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
               for role in ('controller', 'player', 'sink')]
     try:
-        out = subprocess.run([sys.executable, script, 'plant', str(seconds)],
+        out = subprocess.run([sys.executable, script, 'plant', str(seconds), str(rate_hz)],
                              capture_output=True, text=True, timeout=seconds + 60)
         return json.loads(out.stdout.strip().splitlines()[-1])
     finally:
@@ -264,7 +265,8 @@ def main() -> int:
     report: dict = {'machine_idle': json.loads(hiccup_probe(idle_s).communicate()[0]),
                     'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
                     'echo_take_loop_udpv4': echo('take', transports='UDPv4'),
-                    'pattern_floor': pattern_floor()}
+                    'pattern_floor': pattern_floor(),
+                    'pattern_floor_1khz': pattern_floor(10.0 if args.quick else 30.0, 1000.0)}
     e = report['echo_take_loop']
     lock = bringup('--mode', 'lockstep', '--mu', '0.6', duration=5.0)
     lock['sim_s_per_wall_s'] = 5.0 / lock['timing'].get('run_wall_s', float('inf'))
@@ -278,6 +280,8 @@ def main() -> int:
     t = rt['timing']
     rt['late_share'] = t.get('late_share')
     rt['rtt_p99_to_echo_p99'] = t.get('rtt_p99_us', float('nan')) / e['p99_us']
+    f1k = report['pattern_floor_1khz']
+    rt['rtt_p99_to_floor_p99'] = t.get('rtt_p99_us', float('nan')) / f1k['rtt_p99_us']
     report['realtime'] = rt
     report['machine_during_realtime'] = m_rt = json.loads(out) if out.strip() else {}
     rt['error_onsets_after_a_machine_stall'] = stalls_at(rt['error_onsets_wall_s'], m_rt)
@@ -309,12 +313,15 @@ def main() -> int:
                                  f'p99 {m["p99_us"]:6.0f} us  max {m["max_us"]:7.0f} us'),
         ('pattern floor', f'{report["pattern_floor"]["per_s"]:7.0f} periods/s (the lockstep\'s '
                           'messages, no work)'),
+        ('pattern floor, 1 kHz', f'rtt p50 {f1k["rtt_p50_us"]:6.0f} us  p99 '
+                                 f'{f1k["rtt_p99_us"]:6.0f} us  max {f1k["rtt_max_us"]:7.0f} us'),
         ('lockstep', f'{lock["sim_s_per_wall_s"]:.2f} x real time = '
                      f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8), '
                      f'{lock["ratio_to_floor"]:.2f} of the pattern floor'),
         (f'realtime 1 kHz, {rt_s:g} s',
          f'late {late:.2f} % (goal <= 0.5 %), {rtt}; '
-         f'p99 / echo p99 {rt["rtt_p99_to_echo_p99"]:.2f} (goal <= 1.2); '
+         f'p99 / echo p99 {rt["rtt_p99_to_echo_p99"]:.2f} (goal <= 1.2), / the 1 kHz floor\'s '
+         f'{rt["rtt_p99_to_floor_p99"]:.2f}; '
          f'ERROR statuses {rt["error_statuses"]} ({len(rt["error_onsets_wall_s"])} onsets, '
          f'{rt["error_onsets_after_a_machine_stall"]} after a machine stall), '
          f'fail-safe entries {t.get("failsafe_entries")}'),

@@ -1,12 +1,13 @@
 """The lockstep's message pattern without its work (a bench helper, issue 9): what the
 middleware alone costs per period when a period carries what the nodes' period carries.
 
-Roles, one process each (``python pattern_floor.py ROLE SECONDS``):
+Roles, one process each (``python pattern_floor.py ROLE SECONDS [RATE_HZ]``):
 
 plant
     publishes the encoder sample and then its three ground-truth samples (the plant node's
     clamp_force, pad_mu, plant_motor), waits for the command that answers the sample, repeats;
-    prints the periods per second.
+    prints the periods per second. With RATE_HZ it paces the samples on the wall clock (as
+    the realtime plant) and prints the encoder -> command round trips (p50, p99, max).
 controller
     answers every encoder sample with the command, then publishes its two estimates (as the
     controller node does: the command first).
@@ -17,7 +18,8 @@ sink
 
 Every topic with the nodes' QoS (reliable, transient local, 5000 deep), serialized messages of
 the nodes' sizes, the suite's take loop, no law, no model, no bag. The bench compares the
-lockstep's simulated s per wall s with this floor: the remaining gap is the nodes' own Python.
+lockstep's simulated s per wall s with this floor, and the realtime round trip with the
+paced floor's: the remaining gap is the nodes' own Python.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ TOPICS = ('encoder', 'command', 'demand', *PLANT_EXTRAS, *CONTROLLER_EXTRAS)
 
 def main() -> None:
     role, seconds = sys.argv[1], float(sys.argv[2])
+    rate_hz = float(sys.argv[3]) if len(sys.argv) > 3 else 0.0
     from ewb_runtime.middleware import choose_middleware
     choose_middleware()
     import rclpy
@@ -49,6 +52,11 @@ def main() -> None:
     def pub(topic: str, kind: object = ifc.Vector3Stamped) -> object:
         return node.create_publisher(kind, f'floor/{topic}', q)
 
+    if rate_hz:
+        # Paced: the priorities ewb-bringup gives in realtime (the recorder 10 below the loop).
+        from ewb_runtime.realtime import quiet_gc, request_realtime_priority
+        request_realtime_priority(node.get_logger(), 40 if role == 'sink' else 50)
+        quiet_gc()
     end = time.monotonic() + seconds + 20.0
     if role == 'sink':
         for topic in TOPICS:
@@ -85,15 +93,23 @@ def main() -> None:
         time.sleep(1.0)
         k, t_end = 0, time.monotonic() + seconds
         t0 = time.monotonic()
+        rtt = []
         while time.monotonic() < t_end:
             t_ns = k * 1_000_000
+            if rate_hz:
+                time.sleep(max(0.0, t0 + k / rate_hz - time.monotonic()))
             enc.publish(encode(t_ns, 1.0, 2.0))
+            sent = time.monotonic()           # as the plant node measures it
             for p in extras:
                 p.publish(vec(t_ns, 1.0, 2.0, 3.0))
             while answered[0] != t_ns:
                 loop.spin_once(1.0)
+            rtt.append(time.monotonic() - sent)
             k += 1
-        print(json.dumps({'periods': k, 'per_s': k / (time.monotonic() - t0)}), flush=True)
+        rtt.sort()
+        print(json.dumps({'periods': k, 'per_s': k / (time.monotonic() - t0),
+                          'rtt_p50_us': 1e6 * rtt[k // 2], 'rtt_p99_us': 1e6 * rtt[int(0.99 * k)],
+                          'rtt_max_us': 1e6 * rtt[-1]}), flush=True)
     os._exit(0)
 
 
