@@ -175,20 +175,27 @@ def echo(kind: str, seconds: float = 5.0, transports: str = 'as the nodes') -> d
         os.unlink(fh.name)
 
 
-def pattern_floor(seconds: float = 5.0, rate_hz: float = 0.0) -> dict:
+def pattern_floor(seconds: float = 5.0, rate_hz: float = 0.0, corners: str = '') -> dict:
     """The lockstep's message pattern without the nodes' work (``pattern_floor.py``): periods
     per second of a plant, controller, player and sink that only publish and take; with
-    ``rate_hz`` paced as the realtime plant, for its round trips."""
+    ``rate_hz`` paced as the realtime plant, for its round trips; with ``corners`` (a comma
+    list) a plant, controller and player per corner and one sink, and the slowest corner's
+    figures."""
     script = str(Path(__file__).with_name('pattern_floor.py'))
-    others = [subprocess.Popen([sys.executable, script, role, str(seconds), str(rate_hz)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-              for role in ('controller', 'player', 'sink')]
+    names = corners.split(',')
+
+    def start(role: str, corner: str, out: int | None = subprocess.DEVNULL) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, script, role, str(seconds), str(rate_hz), corner],
+                                stdout=out, stderr=subprocess.DEVNULL, text=True)
+    others = [start('sink', corners)] + [start(role, c) for c in names
+                                         for role in ('controller', 'player')]
+    plants = [start('plant', c, subprocess.PIPE) for c in names]
     try:
-        out = subprocess.run([sys.executable, script, 'plant', str(seconds), str(rate_hz)],
-                             capture_output=True, text=True, timeout=seconds + 60)
-        return json.loads(out.stdout.strip().splitlines()[-1])
+        results = [json.loads(p.communicate(timeout=seconds + 90)[0].strip().splitlines()[-1])
+                   for p in plants]
+        return min(results, key=lambda r: r['per_s'])
     finally:
-        for p in others:
+        for p in others + plants:
             p.kill()
             p.wait()
 
@@ -290,6 +297,8 @@ def main() -> int:
     walls = [c.get('run_wall_s', float('inf')) for c in four['timing'].values()] \
         if isinstance(four['timing'], dict) and four['timing'] else [float('inf')]
     four['sim_s_per_wall_s'] = 2.0 / max(walls)
+    report['pattern_floor_four_corners'] = f4 = pattern_floor(corners='fl,fr,rl,rr')
+    four['ratio_to_floor'] = four['sim_s_per_wall_s'] * 1000.0 / f4['per_s']
     report['four_corners_lockstep'] = four
     report['overhead'] = {}
     for d in (0.2, 1.0, 3.0):
@@ -314,7 +323,8 @@ def main() -> int:
         ('pattern floor', f'{report["pattern_floor"]["per_s"]:7.0f} periods/s (the lockstep\'s '
                           'messages, no work)'),
         ('pattern floor, 1 kHz', f'rtt p50 {f1k["rtt_p50_us"]:6.0f} us  p99 '
-                                 f'{f1k["rtt_p99_us"]:6.0f} us  max {f1k["rtt_max_us"]:7.0f} us'),
+                                 f'{f1k["rtt_p99_us"]:6.0f} us  max {f1k["rtt_max_us"]:7.0f} us  '
+                                 f'late {100 * f1k.get("late_share", 0.0):.2f} %'),
         ('lockstep', f'{lock["sim_s_per_wall_s"]:.2f} x real time = '
                      f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8), '
                      f'{lock["ratio_to_floor"]:.2f} of the pattern floor'),
@@ -327,7 +337,9 @@ def main() -> int:
          f'fail-safe entries {t.get("failsafe_entries")}'),
         ('machine stalls, idle', _stalls(report['machine_idle'])),
         ('machine stalls, realtime', _stalls(m_rt)),
-        ('four corners, lockstep', f'{four["sim_s_per_wall_s"]:.2f} x real time (goal >= 0.6)'),
+        ('four corners, lockstep', f'{four["sim_s_per_wall_s"]:.2f} x real time (goal >= 0.6), '
+                                   f'{four["ratio_to_floor"]:.2f} of the four-corner floor '
+                                   f'({f4["per_s"] / 1000.0:.2f} x real time)'),
     ]
     for name, text in rows:
         print(f'{name:28s} {text}')

@@ -1,7 +1,9 @@
 """The lockstep's message pattern without its work (a bench helper, issue 9): what the
 middleware alone costs per period when a period carries what the nodes' period carries.
 
-Roles, one process each (``python pattern_floor.py ROLE SECONDS [RATE_HZ]``):
+Roles, one process each (``python pattern_floor.py ROLE SECONDS [RATE_HZ [CORNERS]]``; CORNERS
+a comma-separated list of namespaces, one per plant/controller/player process, all of them
+for the sink, as ``ewb-bringup --corners`` runs them):
 
 plant
     publishes the encoder sample and then its three ground-truth samples (the plant node's
@@ -39,18 +41,23 @@ TOPICS = ('encoder', 'command', 'demand', *PLANT_EXTRAS, *CONTROLLER_EXTRAS)
 def main() -> None:
     role, seconds = sys.argv[1], float(sys.argv[2])
     rate_hz = float(sys.argv[3]) if len(sys.argv) > 3 else 0.0
+    corners = (sys.argv[4] if len(sys.argv) > 4 else '').split(',')
     from ewb_runtime.middleware import choose_middleware
     choose_middleware()
     import rclpy
     from ewb_runtime.take_loop import TakeLoop
     rclpy.init()
-    node = rclpy.create_node(f'pattern_floor_{role}')
+    corner_name = f'_{corners[0]}' if corners[0] and role != 'sink' else ''
+    node = rclpy.create_node(f'pattern_floor_{role}{corner_name}')
     q = ifc.CONTROL_QOS
     loop = TakeLoop(node)
     vec = cdr.Vector3Writer('/floor')
 
+    def name(topic: str, corner: str = corners[0]) -> str:
+        return f'floor/{corner}/{topic}' if corner else f'floor/{topic}'
+
     def pub(topic: str, kind: object = ifc.Vector3Stamped) -> object:
-        return node.create_publisher(kind, f'floor/{topic}', q)
+        return node.create_publisher(kind, name(topic), q)
 
     if rate_hz:
         # Paced: the priorities ewb-bringup gives in realtime (the recorder 10 below the loop).
@@ -59,9 +66,10 @@ def main() -> None:
         quiet_gc()
     end = time.monotonic() + seconds + 20.0
     if role == 'sink':
-        for topic in TOPICS:
-            kind = ifc.JointState if topic == 'encoder' else ifc.Vector3Stamped
-            loop.subscribe(kind, f'floor/{topic}', q, lambda d, i: None)
+        for corner in corners:
+            for topic in TOPICS:
+                kind = ifc.JointState if topic == 'encoder' else ifc.Vector3Stamped
+                loop.subscribe(kind, name(topic, corner), q, lambda d, i: None)
         while time.monotonic() < end:
             loop.spin_once(0.1)
     elif role in ('controller', 'player'):
@@ -76,7 +84,7 @@ def main() -> None:
             cmd.publish(vec(t, pos[0]))
             for p in extras:
                 p.publish(vec(t, 1.0, 2.0, 3.0))
-        loop.subscribe(ifc.JointState, 'floor/encoder', q, answer)
+        loop.subscribe(ifc.JointState, name('encoder'), q, answer)
         while time.monotonic() < end:
             loop.spin_once(0.1)
     else:
@@ -84,7 +92,7 @@ def main() -> None:
         extras = [pub(t) for t in PLANT_EXTRAS]
         encode = cdr.EncoderWriter('/floor')
         answered = [-1]
-        sub = loop.subscribe(ifc.Vector3Stamped, 'floor/command', q,
+        sub = loop.subscribe(ifc.Vector3Stamped, name('command'), q,
                              lambda d, i: answered.__setitem__(0, cdr.decode_vector3(d)[0]))
         # Every role's reader matched (the sink's too), as the launcher's start gate waits.
         want = {'controller': 1, 'player': 1, 'sink': 1}
@@ -107,7 +115,9 @@ def main() -> None:
             rtt.append(time.monotonic() - sent)
             k += 1
         rtt.sort()
+        late = sum(1 for r in rtt if rate_hz and r > 1.0 / rate_hz)
         print(json.dumps({'periods': k, 'per_s': k / (time.monotonic() - t0),
+                          'late_share': late / k,
                           'rtt_p50_us': 1e6 * rtt[k // 2], 'rtt_p99_us': 1e6 * rtt[int(0.99 * k)],
                           'rtt_max_us': 1e6 * rtt[-1]}), flush=True)
     os._exit(0)
