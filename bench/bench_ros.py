@@ -20,7 +20,8 @@ pattern floor (baseline)
     ``pattern_floor.py``: the lockstep's messages per period (the plant's four samples, the
     controller's command and two estimates, a demand; a sink that takes them all, as the
     recorder) between processes that do nothing else - what the middleware alone allows with
-    this message pattern.
+    this message pattern; paced at 1 kHz with the nodes' priorities (the realtime round trip's
+    baseline), and for four corners (a plant, controller and player per corner, one sink).
 lockstep
     Simulated seconds per wall second of ``ewb-bringup`` (recorder on: it is the collector);
     goal >= 0.8 of the echo's round trips per second (the echo is 1000 round trips per
@@ -31,7 +32,8 @@ realtime
     max) against the echo's, and the number of ERRORs on /diagnostics (none is expected),
     with the onsets that followed a machine stall.
 four corners
-    Lockstep with ``--corners fl,fr,rl,rr``: simulated seconds per wall second.
+    Lockstep with ``--corners fl,fr,rl,rr``: simulated seconds per wall second, also as a share
+    of the four-corner pattern floor.
 overhead
     ``ewb-bringup`` wall time minus the run itself, for 0.2, 1 and 3 s scenarios, with the
     phases from its ``overhead.json``.
@@ -45,17 +47,19 @@ goes to the recorder.
 
 Lockstep is CPU-bound (~1.65 of the 2 cores busy), and most of the CPU is the middleware's per
 message: the pattern floor - the same eight samples per period between processes that do
-nothing else - reached 0.57-0.63 of the one-message echo (2 runs, 2026-12-14), and the nodes
-0.61-0.72 of the floor; 0.8 of the echo is out of reach with this message pattern. py-spy
+nothing else - reached 0.45-0.63 of the one-message echo (4 runs, 2026-12-14), and the nodes
+0.58-0.72 of the floor; 0.8 of the echo is out of reach with this message pattern. Four corners
+reach 0.75 of their floor: there the nodes' own work (13 processes on 2 cores) is the gap. py-spy
 (200 Hz, main threads, shared memory): the plant spends 50 % of its wall time in its publishes,
 36 % waiting for and taking the command, 7 % in the exact plant step; the controller 39 % in its
 publishes (29 % the command alone), 49 % waiting/taking, 2 % in the law; the recorder's main
 thread is 60-70 % idle, its CPU is Fast DDS' delivery threads.
 
 The realtime misses (late periods, the round trip's max, the fail-safe releases) come with
-stalls of the machine itself: the FIFO sleeper beside the run is woken up to 105 ms late (up to
-~10 ms on the idle VM, 46 ms once), and every release matched so far followed one of its
-stalls.
+stalls of the machine itself: the FIFO sleeper beside the run is woken up to 105 ms late (on
+the idle VM up to 8-10 ms in two runs, 121-138 ms in two others), and every release matched so
+far (8 of 8) followed one of its stalls. Paced at 1 kHz, the pattern floor's round trip is the
+nodes' within 12-20 % at p99.
 
 Start-up is one Python process per node (imports ~0.25 s each, a DDS participant) - five on two
 cores - then discovery (the suite's profile: announcements every 0.25 s); stop is each node's
