@@ -5,14 +5,17 @@ profile on the control-rate grid."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
+import time
 
 import numpy as np
 import pytest
 
 from ewb_sim.io import read_trace_csv
 from ewb_sim.metrics import TRACE_COLUMNS
-from ros_support import BIN, ros_processes_of_this_session
+from ros_support import BIN, node_children, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -46,6 +49,52 @@ def test_lockstep_sine_demand_equals_the_offline_run_at_every_step(tmp_path):
                 'demand_frequency_hz'):
         assert m_ros[key] == pytest.approx(m_sim[key], rel=1e-9), key
     assert 0.9 <= m_ros['amplitude_ratio'] <= 1.1
+    assert ros_processes_of_this_session() == []
+
+
+def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
+    """The recorder stopped (SIGSTOP) for 0.3 s while the lockstep runs on: every sample of
+    every topic reaches the bag afterwards (the writers' histories hold what its transport
+    dropped meanwhile), so the trace still equals the offline run. This VM stops processes for
+    up to ~140 ms by itself (bench/hiccup.py); the demand's writer once kept too few samples."""
+    common = ['--demand', SINE, '--reference', 'step', '--mu', '0.6', '--duration', '3.0']
+    ros = subprocess.Popen([str(BIN / 'ewb-bringup'), *common, '--mode', 'lockstep',
+                            '--out', str(tmp_path / 'ros')], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        t0 = time.monotonic()
+        deadline = t0 + 60.0
+        log = tmp_path / 'ros' / 'plant.log'
+        while 'recorder' not in node_children(ros.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        recorder = node_children(ros.pid)['recorder']
+        # Well inside the run: connect takes ~1 s, the run ~2 s at ~1.6x real time.
+        time.sleep(1.6)
+        assert ros.poll() is None and log.parent.is_dir()
+        stopped = time.monotonic()
+        os.kill(recorder, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(recorder, signal.SIGCONT)
+        out, err = ros.communicate(timeout=240)
+    finally:
+        if ros.poll() is None:
+            ros.kill()
+    assert ros.returncode == 0, out + err
+    overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
+    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', *common, '--out', str(tmp_path / 'sim'),
+                          '--no-plot'], capture_output=True, text=True, timeout=120)
+    assert sim.returncode == 0, sim.stderr
+    a = read_trace_csv(tmp_path / 'ros' / 'trace.csv')
+    b = read_trace_csv(tmp_path / 'sim' / 'trace.csv')
+    assert a.shape == b.shape == (3000, len(TRACE_COLUMNS))
+    assert not np.isnan(a).any()
+    for name in ('demand_N', 'clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad'):
+        i = TRACE_COLUMNS.index(name)
+        scale = np.maximum(np.abs(b[:, i]), 1e-6 * np.max(np.abs(b[:, i])))
+        assert np.max(np.abs(a[:, i] - b[:, i]) / scale) <= 1e-9, name
+    # The stop really fell inside the run (the launcher's phase stamps count from its own
+    # start, a little after t0).
+    assert overhead['run_started_s'] < stopped - t0 < overhead['run_ended_s'] - 0.3, overhead
     assert ros_processes_of_this_session() == []
 
 

@@ -80,8 +80,9 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 
 
 #: The demand likewise: reliable and transient-local as the suite reads it, but as deep as the
-#: control topics. Its writers keep 100 (a late joiner wants the newest, and a deeper writer
-#: history slowed the controller's recovery on a lossy link); a reader keep-last 100 deep
+#: control topics. Its writers keep 100 in realtime (a late joiner wants the newest, and a
+#: deeper writer history slowed the controller's recovery on a lossy link) and as many as the
+#: control topics in lockstep (ewb_controller.demand_node); a reader keep-last 100 deep
 #: dropped demands whenever the recorder fell 100 samples behind - 66 ms of a starved
 #: recorder in a lockstep run (a lockstep trace then showed a demand 1.85 kN off).
 DEMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=ifc.CONTROL_QOS.depth,
