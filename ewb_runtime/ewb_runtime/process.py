@@ -7,6 +7,7 @@ inside a take or a publish (seen here as a segfault at exit). Here a signal only
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import sys
 import threading
@@ -21,8 +22,8 @@ from ewb_runtime.middleware import choose_middleware
 from ewb_runtime.signals import (PARENT_PID_ENV, STOP, install_stop_signals, stop_with_parent,
                                  stopping)
 
-__all__ = ['STOP', 'PARENT_PID_ENV', 'running', 'run_node_process', 'install_stop_signals',
-           'stop_with_parent', 'StartupRefused']
+__all__ = ['STOP', 'PARENT_PID_ENV', 'TEARDOWN_STALLED_EXIT', 'running', 'run_node_process',
+           'install_stop_signals', 'stop_with_parent', 'StartupRefused']
 
 
 class StartupRefused(Exception):
@@ -62,12 +63,19 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        faulthandler.cancel_dump_traceback_later()       # the stop is done (signals.STOP_DUMP_S)
         if node is not None:
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
+        # Outputs acknowledged (or their flush timed out) and closed: what is left is the
+        # middleware's teardown, bounded (see _bound_teardown).
+        _bound_teardown()
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        _TEARDOWN_DONE.set()
+        faulthandler.cancel_dump_traceback_later()
     if refused is not None:
         name = os.path.basename(sys.argv[0])
         print(f'{name}: refused to start: {_one_line(refused)}', file=sys.stderr)
@@ -79,6 +87,34 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+#: The middleware's teardown (destroy the node, shut rclpy down) gets this long; then the
+#: process writes every thread's stack to its log and ends with TEARDOWN_STALLED_EXIT.
+TEARDOWN_S = 2.0
+#: Exit code of a node process whose teardown stalled after its outputs were flushed and its
+#: files closed: nothing is lost, so ewb-bringup reports it and does not fail the run. Seen:
+#: a plant and a controller that never ended after a realtime run (1 in ~30 stops under the
+#: suite's load, not reproduced alone in 65 runs) and were SIGKILLed 7 s into the stop.
+TEARDOWN_STALLED_EXIT = 3
+
+
+def _bound_teardown() -> None:
+    def expire() -> None:
+        if not done.wait(TEARDOWN_S):
+            faulthandler.dump_traceback(all_threads=True)
+            print(f"{os.path.basename(sys.argv[0])}: the middleware's teardown took more than "
+                  f'{TEARDOWN_S:g} s after the outputs were flushed: ending without it (stacks '
+                  'above)', file=sys.stderr, flush=True)
+            os._exit(TEARDOWN_STALLED_EXIT)
+    done = _TEARDOWN_DONE
+    # Should this thread never get the GIL back, faulthandler's C thread still writes where
+    # the process hung (the launcher's SIGKILL then ends it).
+    faulthandler.dump_traceback_later(TEARDOWN_S + 0.5, exit=False)
+    threading.Thread(target=expire, name='ewb-teardown-watchdog', daemon=True).start()
+
+
+_TEARDOWN_DONE = threading.Event()
 
 
 def _one_line(exc: BaseException) -> str:

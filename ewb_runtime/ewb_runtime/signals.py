@@ -40,8 +40,21 @@ def on_stop(waker: Callable[[], None]) -> None:
         waker()
 
 
+#: A stop still under way this long after it was requested gets every thread's stack written to
+#: the node's stderr (its log): the launcher escalates at 5 s (SIGTERM, then SIGKILL at 7 s), and
+#: a process killed there leaves no trace of where it hung otherwise.
+STOP_DUMP_S = 4.5
+
+
 def request_stop() -> None:
     """Set :data:`STOP` and wake every loop registered with :func:`on_stop`."""
+    if not STOP.is_set():
+        import faulthandler
+        try:
+            # faulthandler's own C thread: it needs no GIL, so a hang holding it is seen too.
+            faulthandler.dump_traceback_later(STOP_DUMP_S, exit=False)
+        except (RuntimeError, ValueError, OSError):      # no usable stderr
+            pass
     STOP.set()
     for waker in list(_wakers):
         try:
