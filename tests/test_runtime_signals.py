@@ -88,14 +88,15 @@ def test_a_stop_wakes_a_take_loop_blocked_in_its_wait():
 
 def test_a_stalled_teardown_ends_the_process_with_its_stacks_in_the_log():
     """The middleware's teardown (after the outputs were flushed and the files closed) is
-    bounded: a process stuck there writes every thread's stack to stderr and ends with
-    TEARDOWN_STALLED_EXIT, which ewb-bringup reports without failing the run."""
+    bounded even while the GIL is held (as in the hang seen in rclpy's destroy_node): the
+    process writes every thread's stack to stderr and ends killed by SIGALRM
+    (TEARDOWN_STALLED_EXIT), which ewb-bringup reports without failing the run."""
     from ewb_runtime import process
-    code = ('import time; from ewb_runtime import process; process._bound_teardown(); '
-            'time.sleep(30)')
+    # A C call that holds the GIL for 30 s: a busy regular expression on a long string.
+    code = ("import re; from ewb_runtime import process; process._bound_teardown(); "
+            "re.match(r'(a+)+b', 'a' * 40)")
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
-    assert r.returncode == process.TEARDOWN_STALLED_EXIT, r.stderr
-    assert time.monotonic() - t0 < 20.0                      # not the 30 s sleep
-    assert 'time.sleep(30)' in r.stderr or '<module>' in r.stderr, r.stderr   # the stacks
-    assert 'teardown took more than 2 s' in r.stderr, r.stderr
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == process.TEARDOWN_STALLED_EXIT, (r.returncode, r.stderr)
+    assert time.monotonic() - t0 < 60.0                # not the regular expression's end
+    assert 'Timeout (0:00:02)!' in r.stderr and '<module>' in r.stderr, r.stderr  # the stacks

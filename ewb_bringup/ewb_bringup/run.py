@@ -248,7 +248,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         if c == TEARDOWN_STALLED_EXIT:
             # Its outputs were flushed and its files closed: nothing is lost, said and kept.
             say(f"node {n}: the middleware's teardown stalled after its outputs were flushed; "
-                f'it ended without it (stacks in {procs.log_path(n)})')
+                f'ended by its SIGALRM (stacks in {procs.log_path(n)})')
     bad = {n: c for n, c in codes.items() if c not in (0, -2, TEARDOWN_STALLED_EXIT)}
     if bad and not died:
         for n, c in bad.items():

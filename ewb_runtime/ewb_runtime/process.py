@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import faulthandler
 import os
+import signal
 import sys
 import threading
 from typing import Any, Callable
@@ -74,8 +75,7 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        _TEARDOWN_DONE.set()
-        faulthandler.cancel_dump_traceback_later()
+        _teardown_done()
     if refused is not None:
         name = os.path.basename(sys.argv[0])
         print(f'{name}: refused to start: {_one_line(refused)}', file=sys.stderr)
@@ -89,32 +89,29 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
     os._exit(0)
 
 
-#: The middleware's teardown (destroy the node, shut rclpy down) gets this long; then the
-#: process writes every thread's stack to its log and ends with TEARDOWN_STALLED_EXIT.
+#: The middleware's teardown (destroy the node, shut rclpy down) gets this long; then
+#: faulthandler writes every thread's stack to the log, and SIGALRM ends the process.
 TEARDOWN_S = 2.0
-#: Exit code of a node process whose teardown stalled after its outputs were flushed and its
-#: files closed: nothing is lost, so ewb-bringup reports it and does not fail the run. Seen:
-#: a plant and a controller that never ended after a realtime run (1 in ~30 stops under the
-#: suite's load, not reproduced alone in 65 runs) and were SIGKILLed 7 s into the stop.
-TEARDOWN_STALLED_EXIT = 3
+#: How a node process whose teardown stalled - after its outputs were flushed and its files
+#: closed - ends (Popen's returncode: killed by SIGALRM). Nothing is lost by then, so
+#: ewb-bringup reports it and does not fail the run. Seen: nodes stuck in rclpy's
+#: destroy_node (the rcl node's fini) holding the GIL, SIGKILLed 7 s into the stop - a plant
+#: after a lockstep run, a plant and a controller after realtime runs (~1 in 30 stops under
+#: the suite's load; once in 85 realtime runs alone). Holding the GIL is why neither a Python
+#: thread nor a Python signal handler can end it: the kernel's default action for SIGALRM
+#: and faulthandler's C thread need no GIL.
+TEARDOWN_STALLED_EXIT = -signal.SIGALRM
 
 
 def _bound_teardown() -> None:
-    def expire() -> None:
-        if not done.wait(TEARDOWN_S):
-            faulthandler.dump_traceback(all_threads=True)
-            print(f"{os.path.basename(sys.argv[0])}: the middleware's teardown took more than "
-                  f'{TEARDOWN_S:g} s after the outputs were flushed: ending without it (stacks '
-                  'above)', file=sys.stderr, flush=True)
-            os._exit(TEARDOWN_STALLED_EXIT)
-    done = _TEARDOWN_DONE
-    # Should this thread never get the GIL back, faulthandler's C thread still writes where
-    # the process hung (the launcher's SIGKILL then ends it).
-    faulthandler.dump_traceback_later(TEARDOWN_S + 0.5, exit=False)
-    threading.Thread(target=expire, name='ewb-teardown-watchdog', daemon=True).start()
+    faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.setitimer(signal.ITIMER_REAL, TEARDOWN_S + 0.3)
 
 
-_TEARDOWN_DONE = threading.Event()
+def _teardown_done() -> None:
+    signal.setitimer(signal.ITIMER_REAL, 0.0)
+    faulthandler.cancel_dump_traceback_later()
 
 
 def _one_line(exc: BaseException) -> str:
