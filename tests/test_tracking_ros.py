@@ -57,7 +57,9 @@ def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
     every topic reaches the bag afterwards (the writers' histories hold what its transport
     dropped meanwhile), so the trace still equals the offline run. This VM stops processes for
     up to ~140 ms by itself (bench/hiccup.py); the demand's writer once kept too few samples."""
-    common = ['--demand', SINE, '--reference', 'step', '--mu', '0.6', '--duration', '3.0']
+    # 5 s of simulated time: the run lasts 2.4-3.5 s here (1.4-2.1x real time), so a stop
+    # 1.6 s after the recorder appears falls inside it.
+    common = ['--demand', SINE, '--reference', 'step', '--mu', '0.6', '--duration', '5.0']
     ros = subprocess.Popen([str(BIN / 'ewb-bringup'), *common, '--mode', 'lockstep',
                             '--out', str(tmp_path / 'ros')], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
@@ -68,8 +70,7 @@ def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
         while 'recorder' not in node_children(ros.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
         recorder = node_children(ros.pid)['recorder']
-        # Well inside the run: connect takes ~1 s, the run ~2 s at ~1.6x real time.
-        time.sleep(1.6)
+        time.sleep(1.6)          # connect takes ~0.7-1 s
         assert ros.poll() is None and log.parent.is_dir()
         stopped = time.monotonic()
         os.kill(recorder, signal.SIGSTOP)
@@ -86,7 +87,7 @@ def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
     assert sim.returncode == 0, sim.stderr
     a = read_trace_csv(tmp_path / 'ros' / 'trace.csv')
     b = read_trace_csv(tmp_path / 'sim' / 'trace.csv')
-    assert a.shape == b.shape == (3000, len(TRACE_COLUMNS))
+    assert a.shape == b.shape == (5000, len(TRACE_COLUMNS))
     assert not np.isnan(a).any()
     for name in ('demand_N', 'clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad'):
         i = TRACE_COLUMNS.index(name)
