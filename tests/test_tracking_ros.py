@@ -22,19 +22,25 @@ pytestmark = pytest.mark.timeout(300)
 SINE = 'sine:15000,3000,5'
 
 
+def _against_offline(tmp_path, common, steps):
+    """The ROS run's trace (in tmp_path/ros) and ``ewb-sim run``'s with the same options."""
+    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', *common, '--out', str(tmp_path / 'sim'),
+                          '--no-plot'], capture_output=True, text=True, timeout=120)
+    assert sim.returncode == 0, sim.stderr
+    a = read_trace_csv(tmp_path / 'ros' / 'trace.csv')
+    b = read_trace_csv(tmp_path / 'sim' / 'trace.csv')
+    assert a.shape == b.shape == (steps, len(TRACE_COLUMNS))
+    assert not np.isnan(a).any()
+    return a, b
+
+
 def test_lockstep_sine_demand_equals_the_offline_run_at_every_step(tmp_path):
     common = ['--demand', SINE, '--reference', 'step', '--mu', '0.6', '--duration', '1.0']
     ros = subprocess.run([str(BIN / 'ewb-bringup'), *common, '--mode', 'lockstep',
                           '--out', str(tmp_path / 'ros')], capture_output=True, text=True,
                          timeout=240, stdin=subprocess.DEVNULL)
     assert ros.returncode == 0, ros.stdout + ros.stderr
-    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', *common, '--out', str(tmp_path / 'sim'),
-                          '--no-plot'], capture_output=True, text=True, timeout=120)
-    assert sim.returncode == 0, sim.stderr
-    a = read_trace_csv(tmp_path / 'ros' / 'trace.csv')
-    b = read_trace_csv(tmp_path / 'sim' / 'trace.csv')
-    assert a.shape == b.shape == (1000, len(TRACE_COLUMNS))
-    assert not np.isnan(a).any()
+    a, b = _against_offline(tmp_path, common, 1000)
     # The demand the controller answered is the profile at every sample, as offline.
     d = TRACE_COLUMNS.index('demand_N')
     assert np.max(np.abs(a[:, d] - b[:, d])) <= 1e-9 * 18000.0
@@ -82,13 +88,7 @@ def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
             ros.kill()
     assert ros.returncode == 0, out + err
     overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
-    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', *common, '--out', str(tmp_path / 'sim'),
-                          '--no-plot'], capture_output=True, text=True, timeout=120)
-    assert sim.returncode == 0, sim.stderr
-    a = read_trace_csv(tmp_path / 'ros' / 'trace.csv')
-    b = read_trace_csv(tmp_path / 'sim' / 'trace.csv')
-    assert a.shape == b.shape == (5000, len(TRACE_COLUMNS))
-    assert not np.isnan(a).any()
+    a, b = _against_offline(tmp_path, common, 5000)
     for name in ('demand_N', 'clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad'):
         i = TRACE_COLUMNS.index(name)
         scale = np.maximum(np.abs(b[:, i]), 1e-6 * np.max(np.abs(b[:, i])))
