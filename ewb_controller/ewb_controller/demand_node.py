@@ -26,7 +26,6 @@ from ewb_msgs_py import cdr, interface as ifc
 from ewb_runtime.node import EwbNode, Level
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
-from rclpy.qos import QoSProfile
 
 __all__ = ['DemandConfig', 'DemandNode', 'main']
 
@@ -48,18 +47,6 @@ class DemandConfig:
         range=(0.0, 3600.0)))
 
 
-#: Lockstep: the writer keeps as many samples as the control topics' writers. A reliable reader
-#: gets back what its transport dropped only from the writer's history, and this VM stops a
-#: process for up to ~140 ms (bench/hiccup.py) - long enough for a stopped recorder's
-#: shared-memory port to overflow and for the player, publishing ~1.6 k samples/s, to move 100
-#: samples on: the lockstep trace then held a demand 2.6 kN off for some rows (1 in ~6 fresh
-#: clones). Realtime keeps 100 (a deeper history slowed the controller's recovery on a lossy
-#: link, and at 50 Hz 100 samples are 2 s).
-LOCKSTEP_DEMAND_QOS = QoSProfile(history=ifc.LATCHED_QOS.history, depth=ifc.CONTROL_QOS.depth,
-                                 reliability=ifc.LATCHED_QOS.reliability,
-                                 durability=ifc.LATCHED_QOS.durability)
-
-
 class DemandNode(EwbNode):
     @classmethod
     def parameter_specs(cls) -> list[ParamSpec]:
@@ -73,7 +60,7 @@ class DemandNode(EwbNode):
         self.counts.update(published=0, skipped_samples=0, clock_jumps=0)
         self.encode = cdr.WrenchWriter(self.identity)
         self.pub = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                         LOCKSTEP_DEMAND_QOS if self.mode == 'lockstep'
+                                         ifc.DEEP_DEMAND_QOS if self.mode == 'lockstep'
                                          else ifc.LATCHED_QOS)
         self.clock_ns = -1
         self.new_clock = False

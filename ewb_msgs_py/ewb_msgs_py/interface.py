@@ -64,6 +64,7 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
     'DIAGNOSTICS', 'CLOCK', 'EWB_TOPICS', 'CORNER_TOPICS', 'PLANT_TOPICS', 'MOTOR_JOINT',
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
     'topic_in', 'corner_of_topic', 'relative_topic', 'CONTROL_QOS', 'LATCHED_QOS',
+    'DEEP_DEMAND_QOS',
     'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
     'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
     'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
@@ -83,6 +84,16 @@ CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The demand as deep as the control topics (reliable, transient local): what the lockstep
+#: demand player writes and the recorder reads. A reliable reader gets back what its transport
+#: dropped only from the writer's history, and this VM stops a process for up to ~140 ms
+#: (bench/hiccup.py): a stopped recorder's shared-memory port overflows while the lockstep
+#: player moves on ~1.6 k samples/s - with 100 kept on either side a lockstep trace held a
+#: demand 1.85-2.6 kN off. Realtime players keep LATCHED_QOS (a deeper history slowed the
+#: controller's recovery on a lossy link; at 50 Hz 100 samples are 2 s).
+DEEP_DEMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=CONTROL_QOS.depth,
+                             reliability=LATCHED_QOS.reliability,
+                             durability=LATCHED_QOS.durability)
 #: As diagnostic_updater publishes.
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,

@@ -79,17 +79,6 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        durability=ifc.CLOCK_QOS.durability)
 
 
-#: The demand likewise: reliable and transient-local as the suite reads it, but as deep as the
-#: control topics. Its writers keep 100 in realtime (a late joiner wants the newest, and a
-#: deeper writer history slowed the controller's recovery on a lossy link) and as many as the
-#: control topics in lockstep (ewb_controller.demand_node); a reader keep-last 100 deep
-#: dropped demands whenever the recorder fell 100 samples behind - 66 ms of a starved
-#: recorder in a lockstep run (a lockstep trace then showed a demand 1.85 kN off).
-DEMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=ifc.CONTROL_QOS.depth,
-                        reliability=ifc.LATCHED_QOS.reliability,
-                        durability=ifc.LATCHED_QOS.durability)
-
-
 def reader_qos(topic: str) -> QoSProfile:
     """How the recorder and the live view read an EWB topic: the suite's QoS, deeper for
     /diagnostics, the clocks and the demand."""
@@ -99,8 +88,12 @@ def reader_qos(topic: str) -> QoSProfile:
     if rel in (ifc.CLOCK, ifc.CORNER_CLOCK):
         return CLOCK_QOS
     if rel == ifc.CLAMP_FORCE_DEMAND:
-        return DEMAND_QOS
+        # As deep as the control topics: a reader 100 deep dropped demands whenever the
+        # recorder fell 100 samples behind - 66 ms of a starved recorder in a lockstep run.
+        return ifc.DEEP_DEMAND_QOS
     return ifc.qos_for(topic)
+
+
 #: A snapshot is written this long after its window closed: what DDS received up to the end of
 #: the window has been taken by then.
 SNAPSHOT_GRACE_S = 0.2
