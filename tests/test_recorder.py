@@ -165,6 +165,47 @@ def test_sigkill_leaves_the_completed_chunks_and_repair_recovers_them(ros, tmp_p
     assert ros_processes_of_this_session() == []
 
 
+def test_batched_takes_lose_nothing_and_log_the_reception_time(ros, tmp_path, report):
+    """take_batch_s at its largest (20 ms): a burst far larger than one batch is recorded
+    whole, and a paced stream keeps the time DDS received each message as its log time - a
+    log time taken at the take would lag the stamps by ~10 ms on median."""
+    import statistics
+    import rclpy
+    from ewb_msgs_py import cdr
+    from ewb_recorder.bag import read_raw
+    bag = tmp_path / 'bag'
+    rec = start_recorder(tmp_path, bag, take_batch_s=0.02, topics=ENCODER)
+    node = rclpy.create_node('ewb_test_publisher_batch')
+    pub = node.create_publisher(ifc.JointState, ENCODER, ifc.CONTROL_QOS)
+    try:
+        deadline = time.monotonic() + 30
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        burst, paced = 3000, 1000
+        for k in range(burst):
+            pub.publish(ifc.encoder_msg(time.time_ns(), float(k), 0.0))
+        time.sleep(0.5)
+        t_next = time.monotonic()
+        for k in range(paced):
+            t_next += 0.002
+            time.sleep(max(0.0, t_next - time.monotonic()))
+            pub.publish(ifc.encoder_msg(time.time_ns(), float(burst + k), 0.0))
+        time.sleep(1.0)
+    finally:
+        code = rec.stop()
+        node.destroy_node()
+    assert code == 0, rec.log()
+    got = [(log_ns, cdr.decode_encoder(data)) for topic, log_ns, data in read_raw(bag)
+           if topic == ENCODER]
+    assert sorted(d[3][0] for _, d in got) == [float(k) for k in range(burst + paced)]
+    lag_ms = [(log_ns - d[0]) * 1e-6 for log_ns, d in got if d[3][0] >= burst]
+    p50 = statistics.median(lag_ms)
+    report(f'take_batch_s=0.02: {burst} + {paced} messages all recorded; paced at 2 ms, '
+           f'log time - stamp p50 {p50:.2f} ms, max {max(lag_ms):.1f} ms')
+    assert 0.0 <= p50 < 5.0
+
+
 def test_unwritable_or_existing_output_is_a_clear_error(tmp_path):
     for path in ('/proc/ewb_cannot_write_here', str(tmp_path)):
         r = subprocess.run([str(BIN / 'ewb-recorder'), '--ros-args', '-p', f'output:={path}'],

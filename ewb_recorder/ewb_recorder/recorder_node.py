@@ -58,12 +58,21 @@ from ewb_recorder.snapshot import (LEVEL_NAMES, LevelTrigger, Snapshot, Snapshot
 from ewb_runtime.node import EwbNode, Level
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
+from ewb_runtime.signals import STOP
 from ewb_runtime.realtime import quiet_gc, request_realtime_priority
 
 __all__ = ['RecorderConfig', 'RecorderNode', 'main', 'recorded_topics', 'reader_qos']
 
 #: Diagnostics period, s.
 STATUS_PERIOD_S = 1.0
+#: The recorder's take batching (``take_batch_s``). Taking each message as it arrived woke the
+#: recorder's main thread for nearly every one of the ~8 samples per period and corner: half
+#: of its CPU (lockstep, four corners: 205 of 415 us per period) and a context switch on the
+#: two cores the loops share. Batched over 2 ms the recorder's main thread took half the CPU,
+#: lockstep ran 8-12 % faster for one corner and 5-6 % for four (2026-12-14, 3 runs each).
+#: Nothing is lost meanwhile: the shallowest reader history (1000 samples) holds 1 s of the
+#: busiest topic, and the log time is the reception time DDS stamped, not the take.
+TAKE_BATCH_S = 0.002
 #: History kept per discovered topic between two takes (the EWB topics use their own QoS).
 DISCOVERED_DEPTH = 1000
 #: /diagnostics as the suite reads it (reliable, volatile), but 1000 deep: the writers keep 10,
@@ -153,6 +162,10 @@ class RecorderConfig:
     trigger_names: str = dataclasses.field(default='', metadata=param(
         'Snapshot: status names (node FQNs, e.g. /fl/ewb_controller) that may trigger; '
         'empty: every node but this recorder.'))
+    take_batch_s: float = dataclasses.field(default=TAKE_BATCH_S, metadata=param(
+        'After a wake-up that took messages, wait this long before taking again, s: the next '
+        'wake-up takes what arrived meanwhile. Log times stay DDS reception times. 0: take '
+        'each message as it arrives.', range=(0.0, 0.02), runtime=True))
 
 
 def _starts_with_stamp(msg_type: Any) -> bool:
@@ -548,7 +561,8 @@ class RecorderNode(EwbNode):
                     next_space = now_mono + STATUS_PERIOD_S
                 wait = self._serve_snapshots() if self.snapper is not None else 0.1
                 self.poll_writers()          # ewb-bringup starts a run once we hear every writer
-                self.loop.spin_once(min(wait, 0.05))
+                if self.loop.spin_once(min(wait, 0.05)) and self.values['take_batch_s'] > 0:
+                    STOP.wait(self.values['take_batch_s'])
         except (OSError, BagError) as exc:
             if self.writer is None:
                 raise
