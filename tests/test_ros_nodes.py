@@ -298,6 +298,20 @@ def test_demand_player_bounds_its_catch_up_after_a_clock_jump(ros, tmp_path):
     assert max(stamps) == pytest.approx(3600.07, abs=1e-9)
 
 
+def test_demand_player_refuses_a_lookahead_its_lockstep_readers_cannot_hold():
+    """(lookahead_s + max_catch_up_s) * rate_hz samples may go out at once; the lockstep
+    readers keep ifc.DEEP_DEMAND_QOS.depth (5000): 4.5 s at 1 kHz would drop the oldest."""
+    r = subprocess.run([str(BIN / 'ewb-demand'), '--ros-args', '-p', 'lookahead_s:=4.5'],
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and 'Traceback' not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert 'lookahead_s=4.5' in r.stderr and '5501 samples' in r.stderr, r.stderr
+    # Realtime publishes no bursts: the same lookahead is accepted there.
+    from ewb_controller.demand_node import DemandConfig
+    assert DemandConfig(lookahead_s=4.5, mode='realtime').lookahead_s == 4.5
+    assert DemandConfig(lookahead_s=3.9).lookahead_s == 3.9        # 4901 samples: held
+
+
 def test_demand_player_refuses_a_bad_profile_at_start_and_at_runtime(ros, tmp_path):
     bad = tmp_path / 'bad.csv'
     bad.write_text('t,clamp_force_N\n0,0\n0.1,nan\n')

@@ -168,8 +168,13 @@ class ControllerNode(EwbNode):
         self.pub_mu = self.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE, q)
         self.pub_force = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_ESTIMATE, q)
         sub_enc = self.subscribe_hot(ifc.JointState, ifc.ENCODER, q, self.on_encoder)
+        # Lockstep: as deep as the player's writer. The player runs lookahead_s ahead of /clock
+        # and publishes that much at once when the clock moves after a stop (the machine's, a
+        # peer's): a reader 100 deep lost the oldest of 101 samples at once, and with them
+        # the demand for t = 0 (four corners, lookahead 0.1 s).
         sub_dem = self.subscribe_hot(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                     ifc.LATCHED_QOS, self.on_demand)
+                                     ifc.DEEP_DEMAND_QOS if self.lockstep else ifc.LATCHED_QOS,
+                                     self.on_demand)
         watched = [(sub_enc.topic_name, self.encoder_gate, 'encoder_writers'),
                    (sub_dem.topic_name, self.demand_gate, 'demand_writers')]
         if self.needs_force:
@@ -331,7 +336,12 @@ class ControllerNode(EwbNode):
         if self.lockstep:
             t_s = (t_ns // self.period_ns) * self.period_s
             if aligned:
-                self.watch.on_valid(self.aligner.at('demand', t_ns), t_s)
+                value = self.aligner.at('demand', t_ns)
+                # NaN: nothing stamped at or before t_k arrived (the first samples lost): the
+                # demand policy decides (none yet: 0 N; else stale), never a NaN into the law,
+                # whose adaptation it would poison for the rest of the run.
+                if math.isfinite(value):
+                    self.watch.on_valid(value, t_s)
             value, state = self.watch.demand(t_s)
         else:
             value, state = self.watch.demand(time.monotonic())

@@ -46,6 +46,17 @@ class DemandConfig:
         'Lockstep: a /clock jump ahead of more than this is skipped, not played, s.',
         range=(0.0, 3600.0)))
 
+    def __post_init__(self) -> None:
+        # What one wake-up may publish at once must fit the lockstep readers' histories (the
+        # controller's and the recorder's keep ifc.DEEP_DEMAND_QOS.depth): more would drop
+        # the oldest unread samples and the run would no longer be the offline run.
+        burst = int((self.lookahead_s + self.max_catch_up_s) * self.rate_hz) + 1
+        if self.mode == 'lockstep' and burst > ifc.DEEP_DEMAND_QOS.depth:
+            raise ValueError(f'lookahead_s={self.lookahead_s!r}: with max_catch_up_s='
+                             f'{self.max_catch_up_s!r} at rate_hz={self.rate_hz!r} up to '
+                             f'{burst} samples at once, more than a lockstep reader keeps '
+                             f'({ifc.DEEP_DEMAND_QOS.depth})')
+
 
 class DemandNode(EwbNode):
     @classmethod

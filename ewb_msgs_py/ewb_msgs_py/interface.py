@@ -85,7 +85,7 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: The demand as deep as the control topics (reliable, transient local): what the lockstep
-#: demand player writes and the recorder reads. A reliable reader gets back what its transport
+#: demand player writes and the lockstep controller and the recorder read. A reliable reader gets back what its transport
 #: dropped only from the writer's history, and this VM stops a process for up to ~140 ms
 #: (bench/hiccup.py): a stopped recorder's shared-memory port overflows while the lockstep
 #: player moves on ~1.6 k samples/s - with 100 kept on either side a lockstep trace held a
