@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import threading
 import time
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +17,7 @@ import pytest
 from ewb_msgs_py import interface as ifc
 from ewb_sim.io import read_trace_csv
 from ewb_sim.metrics import TRACE_COLUMNS
-from ros_support import BIN, NodeProcess, ros_processes_of_this_session
+from ros_support import BIN, NodeProcess, node_children, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(400)
 
@@ -54,28 +58,71 @@ def four_corners(ros, tmp_path_factory):
     return r, out, topics, nodes
 
 
+def _equal_to_offline(out: Path, corner: str, mu: float, duration: str, steps: int) -> None:
+    sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', '--mu', str(mu), '--duration', duration,
+                          '--out', str(out / f'sim_{corner}'), '--no-plot'],
+                         capture_output=True, text=True, timeout=120)
+    assert sim.returncode == 0, sim.stderr
+    ros = read_trace_csv(out / 'ros' / f'trace_{corner}.csv')
+    off = read_trace_csv(out / f'sim_{corner}' / 'trace.csv')
+    assert ros.shape == off.shape == (steps, len(TRACE_COLUMNS)), corner
+    for name in ('demand_N', 'clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad',
+                 'mu_true'):
+        i = TRACE_COLUMNS.index(name)
+        scale = np.maximum(np.abs(off[:, i]), 1e-6 * np.max(np.abs(off[:, i])))
+        assert np.max(np.abs(ros[:, i] - off[:, i]) / scale) <= 1e-9, (corner, name)
+
+
 def test_four_corners_each_equal_their_own_offline_run(four_corners):
     r, out, _, _ = four_corners
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     metrics = json.loads((out / 'ros' / 'metrics.json').read_text())
     assert set(metrics) == set(MU)                       # one block per corner
     for corner, mu in MU.items():
-        sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', '--mu', str(mu), '--duration',
-                              DURATION, '--out', str(out / f'sim_{corner}'), '--no-plot'],
-                             capture_output=True, text=True, timeout=120)
-        assert sim.returncode == 0, sim.stderr
-        ros = read_trace_csv(out / 'ros' / f'trace_{corner}.csv')
-        off = read_trace_csv(out / f'sim_{corner}' / 'trace.csv')
-        assert ros.shape == off.shape == (500, len(TRACE_COLUMNS)), corner
-        for name in ('clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad', 'mu_true'):
-            i = TRACE_COLUMNS.index(name)
-            scale = np.maximum(np.abs(off[:, i]), 1e-6 * np.max(np.abs(off[:, i])))
-            assert np.max(np.abs(ros[:, i] - off[:, i]) / scale) <= 1e-9, (corner, name)
+        _equal_to_offline(out, corner, mu, DURATION, 500)
         # No crosstalk: each corner estimated its own pad friction.
         assert abs(metrics[corner]['mu_hat_final'] - mu) < 0.01, corner
         m_off = json.loads((out / f'sim_{corner}' / 'metrics.json').read_text())
         assert metrics[corner]['mu_error_final'] == pytest.approx(m_off['mu_error_final'],
                                                                   rel=1e-9)
+
+
+def test_a_controller_stopped_mid_run_leaves_every_corner_equal_to_its_offline_run(
+        ros, tmp_path):
+    """One corner's controller stopped (SIGSTOP) for 0.3 s in a four-corner lockstep run, as
+    this VM stops a process by itself for up to ~140 ms: its plant waits, the shared /clock
+    stands still, every player waits at its lookahead (0.1 s with several corners), and when
+    the controller goes on every corner still equals its offline run. Each player also
+    publishes its whole lookahead at once at the start (101 samples): a controller that read
+    the demand 100 deep lost the oldest and this test failed 1 of 2 runs."""
+    duration = '3.0'
+    proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mode', 'lockstep', '--corners',
+                             'fl,fr,rl,rr', '--mu', ','.join(f'{c}={m}' for c, m in MU.items()),
+                             '--duration', duration, '--out', str(tmp_path / 'ros')],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+    try:
+        t0 = time.monotonic()
+        deadline = t0 + 60.0
+        while 'fl_controller' not in node_children(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        controller = node_children(proc.pid)['fl_controller']
+        time.sleep(3.0)          # connect takes ~1-2 s with 14 processes; the run ~5 s
+        assert proc.poll() is None
+        stopped = time.monotonic()
+        os.kill(controller, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(controller, signal.SIGCONT)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out + err
+    overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
+    assert overhead['run_started_s'] < stopped - t0 < overhead['run_ended_s'] - 0.3, overhead
+    for corner, mu in MU.items():
+        _equal_to_offline(tmp_path, corner, mu, duration, 3000)
+    assert ros_processes_of_this_session() == []
 
 
 def test_the_bag_reports_per_corner(four_corners):

@@ -35,6 +35,15 @@ __all__ = ['Scenario', 'run_scenario', 'REALTIME_PRIORITY']
 
 #: SCHED_FIFO priority asked for the plants' and controllers' loops in realtime mode.
 REALTIME_PRIORITY = 50
+#: The demand players' lookahead when several corners run in lockstep, s (the player's own
+#: default, 0.02 s, stands for one corner). /clock is then the slowest corner's time, passed on
+#: by the clock authority every 5 ms, so the lookahead is all the slack a corner has before it
+#: waits for its demand: with 0.02 s the corners kept catching up with each other, each wait a
+#: wake-up more for the controller. 0.1 s ran four corners 4-12 % faster (2026-12-14, runs
+#: alternated: 0.53-0.54x -> 0.55-0.57x, and 0.53-0.56x -> 0.59-0.60x with the recorder's
+#: take batching; one corner: no difference). Every corner's run stays its offline run; the
+#: players publish 101 samples at once at the start, which the lockstep readers hold.
+CORNERS_LOOKAHEAD_S = 0.1
 TIMING_KEYS_INT = ('late', 'steps', 'published', 'overrun_steps', 'refused_voltage',
                    'foreign_voltage', 'stale_voltage', 'clipped_commands', 'guarded_periods',
                    'failsafe_entries', 'failsafe_periods')
@@ -112,7 +121,9 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
                                *_ros_args(ns, {
                                    'profile': sc.demand[ns], 'mode': sc.mode,
                                    # Lockstep: the control-rate grid; realtime: 50 Hz is plenty.
-                                   'rate_hz': float(spec.rate_hz) if not rt else 50.0})]
+                                   'rate_hz': float(spec.rate_hz) if not rt else 50.0,
+                                   **({'lookahead_s': CORNERS_LOOKAHEAD_S}
+                                      if several and not rt else {})})]
     if several and not rt:
         out['clock'] = [str(find_executable('ewb_bringup', 'clock')),
                         *_ros_args('', {'corners': ','.join(sc.corners)})]
