@@ -7,16 +7,20 @@ for the sink, as ``ewb-bringup --corners`` runs them):
 
 plant
     publishes the encoder sample and then its three ground-truth samples (the plant node's
-    clamp_force, pad_mu, plant_motor), waits for the command that answers the sample, repeats;
+    clamp_force, pad_mu, plant_motor), and every 5th period its simulated time (the plant
+    node's clock, every 5 ms); waits for the command that answers the sample, repeats;
     prints the periods per second. With RATE_HZ it paces the samples on the wall clock (as
     the realtime plant) and prints the encoder -> command round trips (p50, p99, max).
 controller
     answers every encoder sample with the command, then publishes its two estimates (as the
     controller node does: the command first).
 player
-    publishes one demand per encoder sample (the demand player's share).
+    publishes five demands per clock sample (the demand player's share: it follows the
+    clock; with four corners here each player its own corner's clock, where the nodes have a
+    clock authority in between).
 sink
-    takes everything on every topic and drops it (a recorder without its bag).
+    takes everything on every topic and drops it, batched as the recorder takes
+    (``take_batch_s``): a recorder without its bag.
 
 Every topic with the nodes' QoS (reliable, transient local, 5000 deep), serialized messages of
 the nodes' sizes, the suite's take loop, no law, no model, no bag. The bench compares the
@@ -35,7 +39,9 @@ from ewb_msgs_py import cdr, interface as ifc
 
 PLANT_EXTRAS = ('clamp_force', 'pad_mu', 'plant_motor')
 CONTROLLER_EXTRAS = ('pad_mu_hat', 'clamp_force_hat')
-TOPICS = ('encoder', 'command', 'demand', *PLANT_EXTRAS, *CONTROLLER_EXTRAS)
+TOPICS = ('encoder', 'command', 'demand', 'clock', *PLANT_EXTRAS, *CONTROLLER_EXTRAS)
+#: Periods per clock sample (the plant node's clock_period_s at 1 kHz).
+CLOCK_EVERY = 5
 
 
 def main() -> None:
@@ -66,18 +72,19 @@ def main() -> None:
         quiet_gc()
     end = time.monotonic() + seconds + 20.0
     if role == 'sink':
+        from ewb_recorder.recorder_node import CLOCK_QOS, TAKE_BATCH_S
         for corner in corners:
             for topic in TOPICS:
-                kind = ifc.JointState if topic == 'encoder' else ifc.Vector3Stamped
-                loop.subscribe(kind, name(topic, corner), q, lambda d, i: None)
+                kind = {'encoder': ifc.JointState, 'clock': ifc.Clock}.get(topic,
+                                                                          ifc.Vector3Stamped)
+                loop.subscribe(kind, name(topic, corner),
+                               CLOCK_QOS if topic == 'clock' else q, lambda d, i: None)
         while time.monotonic() < end:
-            loop.spin_once(0.1)
-    elif role in ('controller', 'player'):
-        if role == 'controller':
-            cmd = pub('command')
-            extras = [pub(t) for t in CONTROLLER_EXTRAS]
-        else:
-            cmd, extras = pub('demand'), []
+            if loop.spin_once(0.1):
+                time.sleep(TAKE_BATCH_S)
+    elif role == 'controller':
+        cmd = pub('command')
+        extras = [pub(t) for t in CONTROLLER_EXTRAS]
 
         def answer(data: bytes, info: object) -> None:
             t, _, _, pos, _ = cdr.decode_encoder(data)
@@ -87,16 +94,27 @@ def main() -> None:
         loop.subscribe(ifc.JointState, name('encoder'), q, answer)
         while time.monotonic() < end:
             loop.spin_once(0.1)
+    elif role == 'player':
+        demand = pub('demand')
+
+        def play(data: bytes, info: object) -> None:
+            t = cdr.decode_clock(data)
+            for k in range(CLOCK_EVERY):
+                demand.publish(vec(t + k * 1_000_000, 1.0, 2.0, 3.0))
+        loop.subscribe(ifc.Clock, name('clock'), ifc.CLOCK_QOS, play)
+        while time.monotonic() < end:
+            loop.spin_once(0.1)
     else:
         enc = pub('encoder', ifc.JointState)
         extras = [pub(t) for t in PLANT_EXTRAS]
+        clock = node.create_publisher(ifc.Clock, name('clock'), ifc.CLOCK_PUBLISH_QOS)
         encode = cdr.EncoderWriter('/floor')
         answered = [-1]
         sub = loop.subscribe(ifc.Vector3Stamped, name('command'), q,
                              lambda d, i: answered.__setitem__(0, cdr.decode_vector3(d)[0]))
         # Every role's reader matched (the sink's too), as the launcher's start gate waits.
-        want = {'controller': 1, 'player': 1, 'sink': 1}
-        while enc.get_subscription_count() < sum(want.values()) or sub.get_publisher_count() < 1:
+        while (enc.get_subscription_count() < 2 or clock.get_subscription_count() < 2
+               or sub.get_publisher_count() < 1):
             time.sleep(0.05)
         time.sleep(1.0)
         k, t_end = 0, time.monotonic() + seconds
@@ -110,6 +128,8 @@ def main() -> None:
             sent = time.monotonic()           # as the plant node measures it
             for p in extras:
                 p.publish(vec(t_ns, 1.0, 2.0, 3.0))
+            if k % CLOCK_EVERY == 0:
+                clock.publish(cdr.encode_clock(t_ns))
             while answered[0] != t_ns:
                 loop.spin_once(1.0)
             rtt.append(time.monotonic() - sent)
