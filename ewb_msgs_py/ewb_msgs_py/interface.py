@@ -85,12 +85,13 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: The demand as deep as the control topics (reliable, transient local): what the lockstep
-#: demand player writes and the lockstep controller and the recorder read. A reliable reader gets back what its transport
-#: dropped only from the writer's history, and this VM stops a process for up to ~140 ms
-#: (bench/hiccup.py): a stopped recorder's shared-memory port overflows while the lockstep
-#: player moves on ~1.6 k samples/s - with 100 kept on either side a lockstep trace held a
-#: demand 1.85-2.6 kN off. Realtime players keep LATCHED_QOS (a deeper history slowed the
-#: controller's recovery on a lossy link; at 50 Hz 100 samples are 2 s).
+#: demand player writes and the lockstep controller and recorder read. A reliable reader gets
+#: back what its transport dropped only from the writer's history, and this VM stops a
+#: process for up to ~140 ms (bench/hiccup.py): a stopped recorder's shared-memory port
+#: overflows while the lockstep player moves on ~1.6 k samples/s - with 100 kept on either
+#: side a lockstep trace held a demand 1.85-2.6 kN off. Realtime players keep LATCHED_QOS (a
+#: deeper history slowed the controller's recovery on a lossy link; at 50 Hz 100 samples are
+#: 2 s).
 DEEP_DEMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=CONTROL_QOS.depth,
                              reliability=LATCHED_QOS.reliability,
                              durability=LATCHED_QOS.durability)
