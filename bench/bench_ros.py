@@ -204,6 +204,39 @@ def pattern_floor(seconds: float = 5.0, rate_hz: float = 0.0, corners: str = '')
             p.wait()
 
 
+def plant_step_cold(n: int = 3000) -> dict:
+    """The plant node's per-period Python (driver step, exact model step) in this process,
+    CPU per period: back to back (hot caches), after a 0.3 ms sleep (the core idles, as between
+    two lockstep periods), and after 8 MB of other memory were touched (what the other
+    processes of a run leave in the caches)."""
+    import numpy as np
+    from ewb_plant.driver import MotorDriver
+    from ewb_plant.params import nominal_params
+    from ewb_plant.simulator import EWBSimulator
+    p = nominal_params()
+    sim, drv = EWBSimulator(p, 0.35), MotorDriver(p)
+    drv.command(1.0, 0.0)
+    sim.step(0.0, 0.001)                      # the discretization, once
+    other = np.ones(8 << 20, dtype=np.uint8)
+    out = {}
+    for mode in ('hot', 'after_sleep', 'after_eviction'):
+        total, t = 0.0, 0.0
+        for _ in range(n):
+            if mode == 'after_sleep':
+                time.sleep(0.0003)
+            elif mode == 'after_eviction':
+                other[::64] += 1
+            c0 = time.thread_time()
+            theta, omega = sim.measurement()
+            d = drv.step(t, theta, omega)
+            drv.command(1.0, t)
+            sim.step(d.voltage_V, 0.001)
+            total += time.thread_time() - c0
+            t += 0.001
+        out[f'{mode}_us'] = 1e6 * total / n
+    return out
+
+
 def hiccup_probe(seconds: float) -> subprocess.Popen:
     """The machine's scheduling stalls (``hiccup.py``), measured beside a run."""
     return subprocess.Popen([sys.executable, str(Path(__file__).with_name('hiccup.py')),
@@ -276,6 +309,7 @@ def main() -> int:
     report: dict = {'machine_idle': json.loads(hiccup_probe(idle_s).communicate()[0]),
                     'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
                     'echo_take_loop_udpv4': echo('take', transports='UDPv4'),
+                    'plant_step_cpu': plant_step_cold(),
                     'pattern_floor': pattern_floor(),
                     'pattern_floor_1khz': pattern_floor(10.0 if args.quick else 30.0, 1000.0)}
     e = report['echo_take_loop']
@@ -326,6 +360,9 @@ def main() -> int:
                                  f'p99 {m["p99_us"]:6.0f} us  max {m["max_us"]:7.0f} us'),
         ('pattern floor', f'{report["pattern_floor"]["per_s"]:7.0f} periods/s (the lockstep\'s '
                           'messages, no work)'),
+        ('plant step, CPU', 'hot {hot_us:.1f} us, after a sleep {after_sleep_us:.1f} us, after '
+                            'an eviction {after_eviction_us:.1f} us per period'.format(
+                                **report['plant_step_cpu'])),
         ('pattern floor, 1 kHz', f'rtt p50 {f1k["rtt_p50_us"]:6.0f} us  p99 '
                                  f'{f1k["rtt_p99_us"]:6.0f} us  max {f1k["rtt_max_us"]:7.0f} us  '
                                  f'late {100 * f1k.get("late_share", 0.0):.2f} %'),
