@@ -51,6 +51,15 @@ rows; 2 cores, Fast DDS over shared memory; figures of one quiet run, 2026-12-14
   that does nothing with the messages stays below
   0.3 of the bare writer through this transport on two cores, so the 0.3x target is not met;
   ``ratio_recorder_to_bare_subscriber`` is the figure of the recorder's own overhead.
+* Later (2026-12-14, the recorder takes in 2 ms batches, ``take_batch_s``): at 60 k msg/s the
+  recorder's CPU per message fell from 9.7-10.2 to 7.7-8.7 us (3 runs each, alternated; one
+  of the three unbatched runs lost messages, no batched one); at 80 k both lose, the
+  publisher itself sending only 43-59 k/s with the recorder matched (20 us of its CPU per
+  message against 9 us with the bare subscriber). That run's bare subscriber was lossless up
+  to 98 k msg/s, 0.35 of the bare writer: so a reader can pass 0.3 here, and the recorder's
+  gap is its own CPU per message once the two cores are shared with the publisher (14-17 us
+  at 80-100 k against the bare subscriber's 7: its writer thread, the handler, contention).
+  Recorder lossless up to 40-60 k msg/s: 0.15-0.19 of the bare writer. Not met.
 """
 
 from __future__ import annotations

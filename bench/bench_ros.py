@@ -45,21 +45,38 @@ take, plus the law and the exact plant step in Python; the rest of a period's sa
 truth, estimates, /clock, the demand) are published beside that path, and every sample also
 goes to the recorder.
 
-Lockstep is CPU-bound (~1.65 of the 2 cores busy), and most of the CPU is the middleware's per
-message: the pattern floor - the same eight samples per period between processes that do
-nothing else - reached 0.45-0.63 of the one-message echo (4 runs, 2026-12-14), and the nodes
-0.58-0.72 of the floor; 0.8 of the echo is out of reach with this message pattern. Four corners
-reach 0.75 of their floor: there the nodes' own work (13 processes on 2 cores) is the gap. py-spy
-(200 Hz, main threads, shared memory): the plant spends 50 % of its wall time in its publishes,
-36 % waiting for and taking the command, 7 % in the exact plant step; the controller 39 % in its
-publishes (29 % the command alone), 49 % waiting/taking, 2 % in the law; the recorder's main
-thread is 60-70 % idle, its CPU is Fast DDS' delivery threads.
+Lockstep is CPU-bound (the machine ~97 % busy in a four-corner run, 146 k context switches
+per second: ~66 per corner and period), and most of the CPU is the middleware's per message:
+the pattern floor - the same eight samples per period, the plant's clock every 5 ms, the
+player's five demands per clock, a sink batched as the recorder - between processes that do
+nothing else reached 0.63-0.70 of the one-message echo (2026-12-14, after the latest
+changes; 0.45-0.63 before, with an unbatched sink and a player per period), so 0.8 of the
+echo is out of reach with this message pattern. The nodes reach 0.51-0.61 of that floor, four
+corners 0.60-0.61 of theirs. py-spy (200 Hz, main threads, shared memory): the plant spends
+50 % of its wall time in its publishes, 36 % waiting for and taking the command, 7 % in the
+exact plant step; the controller 39 % in its publishes (29 % the command alone), 49 %
+waiting/taking, 2 % in the law.
+
+What is left between the nodes and the floor is their Python per period, run cold: the plant's
+main thread, instrumented by hand (thread CPU, four corners): 66 us waiting, taking and
+checking the command, 47 us in the driver and exact model step, 42 us publishing the encoder
+sample, 50 us the other three - 205 us, against the floor plant's ~196 us for everything.
+The step alone costs 9-11 us back to back, 18-36 us after a 0.3 ms sleep and 37-45 us after 8 MB
+of other memory were touched (``plant_step_cpu``): in a run every period starts after the
+other processes have had the core. Taking the recorder's messages in 2 ms batches
+(``take_batch_s``) halved its main thread's CPU (205 against 415 us per period, four corners)
+and ran lockstep 8-12 % faster for one corner, 5-6 % for four; the players' lookahead of 0.1 s
+with several corners another 4-12 %. Tried and left: the corners pinned two per core (0.44-0.47x
+against 0.52-0.54x unpinned), heartbeats every 0.5 s instead of 0.1 s (no change: the event
+threads' CPU, ~30 us per period in each loop process, is not the heartbeats), the corner clock
+every 20 ms instead of 5 ms (within the noise).
 
 The realtime misses (late periods, the round trip's max, the fail-safe releases) come with
 stalls of the machine itself: the FIFO sleeper beside the run is woken up to 105 ms late (on
 the idle VM up to 8-10 ms in two runs, 121-138 ms in two others), and every release matched so
-far (8 of 8) followed one of its stalls. Paced at 1 kHz, the pattern floor's round trip is the
-nodes' within 12-20 % at p99.
+far (8 of 8, and 5 of 6 ERROR onsets in the last three bench runs) followed one of its
+stalls. Paced at 1 kHz, the pattern floor's round trip is the nodes' within 12-29 % at p99, and
+the floor's own p99 is 1.2-1.3x the echo's: the p99 goal is the message pattern's too.
 
 Start-up is one Python process per node (imports ~0.25 s each, a DDS participant) - five on two
 cores - then discovery (the suite's profile: announcements every 0.25 s); stop is each node's
