@@ -45,6 +45,30 @@ def ros_processes_of_this_session() -> list[int]:
 from ewb_bringup.processes import node_children  # noqa: E402,F401
 
 
+def pause_node_during_run(proc: subprocess.Popen, node: str, after_s: float,
+                          pause_s: float = 0.3, timeout: float = 300.0) -> tuple[str, str, float]:
+    """SIGSTOP the node process ``node`` of an ``ewb-bringup`` run (``proc``) ``after_s`` after
+    it appeared, for ``pause_s`` - as this VM stops processes by itself - and wait for the run
+    to end. Returns its stdout, stderr, and when the stop began (s after this call)."""
+    try:
+        t0 = time.monotonic()
+        deadline = t0 + 60.0
+        while node not in node_children(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pid = node_children(proc.pid)[node]
+        time.sleep(after_s)
+        assert proc.poll() is None, 'the run ended before the stop'
+        stopped = time.monotonic() - t0
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(pause_s)
+        os.kill(pid, signal.SIGCONT)
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return out, err, stopped
+
+
 class NodeProcess:
     """A node in its own process; ``stop()`` sends SIGINT and returns the exit code."""
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import threading
 import time
@@ -17,7 +15,7 @@ import pytest
 from ewb_msgs_py import interface as ifc
 from ewb_sim.io import read_trace_csv
 from ewb_sim.metrics import TRACE_COLUMNS
-from ros_support import BIN, NodeProcess, node_children, ros_processes_of_this_session
+from ros_support import BIN, NodeProcess, pause_node_during_run, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(400)
 
@@ -101,25 +99,11 @@ def test_a_controller_stopped_mid_run_leaves_every_corner_equal_to_its_offline_r
                              '--duration', duration, '--out', str(tmp_path / 'ros')],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL)
-    try:
-        t0 = time.monotonic()
-        deadline = t0 + 60.0
-        while 'fl_controller' not in node_children(proc.pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        controller = node_children(proc.pid)['fl_controller']
-        time.sleep(3.0)          # connect takes ~1-2 s with 14 processes; the run ~5 s
-        assert proc.poll() is None
-        stopped = time.monotonic()
-        os.kill(controller, signal.SIGSTOP)
-        time.sleep(0.3)
-        os.kill(controller, signal.SIGCONT)
-        out, err = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    # connect takes ~1-2 s with 14 processes; the run ~5 s
+    out, err, stopped = pause_node_during_run(proc, 'fl_controller', 3.0)
     assert proc.returncode == 0, out + err
     overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
-    assert overhead['run_started_s'] < stopped - t0 < overhead['run_ended_s'] - 0.3, overhead
+    assert overhead['run_started_s'] < stopped < overhead['run_ended_s'] - 0.3, overhead
     for corner, mu in MU.items():
         _equal_to_offline(tmp_path, corner, mu, duration, 3000)
     assert ros_processes_of_this_session() == []

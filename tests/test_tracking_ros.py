@@ -5,17 +5,14 @@ profile on the control-rate grid."""
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
 
 from ewb_sim.io import read_trace_csv
 from ewb_sim.metrics import TRACE_COLUMNS
-from ros_support import BIN, node_children, ros_processes_of_this_session
+from ros_support import BIN, pause_node_during_run, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -69,23 +66,7 @@ def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
     ros = subprocess.Popen([str(BIN / 'ewb-bringup'), *common, '--mode', 'lockstep',
                             '--out', str(tmp_path / 'ros')], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-    try:
-        t0 = time.monotonic()
-        deadline = t0 + 60.0
-        log = tmp_path / 'ros' / 'plant.log'
-        while 'recorder' not in node_children(ros.pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        recorder = node_children(ros.pid)['recorder']
-        time.sleep(1.6)          # connect takes ~0.7-1 s
-        assert ros.poll() is None and log.parent.is_dir()
-        stopped = time.monotonic()
-        os.kill(recorder, signal.SIGSTOP)
-        time.sleep(0.3)
-        os.kill(recorder, signal.SIGCONT)
-        out, err = ros.communicate(timeout=240)
-    finally:
-        if ros.poll() is None:
-            ros.kill()
+    out, err, stopped = pause_node_during_run(ros, 'recorder', 1.6)   # connect: ~0.7-1 s
     assert ros.returncode == 0, out + err
     overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
     a, b = _against_offline(tmp_path, common, 5000)
@@ -94,8 +75,8 @@ def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
         scale = np.maximum(np.abs(b[:, i]), 1e-6 * np.max(np.abs(b[:, i])))
         assert np.max(np.abs(a[:, i] - b[:, i]) / scale) <= 1e-9, name
     # The stop really fell inside the run (the launcher's phase stamps count from its own
-    # start, a little after t0).
-    assert overhead['run_started_s'] < stopped - t0 < overhead['run_ended_s'] - 0.3, overhead
+    # start, a little after the helper's clock starts).
+    assert overhead['run_started_s'] < stopped < overhead['run_ended_s'] - 0.3, overhead
     assert ros_processes_of_this_session() == []
 
 
