@@ -168,13 +168,11 @@ class ControllerNode(EwbNode):
         self.pub_mu = self.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE, q)
         self.pub_force = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_ESTIMATE, q)
         sub_enc = self.subscribe_hot(ifc.JointState, ifc.ENCODER, q, self.on_encoder)
-        # Lockstep: as deep as the player's writer. The player runs lookahead_s ahead of /clock
-        # and publishes that much at once when the clock moves after a stop (the machine's, a
-        # peer's): a reader 100 deep lost the oldest of 101 samples at once, and with them
-        # the demand for t = 0 (four corners, lookahead 0.1 s).
+        # Lockstep: as deep as the player's writer. The player publishes its whole lookahead at
+        # once at the start (and after a /clock jump): a reader 100 deep lost the oldest of 101
+        # samples, the demand for t = 0 with them (four corners, lookahead 0.1 s).
         sub_dem = self.subscribe_hot(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                     ifc.DEEP_DEMAND_QOS if self.lockstep else ifc.LATCHED_QOS,
-                                     self.on_demand)
+                                     ifc.demand_qos(self.lockstep), self.on_demand)
         watched = [(sub_enc.topic_name, self.encoder_gate, 'encoder_writers'),
                    (sub_dem.topic_name, self.demand_gate, 'demand_writers')]
         if self.needs_force:

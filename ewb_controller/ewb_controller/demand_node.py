@@ -71,8 +71,7 @@ class DemandNode(EwbNode):
         self.counts.update(published=0, skipped_samples=0, clock_jumps=0)
         self.encode = cdr.WrenchWriter(self.identity)
         self.pub = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                         ifc.DEEP_DEMAND_QOS if self.mode == 'lockstep'
-                                         else ifc.LATCHED_QOS)
+                                         ifc.demand_qos(self.mode == 'lockstep'))
         self.clock_ns = -1
         self.new_clock = False
         if self.mode == 'lockstep':

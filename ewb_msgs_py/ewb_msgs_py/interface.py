@@ -64,7 +64,7 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
     'DIAGNOSTICS', 'CLOCK', 'EWB_TOPICS', 'CORNER_TOPICS', 'PLANT_TOPICS', 'MOTOR_JOINT',
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
     'topic_in', 'corner_of_topic', 'relative_topic', 'CONTROL_QOS', 'LATCHED_QOS',
-    'DEEP_DEMAND_QOS',
+    'DEEP_DEMAND_QOS', 'demand_qos',
     'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
     'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
     'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
@@ -95,6 +95,12 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 DEEP_DEMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=CONTROL_QOS.depth,
                              reliability=LATCHED_QOS.reliability,
                              durability=LATCHED_QOS.durability)
+
+
+def demand_qos(lockstep: bool) -> QoSProfile:
+    """The demand's QoS for a player's writer and a controller's reader in that mode: both
+    ends deep in lockstep, where a player publishes its whole lookahead at once."""
+    return DEEP_DEMAND_QOS if lockstep else LATCHED_QOS
 #: As diagnostic_updater publishes.
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,

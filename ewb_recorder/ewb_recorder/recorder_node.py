@@ -58,8 +58,8 @@ from ewb_recorder.snapshot import (LEVEL_NAMES, LevelTrigger, Snapshot, Snapshot
 from ewb_runtime.node import EwbNode, Level
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
-from ewb_runtime.signals import STOP
 from ewb_runtime.realtime import quiet_gc, request_realtime_priority
+from ewb_runtime.signals import STOP
 
 __all__ = ['RecorderConfig', 'RecorderNode', 'main', 'recorded_topics', 'reader_qos']
 
