@@ -45,18 +45,29 @@ def ros_processes_of_this_session() -> list[int]:
 from ewb_bringup.processes import node_children  # noqa: E402,F401
 
 
-def pause_node_during_run(proc: subprocess.Popen, node: str, after_s: float,
-                          pause_s: float = 0.3, timeout: float = 300.0) -> tuple[str, str, float]:
-    """SIGSTOP the node process ``node`` of an ``ewb-bringup`` run (``proc``) ``after_s`` after
-    it appeared, for ``pause_s`` - as this VM stops processes by itself - and wait for the run
-    to end. Returns its stdout, stderr, and when the stop began (s after this call)."""
+def pause_node_during_run(proc: subprocess.Popen, node: str, at_sim_s: float,
+                          pause_s: float = 0.3,
+                          timeout: float = 300.0) -> tuple[str, str, float]:
+    """SIGSTOP the node process ``node`` of an ``ewb-bringup`` run (``proc``) for ``pause_s``
+    - as this VM stops processes by itself - once /clock has passed ``at_sim_s`` (simulated),
+    and wait for the run to end. Returns its stdout, stderr, and when the stop began (s after
+    this call). Needs rclpy initialised (the ``ros`` fixture). Timed by the run's own clock,
+    not from the launch: connecting 14 processes took 1-4 s here, and a stop timed from the
+    launch once fell before the run began."""
+    from ewb_msgs_py import interface as ifc
+    clock = Probe([ifc.CLOCK])
     try:
         t0 = time.monotonic()
-        deadline = t0 + 60.0
+        deadline = t0 + 120.0
         while node not in node_children(proc.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
         pid = node_children(proc.pid)[node]
-        time.sleep(after_s)
+
+        def sim_s() -> float:
+            msgs = clock.messages(ifc.CLOCK)
+            return msgs[-1][1].clock.sec + 1e-9 * msgs[-1][1].clock.nanosec if msgs else -1.0
+        while sim_s() < at_sim_s and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
         assert proc.poll() is None, 'the run ended before the stop'
         stopped = time.monotonic() - t0
         os.kill(pid, signal.SIGSTOP)
@@ -64,6 +75,7 @@ def pause_node_during_run(proc: subprocess.Popen, node: str, after_s: float,
         os.kill(pid, signal.SIGCONT)
         out, err = proc.communicate(timeout=timeout)
     finally:
+        clock.close()
         if proc.poll() is None:
             proc.kill()
     return out, err, stopped

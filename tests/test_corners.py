@@ -99,8 +99,7 @@ def test_a_controller_stopped_mid_run_leaves_every_corner_equal_to_its_offline_r
                              '--duration', duration, '--out', str(tmp_path / 'ros')],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL)
-    # connect takes ~1-2 s with 14 processes; the run ~5 s
-    out, err, stopped = pause_node_during_run(proc, 'fl_controller', 3.0)
+    out, err, stopped = pause_node_during_run(proc, 'fl_controller', 1.0)
     assert proc.returncode == 0, out + err
     overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
     assert overhead['run_started_s'] < stopped < overhead['run_ended_s'] - 0.3, overhead

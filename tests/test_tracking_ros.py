@@ -55,19 +55,17 @@ def test_lockstep_sine_demand_equals_the_offline_run_at_every_step(tmp_path):
     assert ros_processes_of_this_session() == []
 
 
-def test_a_recorder_stopped_mid_run_loses_no_demand(tmp_path):
+def test_a_recorder_stopped_mid_run_loses_no_demand(ros, tmp_path):
     """The recorder stopped (SIGSTOP) for 0.3 s while the lockstep runs on: every sample of
     every topic reaches the bag afterwards (the writers' histories hold what its transport
     dropped meanwhile), so the trace still equals the offline run. This VM stops processes for
     up to ~140 ms by itself (bench/hiccup.py); the demand's writer once kept too few samples."""
-    # 5 s of simulated time: the run lasts 2.4-3.5 s here (1.4-2.1x real time), so a stop
-    # 1.6 s after the recorder appears falls inside it.
     common = ['--demand', SINE, '--reference', 'step', '--mu', '0.6', '--duration', '5.0']
-    ros = subprocess.Popen([str(BIN / 'ewb-bringup'), *common, '--mode', 'lockstep',
+    run = subprocess.Popen([str(BIN / 'ewb-bringup'), *common, '--mode', 'lockstep',
                             '--out', str(tmp_path / 'ros')], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-    out, err, stopped = pause_node_during_run(ros, 'recorder', 1.6)   # connect: ~0.7-1 s
-    assert ros.returncode == 0, out + err
+    out, err, stopped = pause_node_during_run(run, 'recorder', 1.5)
+    assert run.returncode == 0, out + err
     overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
     a, b = _against_offline(tmp_path, common, 5000)
     for name in ('demand_N', 'clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad'):
