@@ -6,7 +6,8 @@ setup(
     name=package_name,
     version='0.2.0',
     packages=[package_name],
-    package_data={package_name: ['py.typed', 'fastdds_profile.xml']},
+    package_data={package_name: ['py.typed', 'fastdds_profile.xml',
+                                 'fastdds_localhost_profile.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

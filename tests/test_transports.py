@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -18,6 +19,7 @@ TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
 def clean_env(monkeypatch, tmp_path):
     for name in (TRANSPORTS_ENV, *middleware.PROFILE_ENVS, 'SKIP_DEFAULT_XML_FILE'):
         monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv(middleware.RANGE_ENV, 'SUBNET')
     monkeypatch.chdir(tmp_path)          # no DEFAULT_FASTRTPS_PROFILES.xml of the checkout's
     return monkeypatch
 
@@ -26,25 +28,51 @@ def test_the_suites_profile_and_the_transports_left_alone(clean_env):
     chosen = middleware.choose_middleware()
     for env in middleware.PROFILE_ENVS:
         assert os.environ[env] == str(middleware.PROFILE_PATH) == chosen[env]
-    assert TRANSPORTS_ENV not in os.environ
+    assert TRANSPORTS_ENV not in os.environ and os.environ[middleware.RANGE_ENV] == 'SUBNET'
     clean_env.setenv(TRANSPORTS_ENV, 'UDPv4')          # the user's choice stands
     middleware.choose_middleware()
     assert os.environ[TRANSPORTS_ENV] == 'UDPv4'
 
 
+def test_under_localhost_the_suite_builds_the_localhost_transports_itself(clean_env):
+    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
+    chosen = middleware.choose_middleware()
+    assert chosen == {**{e: str(middleware.LOCALHOST_PROFILE_PATH)
+                         for e in middleware.PROFILE_ENVS}, middleware.RANGE_ENV: 'SUBNET'}
+    assert os.environ[middleware.RANGE_ENV] == 'SUBNET'
+    # A process started from this one inherits the choice and leaves it as it is.
+    assert middleware.choose_middleware() == {}
+
+
 NS = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
 
 
-def test_the_profile_sets_the_timings_its_comment_gives():
-    # Installed with the package, and what it sets is what its comment says.
+def _timings(path) -> list[tuple[int, int]]:
+    root = ET.parse(path).getroot()
+    return [(int(e.find('f:sec', NS).text), int(e.find('f:nanosec', NS).text))
+            for e in (root.find('.//f:leaseAnnouncement', NS),
+                      root.find('.//f:heartbeatPeriod', NS))]
+
+
+def test_the_profiles_set_what_their_comments_give():
+    # Installed with the package, and what they set is what their comments say.
+    for path in (middleware.PROFILE_PATH, middleware.LOCALHOST_PROFILE_PATH):
+        assert _timings(path) == [(0, 250_000_000), (0, 100_000_000)], path
+    # No transports in the general one: those are Fast DDS' and rmw's.
     root = ET.parse(middleware.PROFILE_PATH).getroot()
-    lease = root.find('.//f:leaseAnnouncement', NS)
-    heartbeat = root.find('.//f:heartbeatPeriod', NS)
-    assert [(int(e.find('f:sec', NS).text), int(e.find('f:nanosec', NS).text))
-            for e in (lease, heartbeat)] == [(0, 250_000_000), (0, 100_000_000)]
-    # No transports: those are Fast DDS' and rmw's (the module docstring says why).
     assert root.find('.//f:userTransports', NS) is None
     assert root.find('.//f:useBuiltinTransports', NS) is None
+    # LOCALHOST's pair, as rmw_fastrtps builds it, with the deeper shared-memory port.
+    root = ET.parse(middleware.LOCALHOST_PROFILE_PATH).getroot()
+    kinds = {d.find('f:type', NS).text: d for d in root.iter(f'{{{NS["f"]}}}transport_descriptor')}
+    assert sorted(kinds) == ['SHM', 'UDPv4']
+    assert kinds['SHM'].find('f:port_queue_capacity', NS).text == '8192'
+    assert kinds['UDPv4'].find('f:interfaceWhiteList', NS) is None
+    assert kinds['UDPv4'].find('f:maxInitialPeersRange', NS).text == '32'
+    assert root.find('.//f:useBuiltinTransports', NS).text == 'false'
+    assert root.find('.//f:metatrafficUnicastLocatorList/f:locator', NS) is not None
+    assert [a.text for a in root.findall('.//f:initialPeersList//f:address', NS)] == [
+        '127.0.0.1']
 
 
 @pytest.mark.parametrize('profile_env', middleware.PROFILE_ENVS)
@@ -63,9 +91,11 @@ def test_a_profile_in_the_working_directory_is_the_users_too(clean_env, tmp_path
 
 
 #: A participant that talks to itself, then says whether Fast DDS mapped a shared-memory segment
-#: (its shared-memory transport maps its port segment when the participant is created).
+#: (its shared-memory transport maps its port segment when the participant is created) and how
+#: deep its own ports are (a port file is 52 KB at Fast DDS' 512 samples, 206 KB at 8192; the
+#: port 7000 every participant maps, of every domain, is whoever's made it first).
 SHM_CHECK = """
-import rclpy
+import rclpy, os, re
 from std_msgs.msg import String
 rclpy.init()
 n = rclpy.create_node('transport_check')
@@ -75,31 +105,149 @@ p = n.create_publisher(String, 'transport_check', 10)
 for _ in range(40):
     p.publish(String(data='x'))
     rclpy.spin_once(n, timeout_sec=0.05)
-shm = '/dev/shm/fastrtps' in open('/proc/self/maps').read()
+maps = open('/proc/self/maps').read()
+shm = '/dev/shm/fastrtps' in maps
+base = 7400 + 250 * int(os.environ['ROS_DOMAIN_ID'])     # this domain's ports, its own
+ports = {f for f, n in re.findall(r'(/dev/shm/fastrtps_port(\\d+))$', maps, re.M)
+         if base <= int(n) < base + 250}
+deepest = max((os.path.getsize(f) for f in ports), default=0)
 n.destroy_node(); rclpy.shutdown()
-print('shm' if shm else 'no-shm', len(got) > 0)
+print('shm' if shm else 'no-shm', len(got) > 0, 'deep' if deepest > 150_000 else 'shallow')
 """
 
 
-@pytest.mark.parametrize('range_, transports, expected', (
-    ('LOCALHOST', None, 'shm'),          # as the tests, the demo and the benches run
-    ('LOCALHOST', 'UDPv4', 'shm'),       # rmw replaces the transports: the variable is moot
-    ('SUBNET', 'UDPv4', 'no-shm')))      # (here it is not)
+CHECK_DOMAIN = '97'
+
+
+def _stock_localhost_env() -> dict[str, str]:
+    """A process as ROS starts it under LOCALHOST: no profile of the suite's."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in (*middleware.PROFILE_ENVS, TRANSPORTS_ENV)}
+    env.update({middleware.RANGE_ENV: 'LOCALHOST', 'SKIP_DEFAULT_XML_FILE': '1'})
+    return env
+
+
+@pytest.mark.parametrize('how, transports, expected', (
+    ('suite', None, 'shm True deep'),      # as the tests, the demo and the benches run
+    ('suite', 'UDPv4', 'shm True deep'),   # the suite's pair, as rmw's: the variable is moot
+    ('stock', None, 'shm True shallow'),   # rmw's own pair: 512 samples
+    ('udpv4', 'UDPv4', 'no-shm True shallow')))
 def test_the_profile_loads_without_complaint_and_the_transports_are_what_the_docs_say(
-        clean_env, range_, transports, expected):
+        clean_env, how, transports, expected):
     """Fast DDS prints XML errors on stderr and falls back to its defaults silently otherwise;
     and the transports are the ones ewb_runtime.middleware describes (it once claimed UDPv4
     where rmw had chosen shared memory)."""
+    from ewb_runtime.shm_ports import remove_stale_ports
+    clean_env.setenv('ROS_DOMAIN_ID', CHECK_DOMAIN)
+    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
     if transports:
         clean_env.setenv(TRANSPORTS_ENV, transports)
-    middleware.choose_middleware()
-    env = dict(os.environ, ROS_DOMAIN_ID='97', ROS_AUTOMATIC_DISCOVERY_RANGE=range_)
-    if range_ == 'SUBNET':
+    remove_stale_ports(int(CHECK_DOMAIN))      # a killed earlier run's ports are not this one's
+    if how == 'stock':
+        env = _stock_localhost_env()
+    else:
+        middleware.choose_middleware()
+        env = dict(os.environ)
+    if how == 'udpv4':
         # Loopback only (this machine's rules): the bench's UDPv4 comparison profile.
         from pathlib import Path
         xml = Path(__file__).resolve().parents[1] / 'bench' / 'fastdds_udpv4_loopback.xml'
         env.update({e: str(xml) for e in middleware.PROFILE_ENVS})
+        env[middleware.RANGE_ENV] = 'SUBNET'
     r = subprocess.run([sys.executable, '-c', SHM_CHECK], capture_output=True, text=True,
                        timeout=60, env=env)
-    assert r.returncode == 0 and r.stdout.split() == [expected, 'True'], (r.stdout, r.stderr)
+    assert r.returncode == 0 and r.stdout.split() == expected.split(), (r.stdout, r.stderr)
     assert 'XML' not in r.stderr and 'rror' not in r.stderr, r.stderr
+
+
+#: Publishes its name on pp_<name>, reads pp_<peer>, until it has 20 of the peer's or 20 s.
+PING = """
+import sys, time, rclpy
+from std_msgs.msg import String
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+me, peer = sys.argv[1], sys.argv[2]
+rclpy.init()
+n = rclpy.create_node('ping_' + me)
+q = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+got = []
+n.create_subscription(String, 'pp_' + peer, lambda m: got.append(m.data), q)
+p = n.create_publisher(String, 'pp_' + me, q)
+deadline = time.monotonic() + 20
+while time.monotonic() < deadline and len(got) < 20:
+    p.publish(String(data=me))
+    rclpy.spin_once(n, timeout_sec=0.01)
+for _ in range(50):                  # the peer may still need ours
+    p.publish(String(data=me))
+    rclpy.spin_once(n, timeout_sec=0.01)
+print(len(got), set(got) == {peer})
+"""
+
+
+def test_a_stock_localhost_process_and_a_suite_process_talk_both_ways(clean_env):
+    """The suite's LOCALHOST pair is rmw's with a deeper port: a process started as ROS starts
+    it (a user's tool) and a suite process find each other and exchange data."""
+    clean_env.setenv('ROS_DOMAIN_ID', CHECK_DOMAIN)
+    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
+    middleware.choose_middleware()
+    stock = subprocess.Popen([sys.executable, '-c', PING, 'stock', 'suite'], text=True,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             env=_stock_localhost_env())
+    suite = subprocess.run([sys.executable, '-c', PING, 'suite', 'stock'], text=True,
+                           capture_output=True, timeout=60, env=dict(os.environ))
+    out, err = stock.communicate(timeout=60)
+    for name, text, errors in (('stock', out, err), ('suite', suite.stdout, suite.stderr)):
+        count, right = text.split()
+        assert int(count) >= 20 and right == 'True', (name, text, errors)
+
+
+#: A participant that lists the port files it maps with their sizes, then waits for stdin.
+PORTS = """
+import json, os, re, sys, rclpy
+from std_msgs.msg import String
+rclpy.init()
+n = rclpy.create_node('ports_' + str(os.getpid()))
+n.create_subscription(String, 'ports_check', lambda m: None, 10)
+maps = open('/proc/self/maps').read()
+files = sorted(set(re.findall(r'/dev/shm/fastrtps_port\\d+$', maps, re.M)))
+print(json.dumps({f: os.path.getsize(f) for f in files}), flush=True)
+sys.stdin.read()
+"""
+
+
+def test_a_killed_participants_ports_are_removed_and_a_live_ones_kept(clean_env):
+    """A killed process leaves its port files behind, and the next participant with that port
+    number would open the old file at its old depth; ewb_runtime.shm_ports removes what no
+    process alive uses, and nothing a live one does."""
+    from ewb_runtime.shm_ports import SHM_DIR, domain_ports, remove_stale_ports
+    domain = 150 + os.getpid() % 50           # the sessions' domains are 10-99
+    clean_env.setenv('ROS_DOMAIN_ID', str(domain))
+    remove_stale_ports(domain)
+    mine = {str(SHM_DIR / f'fastrtps_port{p}') for p in domain_ports(domain)}
+
+    def start(env):
+        proc = subprocess.Popen([sys.executable, '-c', PORTS], text=True, env=env,
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        return proc, {f: size for f, size in json.loads(proc.stdout.readline()).items()
+                      if f in mine}
+    killed, killed_ports = start(_stock_localhost_env())
+    live, live_ports = start(_stock_localhost_env())
+    try:
+        assert killed_ports and live_ports and not set(killed_ports) & set(live_ports)
+        killed.kill()
+        killed.wait(10)
+        assert all(os.path.exists(f) for f in killed_ports)      # left behind
+        removed = remove_stale_ports(domain)
+        assert {str(SHM_DIR / f'fastrtps_port{p}') for p in removed} == set(killed_ports)
+        assert all(os.path.exists(f) for f in live_ports)
+        # The suite's next participant makes its ports anew, at the suite's depth.
+        clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
+        middleware.choose_middleware()
+        suite, suite_ports = start(dict(os.environ))
+        suite.communicate('', timeout=30)
+        new = {f: size for f, size in suite_ports.items() if f not in live_ports}
+        assert new and all(size > 150_000 for size in new.values()), suite_ports
+        assert all(size < 60_000 for size in live_ports.values()), live_ports
+    finally:
+        for proc in (killed, live):
+            if proc.poll() is None:
+                proc.communicate('', timeout=30)

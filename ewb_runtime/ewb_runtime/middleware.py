@@ -10,7 +10,15 @@ processes a launcher starts inherit it.
   ``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory, which Fast DDS loads by itself)
   stands instead.
 * **Transports: left to Fast DDS and rmw** - on one host shared memory, with UDPv4 beside it
-  (``FASTDDS_BUILTIN_TRANSPORTS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are the user's).
+  (``FASTDDS_BUILTIN_TRANSPORTS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are the user's) -
+  **except under** ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: there rmw_fastrtps puts its own
+  shared-memory transport in, whose port holds 512 samples, and a reader that falls ~8 ms
+  behind at 60 k msg/s overflows it and never catches up (``fastdds_localhost_profile.xml``
+  says what was measured). So under LOCALHOST the suite builds the same pair itself, with a
+  port of 8192 samples, in ``fastdds_localhost_profile.xml``, and sets the range to SUBNET so
+  that rmw leaves the profile's transports alone: discovery stays on this host (no multicast,
+  the peer 127.0.0.1, the user's ``ROS_STATIC_PEERS``), and stock LOCALHOST processes still
+  talk to the suite's. ``ROS_LOCALHOST_ONLY=1`` (deprecated) is left to rmw.
 
   The suite used to set ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``. Under
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (the tests, ``make demo``, the benches) that had
@@ -32,11 +40,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['choose_middleware', 'users_profile', 'PROFILE_ENVS', 'PROFILE_PATH', 'CWD_PROFILE']
+__all__ = ['choose_middleware', 'users_profile', 'PROFILE_ENVS', 'PROFILE_PATH',
+           'LOCALHOST_PROFILE_PATH', 'RANGE_ENV', 'CWD_PROFILE']
 
 #: The XML profile variables: Fast DDS 2.x reads the first, 3.x the second.
 PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 PROFILE_PATH = Path(__file__).with_name('fastdds_profile.xml')
+#: Under the discovery range LOCALHOST: the same timings, and LOCALHOST's transports built here.
+LOCALHOST_PROFILE_PATH = Path(__file__).with_name('fastdds_localhost_profile.xml')
+RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 
 
 #: Fast DDS also loads this file from the working directory (unless ``SKIP_DEFAULT_XML_FILE``
@@ -58,6 +70,15 @@ def choose_middleware() -> dict[str, str]:
     """Set what the user has not (see the module docstring); returns what was set."""
     if users_profile() is not None:
         return {}
-    chosen = {e: str(PROFILE_PATH) for e in PROFILE_ENVS}
+    if os.environ.get(RANGE_ENV, '').strip().upper() == 'LOCALHOST':
+        chosen = {**{e: str(LOCALHOST_PROFILE_PATH) for e in PROFILE_ENVS}, RANGE_ENV: 'SUBNET'}
+        # A port file left by a killed process would be reopened at its old depth.
+        from ewb_runtime.shm_ports import remove_stale_ports
+        try:
+            remove_stale_ports(int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+        except ValueError:
+            pass                          # rcl names the bad domain id itself
+    else:
+        chosen = {e: str(PROFILE_PATH) for e in PROFILE_ENVS}
     os.environ.update(chosen)
     return chosen
