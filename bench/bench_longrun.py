@@ -39,14 +39,15 @@ def rss_kib(pid: int) -> int | None:
 
 
 def main() -> int:
-    # The nodes' middleware settings, for this process's participants too.
-    from ewb_runtime.middleware import choose_middleware
-    choose_middleware()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--minutes', type=float, default=10.0)
     args = ap.parse_args()
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    # The nodes' middleware settings, for this process's participants too; after the range,
+    # which they depend on (ewb_runtime.middleware).
+    from ewb_runtime.middleware import choose_middleware
+    choose_middleware()
     duration = args.minutes * 60.0
     with tempfile.TemporaryDirectory() as tmp:
         proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mode', 'realtime', '--duration',

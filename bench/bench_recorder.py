@@ -78,7 +78,7 @@ from pathlib import Path
 
 BIN = Path(sys.executable).parent
 OUT = Path(__file__).resolve().parents[1] / 'out' / 'bench'
-RATES = (10_000, 20_000, 40_000, 60_000, 80_000, 100_000)
+RATES = (10_000, 20_000, 40_000, 60_000, 80_000, 90_000, 100_000)
 SECONDS = 2.0
 LIVE_RUN_S = 10.0
 LIVE_REPEATS = 3
