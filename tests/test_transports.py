@@ -37,11 +37,38 @@ def test_the_suites_profile_and_the_transports_left_alone(clean_env):
 def test_under_localhost_the_suite_builds_the_localhost_transports_itself(clean_env):
     clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
     chosen = middleware.choose_middleware()
-    assert chosen == {**{e: str(middleware.LOCALHOST_PROFILE_PATH)
-                         for e in middleware.PROFILE_ENVS}, middleware.RANGE_ENV: 'SUBNET'}
-    assert os.environ[middleware.RANGE_ENV] == 'SUBNET'
-    # A process started from this one inherits the choice and leaves it as it is.
-    assert middleware.choose_middleware() == {}
+    profile = str(middleware.LOCALHOST_PROFILE_PATH)
+    assert chosen == {**{e: profile for e in middleware.PROFILE_ENVS},
+                      middleware.RANGE_ENV: 'SYSTEM_DEFAULT', middleware.LOCALHOST_ENV: '1',
+                      middleware.CHOSEN_ENV: profile}
+    # A process started from this one chooses the same again: the profile is not the user's.
+    assert middleware.users_profile() is None and middleware.choose_middleware() == chosen
+    # ... unless the range was set anew for it.
+    clean_env.setenv(middleware.RANGE_ENV, 'SUBNET')
+    assert middleware.choose_middleware()[middleware.PROFILE_ENVS[0]] == str(
+        middleware.PROFILE_PATH)
+    # Another RMW than Fast DDS: LOCALHOST is rmw's to implement.
+    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
+    clean_env.setenv('RMW_IMPLEMENTATION', 'rmw_cyclonedds_cpp')
+    assert middleware.RANGE_ENV not in middleware.choose_middleware()
+    assert os.environ[middleware.RANGE_ENV] == 'LOCALHOST'
+
+
+def test_static_peers_go_into_a_copy_of_the_localhost_profile(clean_env):
+    """Under LOCALHOST rmw adds ROS_STATIC_PEERS as initial peers; under SYSTEM_DEFAULT it adds
+    nothing, so the suite writes them into its profile (the namespace test of the fault
+    campaign reaches its peer so)."""
+    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
+    clean_env.setenv('ROS_STATIC_PEERS', '10.200.1.2;localhost; ')
+    chosen = middleware.choose_middleware()
+    path = chosen[middleware.PROFILE_ENVS[0]]
+    assert path != str(middleware.LOCALHOST_PROFILE_PATH) and chosen[middleware.CHOSEN_ENV] == path
+    root = ET.parse(path).getroot()
+    assert [a.text for a in root.findall('.//f:initialPeersList//f:address', NS)] == [
+        '127.0.0.1', '10.200.1.2', '127.0.0.1']
+    # The same peers, the same file; the rest of the profile as packaged.
+    assert middleware.choose_middleware()[middleware.PROFILE_ENVS[0]] == path
+    assert _timings(path) == _timings(middleware.LOCALHOST_PROFILE_PATH)
 
 
 NS = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
@@ -214,40 +241,88 @@ sys.stdin.read()
 """
 
 
-def test_a_killed_participants_ports_are_removed_and_a_live_ones_kept(clean_env):
-    """A killed process leaves its port files behind, and the next participant with that port
-    number would open the old file at its old depth; ewb_runtime.shm_ports removes what no
-    process alive uses, and nothing a live one does."""
+def test_stale_ports_are_removed_and_those_in_use_or_fast_ddss_own_kept(clean_env):
+    """A port file that only writers opened outlives them with no lock file, and Fast DDS
+    reopens it at its old depth (seen: a stock 512-sample port reused by the suite's
+    participant); ewb_runtime.shm_ports removes such files when no process maps them, and
+    nothing a live participant uses nor a dead reader's port (Fast DDS resets that itself)."""
+    import shutil
     from ewb_runtime.shm_ports import SHM_DIR, domain_ports, remove_stale_ports
     domain = 150 + os.getpid() % 50           # the sessions' domains are 10-99
     clean_env.setenv('ROS_DOMAIN_ID', str(domain))
     remove_stale_ports(domain)
-    mine = {str(SHM_DIR / f'fastrtps_port{p}') for p in domain_ports(domain)}
-
-    def start(env):
-        proc = subprocess.Popen([sys.executable, '-c', PORTS], text=True, env=env,
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        return proc, {f: size for f, size in json.loads(proc.stdout.readline()).items()
-                      if f in mine}
-    killed, killed_ports = start(_stock_localhost_env())
-    live, live_ports = start(_stock_localhost_env())
+    ports = domain_ports(domain)
+    live = subprocess.Popen([sys.executable, '-c', PORTS], text=True, env=_stock_localhost_env(),
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     try:
-        assert killed_ports and live_ports and not set(killed_ports) & set(live_ports)
-        killed.kill()
-        killed.wait(10)
-        assert all(os.path.exists(f) for f in killed_ports)      # left behind
-        removed = remove_stale_ports(domain)
-        assert {str(SHM_DIR / f'fastrtps_port{p}') for p in removed} == set(killed_ports)
-        assert all(os.path.exists(f) for f in live_ports)
-        # The suite's next participant makes its ports anew, at the suite's depth.
-        clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
-        middleware.choose_middleware()
-        suite, suite_ports = start(dict(os.environ))
-        suite.communicate('', timeout=30)
-        new = {f: size for f, size in suite_ports.items() if f not in live_ports}
-        assert new and all(size > 150_000 for size in new.values()), suite_ports
-        assert all(size < 60_000 for size in live_ports.values()), live_ports
+        own = {f: size for f, size in json.loads(live.stdout.readline()).items()
+               if ports.start <= int(f.rsplit('port', 1)[1]) < ports.stop}
+        assert own and all(size < 60_000 for size in own.values()), own     # rmw's 512
+        # A stale port as a killed writer leaves it: a whole port file, no lock file, unmapped.
+        stale = SHM_DIR / f'fastrtps_port{ports.stop - 1}'
+        shutil.copyfile(next(iter(own)), stale)
+        # A dead reader's port: its lock file is there (Fast DDS resets such a port itself).
+        reset = SHM_DIR / f'fastrtps_port{ports.stop - 3}'
+        shutil.copyfile(next(iter(own)), reset)
+        (SHM_DIR / f'{reset.name}_el').touch()
+        try:
+            assert remove_stale_ports(domain) == [ports.stop - 1]
+            assert not stale.exists() and reset.exists()
+            assert all(os.path.exists(f) for f in own)            # the live one's, untouched
+        finally:
+            for f in (stale, reset, SHM_DIR / f'{reset.name}_el'):
+                f.unlink(missing_ok=True)
     finally:
-        for proc in (killed, live):
-            if proc.poll() is None:
-                proc.communicate('', timeout=30)
+        live.communicate('', timeout=30)
+
+
+def _outgoing_rtps(stop, seen: list) -> None:
+    """Count IPv4 UDP packets leaving on any interface but loopback to a port of this test's
+    domain or to the RTPS multicast group, until ``stop`` is set."""
+    import socket
+    import struct
+    base = 7400 + 250 * int(CHECK_DOMAIN)
+    raw = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(0x0003))
+    raw.settimeout(0.1)
+    with raw:
+        while not stop.is_set():
+            try:
+                pkt, addr = raw.recvfrom(65535)
+            except TimeoutError:
+                continue
+            if addr[0] == 'lo' or addr[2] != socket.PACKET_OUTGOING or pkt[12:14] != b'\x08\x00':
+                continue
+            if pkt[23] == 17:
+                port = struct.unpack('!H', pkt[36:38])[0]
+                if base <= port < base + 250 or pkt[30:34] == bytes((239, 255, 0, 1)):
+                    seen.append((addr[0], socket.inet_ntoa(pkt[30:34]), port))
+
+
+def test_nothing_of_the_localhost_pair_leaves_the_host(clean_env):
+    """LOCALHOST means this host: under SUBNET rmw adds the multicast group as an initial peer,
+    and the suite's profile sent its announcements out on eth0 (21 packets in 4 s) until it
+    ran under SYSTEM_DEFAULT. Watched on every interface but loopback while a suite process
+    and a stock one talk."""
+    import socket
+    import threading
+    try:
+        socket.socket(socket.AF_PACKET, socket.SOCK_RAW).close()
+    except PermissionError:
+        pytest.skip('watching the interfaces needs CAP_NET_RAW')
+    clean_env.setenv('ROS_DOMAIN_ID', CHECK_DOMAIN)
+    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
+    middleware.choose_middleware()
+    stop, seen = threading.Event(), []
+    watch = threading.Thread(target=_outgoing_rtps, args=(stop, seen), daemon=True)
+    watch.start()
+    try:
+        stock = subprocess.Popen([sys.executable, '-c', PING, 'stock', 'suite'], text=True,
+                                 stdout=subprocess.PIPE, env=_stock_localhost_env())
+        suite = subprocess.run([sys.executable, '-c', PING, 'suite', 'stock'], text=True,
+                               capture_output=True, timeout=60, env=dict(os.environ))
+        stock.communicate(timeout=60)
+    finally:
+        stop.set()
+        watch.join(5)
+    assert suite.stdout.split()[1] == 'True', suite.stdout + suite.stderr
+    assert seen == []

@@ -1,16 +1,19 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
   The suite's profile under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (the tests, make demo, the
-  benches). ewb_runtime.middleware.choose_middleware sets it, with the range SUBNET, when the
-  user has set no profile of their own: under LOCALHOST rmw_fastrtps (Jazzy, participant.cpp)
-  replaces every transport of a profile with its own pair, a default shared-memory transport and
-  UDPv4, so a deeper shared-memory port can only be had by building that pair here.
+  benches). ewb_runtime.middleware.choose_middleware sets it, with the range SYSTEM_DEFAULT,
+  when the user has set no profile of their own: under LOCALHOST rmw_fastrtps (Jazzy,
+  participant.cpp) replaces every transport of a profile with its own pair, a default
+  shared-memory transport and UDPv4, so a deeper shared-memory port can only be had by
+  building that pair here; and SYSTEM_DEFAULT is the range under which rmw adds nothing (under
+  SUBNET it adds the multicast group as an initial peer, and the announcements left the host).
 
   What LOCALHOST means is kept: no multicast (a unicast metatraffic locator stops Fast DDS from
-  creating its default multicast one), the initial peer 127.0.0.1 (ROS_STATIC_PEERS are added by
-  rmw under SUBNET as under LOCALHOST), UDPv4 without a whitelist and 32 initial peer ports, as
-  rmw has them. A participant of this profile and a stock LOCALHOST one find each other and
-  exchange data in both directions (tested).
+  creating its default multicast one, and the only initial peers are these), the initial peer
+  127.0.0.1 and the user's ROS_STATIC_PEERS (choose_middleware writes a copy with them added),
+  UDPv4 without a whitelist and 32 initial peer ports, as rmw has them. A participant of this
+  profile and a stock LOCALHOST one find each other and exchange data both ways, and none of
+  its packets leaves on another interface than loopback (both tested).
 
   What differs: a shared-memory port holds 8192 samples (Fast DDS: 512). Measured with
   bench_recorder.py's recorder at 80 k msg/s asked, 2 runs each, each variant in a domain of its

@@ -11,14 +11,18 @@ processes a launcher starts inherit it.
   stands instead.
 * **Transports: left to Fast DDS and rmw** - on one host shared memory, with UDPv4 beside it
   (``FASTDDS_BUILTIN_TRANSPORTS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are the user's) -
-  **except under** ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: there rmw_fastrtps puts its own
-  shared-memory transport in, whose port holds 512 samples, and a reader that falls ~8 ms
-  behind at 60 k msg/s overflows it and never catches up (``fastdds_localhost_profile.xml``
-  says what was measured). So under LOCALHOST the suite builds the same pair itself, with a
-  port of 8192 samples, in ``fastdds_localhost_profile.xml``, and sets the range to SUBNET so
-  that rmw leaves the profile's transports alone: discovery stays on this host (no multicast,
-  the peer 127.0.0.1, the user's ``ROS_STATIC_PEERS``), and stock LOCALHOST processes still
-  talk to the suite's. ``ROS_LOCALHOST_ONLY=1`` (deprecated) is left to rmw.
+  **except under** ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` with rmw_fastrtps: there rmw
+  puts its own shared-memory transport in, whose port holds 512 samples, and a reader that
+  falls ~7 ms behind at 80 k msg/s overflows it and never catches up
+  (``fastdds_localhost_profile.xml`` says what was measured). So under LOCALHOST the suite
+  builds rmw's LOCALHOST setup itself, with a port of 8192 samples, and sets the range to
+  SYSTEM_DEFAULT, the one range under which rmw adds nothing to a profile (under SUBNET it
+  adds the multicast group 239.255.0.1 as an initial peer, and the announcements leave the
+  host: seen on eth0 here). What LOCALHOST means is kept: no multicast, the peer 127.0.0.1 and
+  the user's ``ROS_STATIC_PEERS`` (written into a generated copy of the profile, as rmw adds
+  them), and stock LOCALHOST processes still talk to the suite's (tested). A process started
+  from one that chose so chooses again, for its own ``ROS_STATIC_PEERS``.
+  ``ROS_LOCALHOST_ONLY=1`` (deprecated) is left to rmw.
 
   The suite used to set ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``. Under
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (the tests, ``make demo``, the benches) that had
@@ -40,8 +44,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['choose_middleware', 'users_profile', 'PROFILE_ENVS', 'PROFILE_PATH',
-           'LOCALHOST_PROFILE_PATH', 'RANGE_ENV', 'CWD_PROFILE']
+__all__ = ['choose_middleware', 'users_profile', 'localhost_profile', 'PROFILE_ENVS',
+           'PROFILE_PATH', 'LOCALHOST_PROFILE_PATH', 'RANGE_ENV', 'CHOSEN_ENV', 'LOCALHOST_ENV',
+           'CWD_PROFILE']
 
 #: The XML profile variables: Fast DDS 2.x reads the first, 3.x the second.
 PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
@@ -49,6 +54,11 @@ PROFILE_PATH = Path(__file__).with_name('fastdds_profile.xml')
 #: Under the discovery range LOCALHOST: the same timings, and LOCALHOST's transports built here.
 LOCALHOST_PROFILE_PATH = Path(__file__).with_name('fastdds_localhost_profile.xml')
 RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+#: The profile the suite chose (so that a process started from this one knows it is not the
+#: user's), and that it chose it for LOCALHOST (the range then reads SYSTEM_DEFAULT).
+CHOSEN_ENV = 'EWB_FASTDDS_PROFILE'
+LOCALHOST_ENV = 'EWB_DISCOVERY_LOCALHOST'
+_FASTRTPS_RMWS = ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
 
 
 #: Fast DDS also loads this file from the working directory (unless ``SKIP_DEFAULT_XML_FILE``
@@ -58,27 +68,74 @@ CWD_PROFILE = 'DEFAULT_FASTRTPS_PROFILES.xml'
 
 def users_profile() -> str | None:
     """The user's own Fast DDS profile, if any: a variable, or the working directory's file."""
+    chosen = os.environ.get(CHOSEN_ENV)
     for env in PROFILE_ENVS:
-        if os.environ.get(env):
+        if os.environ.get(env) and os.environ[env] != chosen:
             return os.environ[env]
     if os.environ.get('SKIP_DEFAULT_XML_FILE') != '1' and Path(CWD_PROFILE).is_file():
         return str(Path(CWD_PROFILE).resolve())
     return None
 
 
+def _static_peers() -> list[str]:
+    """``ROS_STATIC_PEERS`` (';'-separated) as IPv4 addresses, as rmw resolves them; a peer
+    that does not resolve is named on stderr and left out (rmw would refuse to start)."""
+    import socket
+    import sys
+    peers = []
+    for name in (p.strip() for p in os.environ.get('ROS_STATIC_PEERS', '').split(';')):
+        if not name:
+            continue
+        try:
+            peers.append(socket.gethostbyname(name))
+        except OSError:
+            print(f'ewb: ROS_STATIC_PEERS: {name!r} does not resolve to an IPv4 address; '
+                  'left out', file=sys.stderr)
+    return peers
+
+
+def localhost_profile(peers: list[str]) -> Path:
+    """The LOCALHOST profile with ``peers`` as initial peers besides 127.0.0.1: the packaged
+    file when there are none, else a copy in the temporary directory named by its content."""
+    if not peers:
+        return LOCALHOST_PROFILE_PATH
+    import hashlib
+    import tempfile
+    from xml.sax.saxutils import escape
+    text = LOCALHOST_PROFILE_PATH.read_text()
+    own = '<locator><udpv4><address>127.0.0.1</address></udpv4></locator>'
+    extra = ''.join(f'\n          <locator><udpv4><address>{escape(a)}</address></udpv4>'
+                    '</locator>' for a in peers)
+    text = text.replace(own, own + extra, 1)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    path = Path(tempfile.gettempdir()) / f'ewb-fastdds-localhost-{digest}.xml'
+    if not path.is_file():
+        part = path.with_name(f'{path.name}.{os.getpid()}')
+        part.write_text(text)
+        os.replace(part, path)            # whole or not at all, for a concurrent reader
+    return path
+
+
 def choose_middleware() -> dict[str, str]:
     """Set what the user has not (see the module docstring); returns what was set."""
     if users_profile() is not None:
         return {}
-    if os.environ.get(RANGE_ENV, '').strip().upper() == 'LOCALHOST':
-        chosen = {**{e: str(LOCALHOST_PROFILE_PATH) for e in PROFILE_ENVS}, RANGE_ENV: 'SUBNET'}
+    range_ = os.environ.get(RANGE_ENV, '').strip().upper()
+    localhost = range_ == 'LOCALHOST' or (
+        range_ == 'SYSTEM_DEFAULT' and os.environ.get(LOCALHOST_ENV) == '1')
+    if localhost and os.environ.get('RMW_IMPLEMENTATION', _FASTRTPS_RMWS[0]) in _FASTRTPS_RMWS:
+        profile = str(localhost_profile(_static_peers()))
+        chosen = {**{e: profile for e in PROFILE_ENVS}, RANGE_ENV: 'SYSTEM_DEFAULT',
+                  LOCALHOST_ENV: '1', CHOSEN_ENV: profile}
         # A port file left by a killed process would be reopened at its old depth.
         from ewb_runtime.shm_ports import remove_stale_ports
         try:
             remove_stale_ports(int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
-        except ValueError:
-            pass                          # rcl names the bad domain id itself
+        except Exception:  # noqa: BLE001 - best effort; rcl names a bad domain id itself
+            pass
     else:
-        chosen = {e: str(PROFILE_PATH) for e in PROFILE_ENVS}
+        chosen = {**{e: str(PROFILE_PATH) for e in PROFILE_ENVS}, CHOSEN_ENV: str(PROFILE_PATH)}
+        if os.environ.get(LOCALHOST_ENV) == '1':
+            chosen[LOCALHOST_ENV] = '0'   # the range was changed since: it is the user's again
     os.environ.update(chosen)
     return chosen

@@ -5,20 +5,23 @@ counted by the processes that use it and removed by the last one that closes it.
 is killed never closes it, and the next participant with that port number opens the old file as
 it is - at the depth it was made with. A port left by a stock participant (512 samples) would
 so undo the suite's deeper port (``fastdds_localhost_profile.xml``, 8192) for as long as the
-file stays; on this machine 212 of 280 port files had no owner alive.
+file stays (on this machine 212 of 280 port files had no lock file, see below).
 
-A port is removed only when no process alive uses it: its named mutex held (Fast DDS opens and
-creates ports under it, so nobody opens it meanwhile), no reader's lock on it (the ``_el`` and
-``_sl`` files Fast DDS locks while a reader listens), and no process mapping it
-(``/proc/*/maps``). Only this domain's port numbers are looked at (7400 + 250 x domain, 250
-ports). Everything here is best effort: a port that cannot be examined is left as it is.
+Fast DDS resets a port itself when its reader died: the reader's lock file (``_el``, ``_sl``)
+is then there and unlocked. What it reopens as it is, is a port with no lock file at all: one
+that only writers opened (a writer opens its reader's port, creating it if need be) and whose
+users are all dead. Those are removed here, one at a time, each only while its named mutex is
+held (Fast DDS opens and creates ports under it, so nobody opens it meanwhile), no lock file
+has appeared and no process maps it (``/proc/*/maps``). Only this domain's port numbers are
+looked at (7400 + 250 x domain, 250 ports), and for at most :data:`BUDGET_S` in all: Fast DDS
+waits 2 s for a port's mutex before it takes the port anyway. Everything here is best effort:
+a port that cannot be examined is left as it is.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
-import fcntl
 import os
 import re
 import time
@@ -30,7 +33,9 @@ __all__ = ['SHM_DIR', 'domain_ports', 'mapped_ports', 'remove_stale_ports']
 SHM_DIR = Path('/dev/shm')
 _PREFIX = 'fastrtps_port'
 #: How long to wait for a port's mutex before leaving the port alone, s.
-MUTEX_WAIT_S = 0.1
+MUTEX_WAIT_S = 0.02
+#: How long all the removals may take, s (well inside Fast DDS' 2 s wait for a port's mutex).
+BUDGET_S = 0.5
 _MAPPED = re.compile(r'/dev/shm/' + _PREFIX + r'(\d+)$', re.MULTILINE)
 
 
@@ -47,7 +52,7 @@ def mapped_ports() -> set[int]:
         if not proc.name.isdigit():
             continue
         try:
-            text = (proc / 'maps').read_text()
+            text = (proc / 'maps').read_text(errors='replace')
         except OSError:
             continue
         found.update(int(m) for m in _MAPPED.findall(text))
@@ -90,31 +95,17 @@ def _port_mutex(libc: ctypes.CDLL, port: int) -> Iterator[bool]:
         libc.sem_close(sem)
 
 
-def _reader_listens(port: int) -> bool:
-    """Whether a process holds the reader's lock of the port (call with its mutex held)."""
-    for suffix in ('_el', '_sl'):
-        try:
-            fd = os.open(SHM_DIR / f'{_PREFIX}{port}{suffix}', os.O_RDONLY)
-        except FileNotFoundError:
-            continue
-        except OSError:
-            return True                   # cannot tell: treat as in use
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            fcntl.flock(fd, fcntl.LOCK_UN)
-        except OSError:
-            return True
-        finally:
-            os.close(fd)
-    return False
+def _has_lock_file(port: int) -> bool:
+    return any((SHM_DIR / f'{_PREFIX}{port}{suffix}').exists() for suffix in ('_el', '_sl'))
 
 
 def remove_stale_ports(domain_id: int) -> list[int]:
-    """Remove the port files of ``domain_id`` that no process alive uses (module docstring);
-    returns the port numbers removed."""
+    """Remove the port files of ``domain_id`` that Fast DDS would reopen as they are and that no
+    process alive uses (module docstring); returns the port numbers removed."""
     if not 0 <= domain_id <= 232 or not SHM_DIR.is_dir():
         return []
-    present = [p for p in domain_ports(domain_id) if (SHM_DIR / f'{_PREFIX}{p}').exists()]
+    present = [p for p in domain_ports(domain_id)
+               if (SHM_DIR / f'{_PREFIX}{p}').exists() and not _has_lock_file(p)]
     if not present:
         return []
     in_use = mapped_ports()
@@ -123,13 +114,13 @@ def remove_stale_ports(domain_id: int) -> list[int]:
     if libc is None:
         return []
     removed: list[int] = []
-    with contextlib.ExitStack() as stack:
-        held = [p for p in candidates if stack.enter_context(_port_mutex(libc, p))]
-        if not held:
-            return []
-        in_use = mapped_ports()           # again: a port opened before we held its mutex
-        for port in held:
-            if port in in_use or _reader_listens(port):
+    deadline = time.monotonic() + BUDGET_S
+    for port in candidates:
+        if time.monotonic() > deadline:
+            break
+        with _port_mutex(libc, port) as held:
+            # Again, under the mutex: opened meanwhile by a reader or a writer?
+            if not held or _has_lock_file(port) or port in mapped_ports():
                 continue
             try:
                 (SHM_DIR / f'{_PREFIX}{port}').unlink()
