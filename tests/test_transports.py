@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 
@@ -17,9 +18,12 @@ TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
 
 @pytest.fixture
 def clean_env(monkeypatch, tmp_path):
-    for name in (TRANSPORTS_ENV, *middleware.PROFILE_ENVS, 'SKIP_DEFAULT_XML_FILE'):
+    for name in (TRANSPORTS_ENV, *middleware.PROFILE_ENVS, 'SKIP_DEFAULT_XML_FILE',
+                 middleware.CHOSEN_ENV, middleware.LOCALHOST_ENV, 'ROS_LOCALHOST_ONLY',
+                 'ROS_STATIC_PEERS'):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv(middleware.RANGE_ENV, 'SUBNET')
+    monkeypatch.setenv('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     monkeypatch.chdir(tmp_path)          # no DEFAULT_FASTRTPS_PROFILES.xml of the checkout's
     return monkeypatch
 
@@ -54,10 +58,33 @@ def test_under_localhost_the_suite_builds_the_localhost_transports_itself(clean_
     assert os.environ[middleware.RANGE_ENV] == 'LOCALHOST'
 
 
-def test_static_peers_go_into_a_copy_of_the_localhost_profile(clean_env):
+@pytest.mark.parametrize('change', ('a profile of its own', 'another RMW', 'ROS_LOCALHOST_ONLY'))
+def test_a_child_that_cannot_have_the_pair_gets_localhost_back(clean_env, change):
+    """SYSTEM_DEFAULT stands for LOCALHOST only with the suite's profile: a child with its own
+    profile, another RMW, or ROS_LOCALHOST_ONLY would otherwise run with Fast DDS' defaults,
+    multicast on every interface."""
+    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
+    middleware.choose_middleware()
+    assert os.environ[middleware.RANGE_ENV] == 'SYSTEM_DEFAULT'
+    if change == 'a profile of its own':
+        clean_env.setenv(middleware.PROFILE_ENVS[0], '/somewhere/profile.xml')
+    elif change == 'another RMW':
+        clean_env.setenv('RMW_IMPLEMENTATION', 'rmw_cyclonedds_cpp')
+    else:
+        clean_env.setenv('ROS_LOCALHOST_ONLY', '1')
+    middleware.choose_middleware()
+    assert os.environ[middleware.RANGE_ENV] == 'LOCALHOST'
+    assert os.environ[middleware.LOCALHOST_ENV] == '0'
+    if change == 'a profile of its own':
+        assert os.environ[middleware.PROFILE_ENVS[0]] == '/somewhere/profile.xml'
+
+
+def test_static_peers_go_into_a_copy_of_the_localhost_profile(clean_env, tmp_path):
     """Under LOCALHOST rmw adds ROS_STATIC_PEERS as initial peers; under SYSTEM_DEFAULT it adds
     nothing, so the suite writes them into its profile (the namespace test of the fault
     campaign reaches its peer so)."""
+    import tempfile
+    clean_env.setattr(tempfile, 'tempdir', str(tmp_path))
     clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
     clean_env.setenv('ROS_STATIC_PEERS', '10.200.1.2;localhost; ')
     chosen = middleware.choose_middleware()
@@ -66,8 +93,9 @@ def test_static_peers_go_into_a_copy_of_the_localhost_profile(clean_env):
     root = ET.parse(path).getroot()
     assert [a.text for a in root.findall('.//f:initialPeersList//f:address', NS)] == [
         '127.0.0.1', '10.200.1.2', '127.0.0.1']
-    # The same peers, the same file; the rest of the profile as packaged.
+    # The same peers, the same file, in this user's own directory; the rest as packaged.
     assert middleware.choose_middleware()[middleware.PROFILE_ENVS[0]] == path
+    assert Path(path).parent.stat().st_mode & 0o777 == 0o700
     assert _timings(path) == _timings(middleware.LOCALHOST_PROFILE_PATH)
 
 
@@ -143,7 +171,8 @@ print('shm' if shm else 'no-shm', len(got) > 0, 'deep' if deepest > 150_000 else
 """
 
 
-CHECK_DOMAIN = '97'
+#: Outside the test sessions' domains (10-99), one per session.
+CHECK_DOMAIN = str(200 + os.getpid() % 30)
 
 
 def _stock_localhost_env() -> dict[str, str]:
@@ -177,7 +206,6 @@ def test_the_profile_loads_without_complaint_and_the_transports_are_what_the_doc
         env = dict(os.environ)
     if how == 'udpv4':
         # Loopback only (this machine's rules): the bench's UDPv4 comparison profile.
-        from pathlib import Path
         xml = Path(__file__).resolve().parents[1] / 'bench' / 'fastdds_udpv4_loopback.xml'
         env.update({e: str(xml) for e in middleware.PROFILE_ENVS})
         env[middleware.RANGE_ENV] = 'SUBNET'
@@ -278,7 +306,7 @@ def test_stale_ports_are_removed_and_those_in_use_or_fast_ddss_own_kept(clean_en
 
 def _outgoing_rtps(stop, seen: list) -> None:
     """Count IPv4 UDP packets leaving on any interface but loopback to a port of this test's
-    domain or to the RTPS multicast group, until ``stop`` is set."""
+    domain (its multicast discovery port among them), until ``stop`` is set."""
     import socket
     import struct
     base = 7400 + 250 * int(CHECK_DOMAIN)
@@ -294,7 +322,7 @@ def _outgoing_rtps(stop, seen: list) -> None:
                 continue
             if pkt[23] == 17:
                 port = struct.unpack('!H', pkt[36:38])[0]
-                if base <= port < base + 250 or pkt[30:34] == bytes((239, 255, 0, 1)):
+                if base <= port < base + 250:
                     seen.append((addr[0], socket.inet_ntoa(pkt[30:34]), port))
 
 

@@ -12,7 +12,8 @@ processes a launcher starts inherit it.
 * **Transports: left to Fast DDS and rmw** - on one host shared memory, with UDPv4 beside it
   (``FASTDDS_BUILTIN_TRANSPORTS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are the user's) -
   **except under** ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` with rmw_fastrtps: there rmw
-  puts its own shared-memory transport in, whose port holds 512 samples, and a reader that
+  turns Fast DDS' built-in transports off and adds its own pair, whose shared-memory port holds
+  512 samples, and a reader that
   falls ~7 ms behind at 80 k msg/s overflows it and never catches up
   (``fastdds_localhost_profile.xml`` says what was measured). So under LOCALHOST the suite
   builds rmw's LOCALHOST setup itself, with a port of 8192 samples, and sets the range to
@@ -21,8 +22,11 @@ processes a launcher starts inherit it.
   host: seen on eth0 here). What LOCALHOST means is kept: no multicast, the peer 127.0.0.1 and
   the user's ``ROS_STATIC_PEERS`` (written into a generated copy of the profile, as rmw adds
   them), and stock LOCALHOST processes still talk to the suite's (tested). A process started
-  from one that chose so chooses again, for its own ``ROS_STATIC_PEERS``.
-  ``ROS_LOCALHOST_ONLY=1`` (deprecated) is left to rmw.
+  from one that chose so chooses again, for its own ``ROS_STATIC_PEERS``; one with a profile
+  of the user's, another RMW or ``ROS_LOCALHOST_ONLY=1`` (deprecated) gets LOCALHOST back and
+  rmw's own setup. (A process that is not an EWB one, started from an EWB one, sees the range
+  SYSTEM_DEFAULT and the suite's profile: the same setup, unless it brings a profile of its
+  own - then it has Fast DDS' defaults, multicast included.)
 
   The suite used to set ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``. Under
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (the tests, ``make demo``, the benches) that had
@@ -94,36 +98,60 @@ def _static_peers() -> list[str]:
     return peers
 
 
+def _own_dir() -> Path | None:
+    """This user's directory for generated profiles (mode 0700, owned by us), or None."""
+    import tempfile
+    path = Path(tempfile.gettempdir()) / f'ewb-fastdds-{os.getuid()}'
+    try:
+        path.mkdir(mode=0o700, exist_ok=True)
+        st = path.lstat()
+    except OSError:
+        return None
+    import stat
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:
+        return None                       # not ours alone: another user could write there
+    return path
+
+
 def localhost_profile(peers: list[str]) -> Path:
     """The LOCALHOST profile with ``peers`` as initial peers besides 127.0.0.1: the packaged
-    file when there are none, else a copy in the temporary directory named by its content."""
+    file when there are none, else a copy in this user's temporary directory, named by its
+    content (the packaged file, and one line on stderr, when no such copy can be written)."""
     if not peers:
         return LOCALHOST_PROFILE_PATH
     import hashlib
-    import tempfile
+    import sys
     from xml.sax.saxutils import escape
     text = LOCALHOST_PROFILE_PATH.read_text()
     own = '<locator><udpv4><address>127.0.0.1</address></udpv4></locator>'
     extra = ''.join(f'\n          <locator><udpv4><address>{escape(a)}</address></udpv4>'
                     '</locator>' for a in peers)
     text = text.replace(own, own + extra, 1)
-    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-    path = Path(tempfile.gettempdir()) / f'ewb-fastdds-localhost-{digest}.xml'
-    if not path.is_file():
-        part = path.with_name(f'{path.name}.{os.getpid()}')
-        part.write_text(text)
-        os.replace(part, path)            # whole or not at all, for a concurrent reader
-    return path
+    folder = _own_dir()
+    try:
+        if folder is None:
+            raise OSError('no private temporary directory')
+        path = folder / f'localhost-{hashlib.sha256(text.encode()).hexdigest()[:16]}.xml'
+        if not path.is_file() or path.read_text() != text:
+            part = path.with_name(f'{path.name}.{os.getpid()}')
+            part.write_text(text)
+            os.replace(part, path)        # whole or not at all, for a concurrent reader
+        return path
+    except OSError as exc:
+        print(f'ewb: ROS_STATIC_PEERS {peers} left out: cannot write a profile with them '
+              f'({exc})', file=sys.stderr)
+        return LOCALHOST_PROFILE_PATH
 
 
 def choose_middleware() -> dict[str, str]:
     """Set what the user has not (see the module docstring); returns what was set."""
-    if users_profile() is not None:
-        return {}
     range_ = os.environ.get(RANGE_ENV, '').strip().upper()
-    localhost = range_ == 'LOCALHOST' or (
-        range_ == 'SYSTEM_DEFAULT' and os.environ.get(LOCALHOST_ENV) == '1')
-    if localhost and os.environ.get('RMW_IMPLEMENTATION', _FASTRTPS_RMWS[0]) in _FASTRTPS_RMWS:
+    # SYSTEM_DEFAULT set by a parent that chose the LOCALHOST pair: LOCALHOST is what was asked.
+    inherited = range_ == 'SYSTEM_DEFAULT' and os.environ.get(LOCALHOST_ENV) == '1'
+    localhost = range_ == 'LOCALHOST' or inherited
+    ours = (users_profile() is None and os.environ.get('ROS_LOCALHOST_ONLY') != '1'
+            and os.environ.get('RMW_IMPLEMENTATION', _FASTRTPS_RMWS[0]) in _FASTRTPS_RMWS)
+    if localhost and ours:
         profile = str(localhost_profile(_static_peers()))
         chosen = {**{e: profile for e in PROFILE_ENVS}, RANGE_ENV: 'SYSTEM_DEFAULT',
                   LOCALHOST_ENV: '1', CHOSEN_ENV: profile}
@@ -133,9 +161,15 @@ def choose_middleware() -> dict[str, str]:
             remove_stale_ports(int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
         except Exception:  # noqa: BLE001 - best effort; rcl names a bad domain id itself
             pass
-    else:
+    elif localhost:
+        # A profile of the user's, another RMW, ROS_LOCALHOST_ONLY: LOCALHOST is rmw's again.
+        chosen = {RANGE_ENV: 'LOCALHOST', LOCALHOST_ENV: '0'} if inherited else {}
+        if users_profile() is None:
+            chosen.update({**{e: str(PROFILE_PATH) for e in PROFILE_ENVS},
+                           CHOSEN_ENV: str(PROFILE_PATH)})
+    elif users_profile() is None:
         chosen = {**{e: str(PROFILE_PATH) for e in PROFILE_ENVS}, CHOSEN_ENV: str(PROFILE_PATH)}
-        if os.environ.get(LOCALHOST_ENV) == '1':
-            chosen[LOCALHOST_ENV] = '0'   # the range was changed since: it is the user's again
+    else:
+        chosen = {}
     os.environ.update(chosen)
     return chosen

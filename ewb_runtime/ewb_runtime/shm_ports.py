@@ -15,7 +15,8 @@ held (Fast DDS opens and creates ports under it, so nobody opens it meanwhile), 
 has appeared and no process maps it (``/proc/*/maps``). Only this domain's port numbers are
 looked at (7400 + 250 x domain, 250 ports), and for at most :data:`BUDGET_S` in all: Fast DDS
 waits 2 s for a port's mutex before it takes the port anyway. Everything here is best effort:
-a port that cannot be examined is left as it is.
+a port that cannot be examined is left as it is. Not seen from here: a writer in another PID
+namespace (a container sharing this /dev/shm) - its port would count as unused.
 """
 
 from __future__ import annotations
@@ -59,6 +60,9 @@ def mapped_ports() -> set[int]:
     return found
 
 
+_SEM_FAILED = ctypes.c_void_p(-1).value
+
+
 class _timespec(ctypes.Structure):
     _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
 
@@ -81,7 +85,7 @@ def _port_mutex(libc: ctypes.CDLL, port: int) -> Iterator[bool]:
     """Hold the port's named mutex (boost's named_mutex: a POSIX semaphore, as Fast DDS opens
     it: created with the value 1 if missing). Yields whether it was taken in time."""
     sem = libc.sem_open(f'/{_PREFIX}{port}_mutex'.encode(), os.O_CREAT, 0o644, 1)
-    if not sem:
+    if not sem or sem == _SEM_FAILED:       # SEM_FAILED is (sem_t *) -1, not NULL
         yield False
         return
     deadline = time.time() + MUTEX_WAIT_S
