@@ -385,7 +385,8 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     from ewb_sim.trace import TraceAssembler
     # Rows go to a spool file per corner, not to memory: a run of any length.
     asm = TraceAssembler(spool_dir=out)
-    for topic, _, data in read_raw(bag):
+    # File order: the assembler waits WINDOW periods for a row, far more than a take batch.
+    for topic, _, data in read_raw(bag, log_time_order=False):
         asm.add(topic, data)
     steps = {ns: sc.specs[ns].scenario().steps for ns in sc.corners}
     metrics_all, timing_all = {}, {}

@@ -767,14 +767,18 @@ def _rebuild_file(mcap_path: Path, schemas: dict, channels: dict,
             max(times, default=0))
 
 
-def read_raw(path: str | Path) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, log_ns, cdr bytes) of every message, in log-time order, not decoded."""
+def read_raw(path: str | Path, log_time_order: bool = True
+             ) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log_ns, cdr bytes) of every message, not decoded: in log-time order, or with
+    ``log_time_order=False`` in the order the files hold them (the order they were recorded
+    in, up to the recorder's take batches) - half the time: mcap's ordering merges every
+    message through a heap (0.15 against 0.08 s for a 3 s run's 25 k messages)."""
     from mcap.reader import make_reader
     path = Path(path)
     for mcap_path in (mcap_files(path) if path.is_dir() else [path]):
         with open(mcap_path, 'rb') as fh:
             reader = make_reader(fh)
-            for _, channel, message in reader.iter_messages(log_time_order=True):
+            for _, channel, message in reader.iter_messages(log_time_order=log_time_order):
                 yield channel.topic, message.log_time, message.data
 
 

@@ -70,7 +70,8 @@ def _traces(bag: Path, corner: str | None = None) -> dict[str, Any]:
     check_bag(bag)
     _check_types(bag)
     asm = TraceAssembler()
-    for topic, _, data in read_raw(bag):
+    # File order: the assembler waits WINDOW periods for a row, far more than a take batch.
+    for topic, _, data in read_raw(bag, log_time_order=False):
         asm.add(topic, data)
     traces = {c: t for c, t in sorted(asm.traces().items()) if len(t.t)}
     if corner is not None:
