@@ -60,6 +60,22 @@ rows; 2 cores, Fast DDS over shared memory; figures of one quiet run, 2026-12-14
   gap is its own CPU per message once the two cores are shared with the publisher (14-17 us
   at 80-100 k against the bare subscriber's 7: its writer thread, the handler, contention).
   Recorder lossless up to 40-60 k msg/s: 0.15-0.19 of the bare writer. Not met.
+* Found next (2026-12-14): the loss was not the recorder's CPU but the transport's queue. Under
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps builds its own shared-memory
+  transport, whose port (the reader's queue of sample descriptors) holds 512 samples: ~7 ms
+  at 80 k msg/s. Once the reader's receive thread is not run for that long, samples are lost,
+  each is repaired from the writer's history, the repairs cost both ends 2-3x the CPU per
+  sample (per thread from ``/proc``: the reader's ``dds.shm`` thread 14-16 us per message
+  instead of 5, the publisher's main thread 17-19 instead of 9-12, a repair thread appears)
+  and the pair does not recover within the run: the recorder kept 40-60 % at 60 k msg/s in
+  3 of 3 runs, a bare subscriber collapsed too in 1 of 2. The same pair built by the suite
+  with a port of 8192 samples (``ewb_runtime/fastdds_localhost_profile.xml``, see
+  ``ewb_runtime/middleware.py``): at 80 k msg/s asked 0 losses in 4 runs against 2 of 2 with
+  rmw's pair, each in a domain of its own; the segment size (512 KiB or 2 MiB) made no
+  difference, a 512-sample port with a 2 MiB segment lost in 1 of 2. In this bench since:
+  recorder and bare subscriber lossless at every rate up to the top of the grid, 100 k msg/s
+  asked (the publisher reached 95-100 k/s), recorder 0.32 of the bare writer, its CPU 6.5-8
+  us per message; see the README's performance table for the runs.
 """
 
 from __future__ import annotations

@@ -71,6 +71,13 @@ against 0.52-0.54x unpinned), heartbeats every 0.5 s instead of 0.1 s (no change
 threads' CPU, ~30 us per period in each loop process, is not the heartbeats), the corner clock
 every 20 ms instead of 5 ms (within the noise).
 
+Later the same day the suite built rmw's LOCALHOST transport pair itself with a shared-memory
+port of 8192 samples instead of 512 (``ewb_runtime/fastdds_localhost_profile.xml``; found
+through the recorder's bench, where the overflowing port and its repairs were the whole loss).
+Three runs after it: lockstep 2.05-2.31x (0.57-0.65 of the floor, which itself rose to
+3511-3622 periods/s), four corners 0.61-0.68x, realtime late periods 0.35-0.37 % (0.50-0.70 %
+before); the p99 round trip and the ERROR onsets about as before.
+
 The realtime misses (late periods, the round trip's max, the fail-safe releases) come with
 stalls of the machine itself: the FIFO sleeper beside the run is woken up to 105 ms late (on
 the idle VM up to 8-10 ms in two runs, 121-138 ms in two others), and every release matched so
