@@ -90,9 +90,7 @@ def test_static_peers_go_into_a_copy_of_the_localhost_profile(clean_env, tmp_pat
     chosen = middleware.choose_middleware()
     path = chosen[middleware.PROFILE_ENVS[0]]
     assert path != str(middleware.LOCALHOST_PROFILE_PATH) and chosen[middleware.CHOSEN_ENV] == path
-    root = ET.parse(path).getroot()
-    assert [a.text for a in root.findall('.//f:initialPeersList//f:address', NS)] == [
-        '127.0.0.1', '10.200.1.2', '127.0.0.1']
+    assert _initial_peers(path) == ['127.0.0.1', '10.200.1.2', '127.0.0.1']
     # The same peers, the same file, in this user's own directory; the rest as packaged.
     assert middleware.choose_middleware()[middleware.PROFILE_ENVS[0]] == path
     assert Path(path).parent.stat().st_mode & 0o777 == 0o700
@@ -100,6 +98,11 @@ def test_static_peers_go_into_a_copy_of_the_localhost_profile(clean_env, tmp_pat
 
 
 NS = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+
+
+def _initial_peers(path) -> list[str]:
+    return [a.text for a in ET.parse(path).getroot().findall(
+        './/f:initialPeersList//f:address', NS)]
 
 
 def _timings(path) -> list[tuple[int, int]]:
@@ -126,8 +129,7 @@ def test_the_profiles_set_what_their_comments_give():
     assert kinds['UDPv4'].find('f:maxInitialPeersRange', NS).text == '32'
     assert root.find('.//f:useBuiltinTransports', NS).text == 'false'
     assert root.find('.//f:metatrafficUnicastLocatorList/f:locator', NS) is not None
-    assert [a.text for a in root.findall('.//f:initialPeersList//f:address', NS)] == [
-        '127.0.0.1']
+    assert _initial_peers(middleware.LOCALHOST_PROFILE_PATH) == ['127.0.0.1']
 
 
 @pytest.mark.parametrize('profile_env', middleware.PROFILE_ENVS)
@@ -238,9 +240,9 @@ print(len(got), set(got) == {peer})
 """
 
 
-def test_a_stock_localhost_process_and_a_suite_process_talk_both_ways(clean_env):
-    """The suite's LOCALHOST pair is rmw's with a deeper port: a process started as ROS starts
-    it (a user's tool) and a suite process find each other and exchange data."""
+def _stock_and_suite_talk(clean_env) -> list[tuple[str, str, str]]:
+    """A stock LOCALHOST process and a suite process in CHECK_DOMAIN ping each other;
+    (name, stdout, stderr) of each."""
     clean_env.setenv('ROS_DOMAIN_ID', CHECK_DOMAIN)
     clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
     middleware.choose_middleware()
@@ -250,7 +252,13 @@ def test_a_stock_localhost_process_and_a_suite_process_talk_both_ways(clean_env)
     suite = subprocess.run([sys.executable, '-c', PING, 'suite', 'stock'], text=True,
                            capture_output=True, timeout=60, env=dict(os.environ))
     out, err = stock.communicate(timeout=60)
-    for name, text, errors in (('stock', out, err), ('suite', suite.stdout, suite.stderr)):
+    return [('stock', out, err), ('suite', suite.stdout, suite.stderr)]
+
+
+def test_a_stock_localhost_process_and_a_suite_process_talk_both_ways(clean_env):
+    """The suite's LOCALHOST pair is rmw's with a deeper port: a process started as ROS starts
+    it (a user's tool) and a suite process find each other and exchange data."""
+    for name, text, errors in _stock_and_suite_talk(clean_env):
         count, right = text.split()
         assert int(count) >= 20 and right == 'True', (name, text, errors)
 
@@ -337,20 +345,13 @@ def test_nothing_of_the_localhost_pair_leaves_the_host(clean_env):
         socket.socket(socket.AF_PACKET, socket.SOCK_RAW).close()
     except PermissionError:
         pytest.skip('watching the interfaces needs CAP_NET_RAW')
-    clean_env.setenv('ROS_DOMAIN_ID', CHECK_DOMAIN)
-    clean_env.setenv(middleware.RANGE_ENV, 'LOCALHOST')
-    middleware.choose_middleware()
     stop, seen = threading.Event(), []
     watch = threading.Thread(target=_outgoing_rtps, args=(stop, seen), daemon=True)
     watch.start()
     try:
-        stock = subprocess.Popen([sys.executable, '-c', PING, 'stock', 'suite'], text=True,
-                                 stdout=subprocess.PIPE, env=_stock_localhost_env())
-        suite = subprocess.run([sys.executable, '-c', PING, 'suite', 'stock'], text=True,
-                               capture_output=True, timeout=60, env=dict(os.environ))
-        stock.communicate(timeout=60)
+        talked = dict((name, out + err) for name, out, err in _stock_and_suite_talk(clean_env))
     finally:
         stop.set()
         watch.join(5)
-    assert suite.stdout.split()[1] == 'True', suite.stdout + suite.stderr
+    assert talked['suite'].split()[1] == 'True', talked['suite']
     assert seen == []

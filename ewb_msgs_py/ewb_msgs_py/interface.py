@@ -101,6 +101,8 @@ def demand_qos(lockstep: bool) -> QoSProfile:
     """The demand's QoS for a player's writer and a controller's reader in that mode: both
     ends deep in lockstep, where a player publishes its whole lookahead at once."""
     return DEEP_DEMAND_QOS if lockstep else LATCHED_QOS
+
+
 #: As diagnostic_updater publishes.
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,

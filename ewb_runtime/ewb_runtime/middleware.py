@@ -143,33 +143,32 @@ def localhost_profile(peers: list[str]) -> Path:
         return LOCALHOST_PROFILE_PATH
 
 
+def _profile_env(path: Path | str) -> dict[str, str]:
+    """The variables that make ``path`` the profile, marked as the suite's choice."""
+    return {**{e: str(path) for e in PROFILE_ENVS}, CHOSEN_ENV: str(path)}
+
+
 def choose_middleware() -> dict[str, str]:
     """Set what the user has not (see the module docstring); returns what was set."""
     range_ = os.environ.get(RANGE_ENV, '').strip().upper()
     # SYSTEM_DEFAULT set by a parent that chose the LOCALHOST pair: LOCALHOST is what was asked.
     inherited = range_ == 'SYSTEM_DEFAULT' and os.environ.get(LOCALHOST_ENV) == '1'
-    localhost = range_ == 'LOCALHOST' or inherited
-    ours = (users_profile() is None and os.environ.get('ROS_LOCALHOST_ONLY') != '1'
-            and os.environ.get('RMW_IMPLEMENTATION', _FASTRTPS_RMWS[0]) in _FASTRTPS_RMWS)
-    if localhost and ours:
-        profile = str(localhost_profile(_static_peers()))
-        chosen = {**{e: profile for e in PROFILE_ENVS}, RANGE_ENV: 'SYSTEM_DEFAULT',
-                  LOCALHOST_ENV: '1', CHOSEN_ENV: profile}
+    users = users_profile()
+    if ((range_ == 'LOCALHOST' or inherited) and users is None
+            and os.environ.get('ROS_LOCALHOST_ONLY') != '1'
+            and os.environ.get('RMW_IMPLEMENTATION', _FASTRTPS_RMWS[0]) in _FASTRTPS_RMWS):
+        chosen = {**_profile_env(localhost_profile(_static_peers())),
+                  RANGE_ENV: 'SYSTEM_DEFAULT', LOCALHOST_ENV: '1'}
         # A port file left by a killed process would be reopened at its old depth.
         from ewb_runtime.shm_ports import remove_stale_ports
         try:
             remove_stale_ports(int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
         except Exception:  # noqa: BLE001 - best effort; rcl names a bad domain id itself
             pass
-    elif localhost:
+    else:
         # A profile of the user's, another RMW, ROS_LOCALHOST_ONLY: LOCALHOST is rmw's again.
         chosen = {RANGE_ENV: 'LOCALHOST', LOCALHOST_ENV: '0'} if inherited else {}
-        if users_profile() is None:
-            chosen.update({**{e: str(PROFILE_PATH) for e in PROFILE_ENVS},
-                           CHOSEN_ENV: str(PROFILE_PATH)})
-    elif users_profile() is None:
-        chosen = {**{e: str(PROFILE_PATH) for e in PROFILE_ENVS}, CHOSEN_ENV: str(PROFILE_PATH)}
-    else:
-        chosen = {}
+        if users is None:
+            chosen.update(_profile_env(PROFILE_PATH))
     os.environ.update(chosen)
     return chosen
