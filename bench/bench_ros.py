@@ -6,10 +6,11 @@ Rows
 ----
 machine (baseline)
     ``hiccup.py``: a single-threaded SCHED_FIFO process above every node's priority sleeps to
-    each 1 ms deadline and records how late it wakes - alone (``machine_idle``, 60 s) and
-    beside the realtime row (``machine_during_realtime``). Its stalls are the kernel's or the
-    hypervisor's; the realtime row counts how many of its ERROR onsets came within 0.3 s
-    after one.
+    each 1 ms deadline and records how late it wakes, one pinned to each CPU (a sleeper sees
+    only its own CPU's stalls), with each CPU's steal time - alone (``machine_idle``, 60 s)
+    and beside the realtime row (``machine_during_realtime``). Its stalls are the kernel's or
+    the hypervisor's; the realtime row counts how many of its ERROR onsets came within 0.3 s
+    after one on either CPU.
 echo (baseline)
     Two processes ping-pong a serialized JointState (the encoder) and answer with a
     Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
@@ -261,15 +262,42 @@ def plant_step_cold(n: int = 3000) -> dict:
     return out
 
 
-def hiccup_probe(seconds: float) -> subprocess.Popen:
-    """The machine's scheduling stalls (``hiccup.py``), measured beside a run."""
-    return subprocess.Popen([sys.executable, str(Path(__file__).with_name('hiccup.py')),
-                             str(seconds)], stdout=subprocess.PIPE, text=True)
+def hiccup_probe(seconds: float) -> list[subprocess.Popen]:
+    """The machine's scheduling stalls (``hiccup.py``), measured beside a run: one probe
+    pinned to each CPU this process may use (a probe sees only its own CPU's stalls)."""
+    return [subprocess.Popen([sys.executable, str(Path(__file__).with_name('hiccup.py')),
+                              str(seconds), '90', str(cpu)], stdout=subprocess.PIPE, text=True)
+            for cpu in sorted(os.sched_getaffinity(0))]
+
+
+def probe_result(probes: list[subprocess.Popen], stop: bool = False) -> dict:
+    """The probes' reports merged (``stop``: end them first): the worst CPU's figures, every
+    CPU's stalls in time order (each with its CPU), and each CPU's own report."""
+    per_cpu = []
+    for p in probes:
+        if stop:
+            p.terminate()
+        out = p.communicate()[0]
+        if out.strip():
+            per_cpu.append(json.loads(out))
+    if not per_cpu:
+        return {}
+    events = sorted(({**e, 'cpu': m['cpu']} for m in per_cpu for e in m['events']),
+                    key=lambda e: e['wall_s'])
+    return {'fifo': all(m['fifo'] for m in per_cpu),
+            'seconds': min(m['seconds'] for m in per_cpu),
+            'p99_us': max(m['p99_us'] for m in per_cpu),
+            'max_ms': max(m['max_ms'] for m in per_cpu),
+            'steal_ms': sum(m['steal_ms'] for m in per_cpu),
+            'stalls_over_5ms': len(events),
+            'stalls_over_20ms': sum(1 for e in events if e['late_ms'] >= 20.0),
+            'events': events,
+            'per_cpu': [{k: v for k, v in m.items() if k != 'events'} for m in per_cpu]}
 
 
 def stalls_at(errors_s: list[float], probe: dict, before_s: float = 0.3) -> int:
-    """How many ERROR onsets came at most ``before_s`` after a machine stall began (a late
-    command is judged 10 ms after it was due, the silence of the encoder after 50 ms)."""
+    """How many ERROR onsets came at most ``before_s`` after a machine stall began, on any CPU
+    (a late command is judged 10 ms after it was due, the silence of the encoder after 50 ms)."""
     starts = [e['wall_s'] for e in probe.get('events', [])]
     return sum(1 for t in errors_s if any(0.0 <= t - s0 <= before_s for s0 in starts))
 
@@ -315,8 +343,8 @@ def _stalls(m: dict) -> str:
     if not m:
         return 'no probe result'
     return (f'{m["seconds"]:.0f} s: max {m["max_ms"]:.1f} ms, {m["stalls_over_5ms"]} stalls '
-            f'>= 5 ms, {m["stalls_over_20ms"]} >= 20 ms; p99 {m["p99_us"]:.0f} us '
-            f'(FIFO: {m["fifo"]})')
+            f'>= 5 ms, {m["stalls_over_20ms"]} >= 20 ms, on {len(m["per_cpu"])} CPUs; p99 '
+            f'{m["p99_us"]:.0f} us; steal {m["steal_ms"]:.0f} ms (FIFO: {m["fifo"]})')
 
 
 def main() -> int:
@@ -330,7 +358,7 @@ def main() -> int:
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     rt_s = 10.0 if args.quick else args.realtime_s
     idle_s = 10.0 if args.quick else 60.0
-    report: dict = {'machine_idle': json.loads(hiccup_probe(idle_s).communicate()[0]),
+    report: dict = {'machine_idle': probe_result(hiccup_probe(idle_s)),
                     'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
                     'echo_take_loop_udpv4': echo('take', transports='UDPv4'),
                     'plant_step_cpu': plant_step_cold(),
@@ -344,15 +372,14 @@ def main() -> int:
     report['lockstep'] = lock
     probe = hiccup_probe(rt_s + 120.0)
     rt = bringup('--mode', 'realtime', '--mu', '0.35', duration=rt_s)
-    probe.terminate()
-    out = probe.communicate()[0]
+    m_rt = probe_result(probe, stop=True)
     t = rt['timing']
     rt['late_share'] = t.get('late_share')
     rt['rtt_p99_to_echo_p99'] = t.get('rtt_p99_us', float('nan')) / e['p99_us']
     f1k = report['pattern_floor_1khz']
     rt['rtt_p99_to_floor_p99'] = t.get('rtt_p99_us', float('nan')) / f1k['rtt_p99_us']
     report['realtime'] = rt
-    report['machine_during_realtime'] = m_rt = json.loads(out) if out.strip() else {}
+    report['machine_during_realtime'] = m_rt
     rt['error_onsets_after_a_machine_stall'] = stalls_at(rt['error_onsets_wall_s'], m_rt)
     four = bringup('--mode', 'lockstep', '--corners', 'fl,fr,rl,rr',
                    '--mu', 'fl=0.6,fr=0.6,rl=0.3,rr=0.3', duration=2.0)
