@@ -66,9 +66,12 @@ def main() -> None:
         return node.create_publisher(kind, name(topic), q)
 
     if rate_hz:
-        # Paced: the priorities ewb-bringup gives in realtime (the recorder 10 below the loop).
-        from ewb_runtime.realtime import quiet_gc, request_realtime_priority
-        request_realtime_priority(node.get_logger(), 40 if role == 'sink' else 50)
+        # Paced: the priorities ewb-bringup gives in realtime (the loops 50 with idle CPUs kept
+        # polling, the player 45, the recorder 40).
+        from ewb_runtime.realtime import hold_cpu_latency, quiet_gc, request_realtime_priority
+        request_realtime_priority(node.get_logger(), {'sink': 40, 'player': 45}.get(role, 50))
+        if role in ('plant', 'controller'):
+            hold_cpu_latency(node.get_logger(), 0)
         quiet_gc()
     end = time.monotonic() + seconds + 20.0
     if role == 'sink':

@@ -91,13 +91,14 @@ class Loop:
         self.tmp_path = tmp_path
         self.probe = Probe(TOPICS)
         self._observer_tids = _observer_priority(True) if mode == 'realtime' else []
-        rt = {'realtime_priority': PRIORITY} if mode == 'realtime' else {}
+        rt = {'realtime_priority': PRIORITY, 'cpu_latency_us': 0} if mode == 'realtime' else {}
         env, prefix = env or {}, prefix or {}
         params = {
             'plant': ('ewb-plant', {'pad_mu': pad_mu, 'mode': mode, **rt, **(plant or {})}),
             'controller': ('ewb-controller', {'mode': mode, **rt, **(controller or {})}),
             'demand': ('ewb-demand', {'profile': demand, 'mode': mode,
                                       'rate_hz': 50.0 if mode == 'realtime' else 1000.0,
+                                      **({'realtime_priority': PRIORITY - 5} if rt else {}),
                                       **(demand_params or {})}),
         }
         self.nodes = {name: NodeProcess(name, exe, p, tmp_path, extra_env=env.get(name),

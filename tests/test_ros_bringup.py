@@ -119,6 +119,13 @@ def test_killing_bringup_stops_its_nodes(ros, tmp_path):
     proc, children = _start_realtime_bringup(tmp_path)
     try:
         assert {'plant', 'controller', 'demand', 'recorder'} <= set(children), children
+        # Realtime as ewb-bringup runs it: the loops first, then the demand they time out,
+        # then the bag (each process' main thread; their other threads below it).
+        fifo = {name: (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority)
+                for name, pid in children.items()}
+        assert {n: fifo[n] for n in ('plant', 'controller', 'demand', 'recorder')} == {
+            'plant': (os.SCHED_FIFO, 50), 'controller': (os.SCHED_FIFO, 50),
+            'demand': (os.SCHED_FIFO, 45), 'recorder': (os.SCHED_FIFO, 40)}, fifo
         time.sleep(3.0)
         proc.kill()
         proc.communicate(timeout=10)

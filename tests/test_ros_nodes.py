@@ -7,6 +7,7 @@ controller (``encoder_source``/``demand_source`` name it), the command source of
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import time
 
@@ -332,3 +333,93 @@ def test_demand_player_refuses_a_bad_profile_at_start_and_at_runtime(ros, tmp_pa
     finally:
         code = demand.stop()
     assert code == 0, demand.log()[-2000:]
+
+
+def test_realtime_demand_player_runs_under_sched_fifo_and_counts_the_samples_it_missed(
+        ros, tmp_path):
+    """Realtime: the controller times its demand out (an ERROR), so the player runs its threads
+    under SCHED_FIFO as the loops do when asked; a player that could not run (SIGSTOP, 0.3 s
+    at 100 Hz) sends no burst afterwards and counts what it did not send."""
+    import os
+    import signal
+    probe = Probe((ifc.CLAMP_FORCE_DEMAND, ifc.DIAGNOSTICS))
+    demand = NodeProcess('demand', 'ewb-demand', {'profile': 'step:1000', 'mode': 'realtime',
+                                                  'rate_hz': 100.0, 'realtime_priority': 45},
+                         tmp_path)
+    try:
+        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 20, 30, 'samples')
+        pid = demand.proc.pid
+        tids = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
+        policies = {tid: (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+                    for tid in tids}
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.3)
+        before = probe.count(ifc.CLAMP_FORCE_DEMAND)
+        os.kill(pid, signal.SIGCONT)
+        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= before + 20, 10,
+                       'samples after the stop')
+        probe.wait_for(lambda: int(status_values(probe.statuses(DEMAND)[-1][1]).get(
+            'late_samples', 0)) > 0, 5, 'the count in a status')
+        stamps = [ifc.stamp_to_s(m.header.stamp) for _, m in probe.messages(
+            ifc.CLAMP_FORCE_DEMAND)]
+        values = status_values(probe.statuses(DEMAND)[-1][1])
+    finally:
+        code = demand.stop()
+        probe.close()
+    assert code == 0, demand.log()[-2000:]
+    assert policies[pid] == (os.SCHED_FIFO, 45)
+    assert all(p[0] == os.SCHED_FIFO and 43 <= p[1] <= 44 for tid, p in policies.items()
+               if tid != pid), policies
+    # After the stop: one sample at once, then the grid again - no burst of the missed ones.
+    gaps = np.diff(stamps)
+    gap = float(gaps.max())
+    assert gap >= 0.29
+    resumed = int(np.argmax(gaps)) + 1
+    t_resumed = stamps[resumed]
+    assert sum(1 for s in stamps if t_resumed <= s < t_resumed + 0.05) <= 6
+    assert np.all(np.diff(stamps[resumed + 1:resumed + 10]) > 0.005)
+    # Counted: the 10 ms periods the gap spanned, but the one sent on waking up.
+    assert abs(int(values['late_samples']) - (round(gap / 0.01) - 1)) <= 2, (gap, values)
+    assert float(values['max_late_ms']) >= 1e3 * gap - 15.0, (gap, values)
+
+
+def _cpu_latency_request_us() -> int:
+    """The kernel's current PM QoS CPU latency bound (the tightest request held), us."""
+    import sys
+    with open('/dev/cpu_dma_latency', 'rb') as f:
+        return int.from_bytes(f.read(4), sys.byteorder, signed=True)
+
+
+@pytest.mark.skipif(not os.access('/dev/cpu_dma_latency', os.R_OK | os.W_OK),
+                    reason='needs root (the PM QoS device)')
+def test_a_realtime_loop_holds_its_cpu_latency_request_while_it_runs(ros, tmp_path):
+    """cpu_latency_us with realtime_priority: the request is the kernel's while the node runs
+    and gone when it ends; without a priority (or -1) nothing is asked."""
+    before = _cpu_latency_request_us()
+    assert before > 0, 'another process holds a 0 us request: the test cannot tell'
+    plain = NodeProcess('controller', 'ewb-controller', {'mode': 'realtime',
+                                                         'cpu_latency_us': 0}, tmp_path)
+    try:
+        probe = Probe((ifc.DIAGNOSTICS,))
+        probe.wait_for(lambda: probe.statuses(CONTROLLER), 30, 'the controller')
+        probe.close()
+        time.sleep(0.3)
+        unprivileged = _cpu_latency_request_us()
+    finally:
+        assert plain.stop() == 0, plain.log()[-2000:]
+    held = []
+    node = NodeProcess('controller', 'ewb-controller', {
+        'mode': 'realtime', 'realtime_priority': 50, 'cpu_latency_us': 0}, tmp_path)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not held:
+            if _cpu_latency_request_us() == 0:
+                held.append(True)
+            time.sleep(0.05)
+    finally:
+        code = node.stop()
+    assert code == 0, node.log()[-2000:]
+    after = _cpu_latency_request_us()
+    assert unprivileged == before                      # no priority asked: no request
+    assert held == [True]
+    assert after == before                             # the request ended with the process

@@ -100,7 +100,9 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
     for ns in sc.corners:
         spec = sc.specs[ns]
         tag = f'{ns}_' if ns else ''
-        prio = {'realtime_priority': REALTIME_PRIORITY} if rt else {}
+        # The loops: SCHED_FIFO, and idle CPUs kept polling while they run (an idle vCPU here
+        # halts, and its wake-up made 2.5-4.9 % of the periods late instead of 0.5 %).
+        prio = {'realtime_priority': REALTIME_PRIORITY, 'cpu_latency_us': 0} if rt else {}
         out[f'{tag}plant'] = [str(find_executable('ewb_plant', 'plant')), *_ros_args(ns, {
             **_params_file(spec, out_dir, f'{tag}plant', True), **prio,
             'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
@@ -122,6 +124,10 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
                                    'profile': sc.demand[ns], 'mode': sc.mode,
                                    # Lockstep: the control-rate grid; realtime: 50 Hz is plenty.
                                    'rate_hz': float(spec.rate_hz) if not rt else 50.0,
+                                   # The controller's input, under a timeout: below the
+                                   # loops, above the bag.
+                                   **({'realtime_priority': REALTIME_PRIORITY - 5}
+                                      if rt else {}),
                                    **({'lookahead_s': CORNERS_LOOKAHEAD_S}
                                       if several and not rt else {})})]
     if several and not rt:

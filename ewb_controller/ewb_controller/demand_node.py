@@ -5,7 +5,9 @@ mode it publishes the profile on a grid of ``rate_hz`` (set it to the control ra
 stamped with its time, staying ``lookahead_s`` ahead of ``/clock``: the controller answers a
 sample once it holds the demand for that time, which makes the run deterministic, and the
 lookahead keeps the player off the loop's critical path. In realtime mode it publishes at
-``rate_hz`` stamped with the current time.
+``rate_hz`` stamped with the current time, under SCHED_FIFO at ``realtime_priority`` if given;
+samples it did not send because it fell behind by more than a period are counted
+(``late_samples``), and its latest wake-up is reported (``max_late_ms``).
 
 ``/clock`` is read with the standard clock QoS (best effort, volatile), so any clock source
 drives it. Its catch-up is bounded: a forward jump of more than ``max_catch_up_s`` skips to the
@@ -26,6 +28,7 @@ from ewb_msgs_py import cdr, interface as ifc
 from ewb_runtime.node import EwbNode, Level
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
+from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['DemandConfig', 'DemandNode', 'main']
 
@@ -68,7 +71,9 @@ class DemandNode(EwbNode):
         self.cfg: DemandConfig = config_from_values(DemandConfig, self.values)
         self.profile: Callable[[float], float] = parse_demand_profile(self.values['profile'])
         self.mode = self.cfg.mode
-        self.counts.update(published=0, skipped_samples=0, clock_jumps=0)
+        self.counts.update(published=0, skipped_samples=0, clock_jumps=0, late_samples=0)
+        #: Realtime: the latest a sample has been published after it was due, s.
+        self.max_late_s = 0.0
         self.encode = cdr.WrenchWriter(self.identity)
         self.pub = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
                                          ifc.demand_qos(self.mode == 'lockstep'))
@@ -90,7 +95,10 @@ class DemandNode(EwbNode):
         return 'publishing'
 
     def status_values(self) -> dict[str, Any]:
-        return {'profile': self.values['profile']}
+        out: dict[str, Any] = {'profile': self.values['profile']}
+        if self.mode == 'realtime':
+            out['max_late_ms'] = f'{1e3 * self.max_late_s:.1f}'
+        return out
 
     def on_clock(self, data: bytes, info: dict[str, Any]) -> None:
         try:
@@ -143,17 +151,27 @@ class DemandNode(EwbNode):
                 j += 1
 
     def serve_realtime(self) -> None:
+        # The controller's demand times out (demand_timeout_s, an ERROR): a player left at
+        # normal priority beside SCHED_FIFO loops is the inversion the loops' own DDS threads
+        # were moved out of; ewb-bringup runs it just below them.
+        self.enter_realtime()
+        quiet_gc()
         period = 1.0 / self.cfg.rate_hz
         t0 = time.monotonic()
         k = 0
         clock = self.get_clock()
         while running():
+            late = time.monotonic() - t0 - k * period
+            self.max_late_s = max(self.max_late_s, late)
             self.publish(clock.now().nanoseconds, time.monotonic() - t0)
             k += 1
             delay = t0 + k * period - time.monotonic()
             if delay < -period:
-                k = math.ceil((time.monotonic() - t0) / period)   # fell behind: no burst
-                delay = 0.0
+                # Fell behind: no burst of old samples; the ones not sent are counted.
+                behind = math.ceil((time.monotonic() - t0) / period)
+                self.counts['late_samples'] += behind - k
+                k = behind
+                delay = t0 + k * period - time.monotonic()     # the grid's next point
             time.sleep(max(0.0, delay))
 
 

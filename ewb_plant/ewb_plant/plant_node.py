@@ -44,7 +44,7 @@ from ewb_runtime.node import EwbNode, Level, resolve_name
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.guards import SourceGate
 from ewb_runtime.process import running
-from ewb_runtime.realtime import quiet_gc, request_realtime_priority
+from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['PlantConfig', 'PlantNode', 'main', 'RoundTrips']
 
@@ -407,7 +407,7 @@ class PlantNode(EwbNode):
         self.get_logger().info('simulation started')
         self.t_run_start = time.monotonic()
         if self.mode == 'realtime':
-            request_realtime_priority(self.get_logger(), self.values['realtime_priority'])
+            self.enter_realtime()
         quiet_gc()
         try:
             if self.mode == 'lockstep':

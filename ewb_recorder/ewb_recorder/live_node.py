@@ -45,7 +45,7 @@ from ewb_recorder.recorder_node import reader_qos, recorded_topics
 from ewb_runtime.node import EwbNode
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import StartupRefused, running
-from ewb_runtime.realtime import quiet_gc, request_realtime_priority
+from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['LiveConfig', 'LiveNode', 'SUBPROTOCOL', 'main']
 
@@ -193,7 +193,7 @@ class LiveNode(EwbNode):
                 **self.forwarded}
 
     def serve(self) -> None:
-        request_realtime_priority(self.get_logger(), self.values['realtime_priority'])
+        self.enter_realtime()
         quiet_gc()
         period = self.cfg.time_period_s
         next_time = time.monotonic()

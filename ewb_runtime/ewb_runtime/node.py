@@ -25,6 +25,7 @@ from rclpy.node import Node
 from ewb_msgs_py import interface as ifc
 from ewb_runtime.parameters import ParamSpec, declare_parameters, fmt_value, param, specs_of
 from ewb_runtime.process import running
+from ewb_runtime.realtime import hold_cpu_latency, request_realtime_priority
 from ewb_runtime.status import Level, StatusBoard
 from ewb_runtime.take_loop import Handler, TakeLoop
 
@@ -80,6 +81,10 @@ class CommonConfig:
     realtime_priority: int = dataclasses.field(default=0, metadata=param(
         'SCHED_FIFO priority of the loop thread (its middleware threads one below); 0: normal '
         'scheduling. Needs root or CAP_SYS_NICE.', range=(0, 98)))
+    cpu_latency_us: int = dataclasses.field(default=-1, metadata=param(
+        'With realtime_priority: the CPU wake-up latency asked of the kernel while the node '
+        'runs (PM QoS, /dev/cpu_dma_latency), us; 0 keeps idle CPUs polling instead of '
+        'halting; -1: no request. Needs root.', range=(-1, 1_000_000)))
     status_clear_s: float = dataclasses.field(default=2.0, metadata=param(
         'A WARN/ERROR clears this long after its cause is gone, s.', range=(0.0, 3600.0)))
 
@@ -338,6 +343,12 @@ class EwbNode(Node):
         self.pub_diag.publish(arr)
 
     # -- the loop -------------------------------------------------------------------------------
+    def enter_realtime(self) -> None:
+        """For the calling (loop) thread: SCHED_FIFO at ``realtime_priority`` for the process'
+        threads, and, with a priority, the CPU latency request of ``cpu_latency_us``."""
+        if request_realtime_priority(self.get_logger(), self.values['realtime_priority']):
+            hold_cpu_latency(self.get_logger(), self.values['cpu_latency_us'])
+
     def serve(self) -> None:
         """The node's loop (main thread); returns when :func:`running` turns false."""
         while running():

@@ -10,6 +10,15 @@ SCHED_FIFO - the loop at ``priority``, the middleware's threads (created by then
 the node make them) at ``priority - 1``, the executor's at ``priority - 2`` - and shortens the
 interpreter's switch interval, so a thread that wants the GIL waits 0.5 ms for it, not 5 ms.
 
+CPU wake-up latency: on this VM an idle vCPU halts, and a halted vCPU is woken by the
+hypervisor - late, and by a varying amount. A loop that sleeps between its periods pays that
+on almost every period. :func:`hold_cpu_latency` asks the kernel (PM QoS, the
+``/dev/cpu_dma_latency`` request that cyclictest makes) for a wake-up latency bound while the
+process runs; 0 keeps idle CPUs in their polling state instead of halting. Measured here
+(30 s realtime runs, alternated): late periods 0.48-0.49 % with the request against 2.5-4.9 %
+without. The price is idle CPUs that spin while the loop runs; the request ends with the
+process.
+
 Garbage collection: CPython's cyclic collector can pause for milliseconds, fed by every message
 allocated. :func:`quiet_gc` freezes what start-up allocated (the collector never scans it again)
 and raises the young-generation threshold; the loop allocates few container objects per period,
@@ -25,7 +34,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-__all__ = ['request_realtime_priority', 'quiet_gc', 'thread_ids']
+__all__ = ['request_realtime_priority', 'hold_cpu_latency', 'quiet_gc', 'thread_ids']
 
 
 def thread_ids() -> list[int]:
@@ -68,6 +77,35 @@ def request_realtime_priority(logger: Any, priority: int,
         logger.warn(f'realtime_priority={priority}: not granted ({exc}); running with '
                     'normal scheduling')
         return False
+    return True
+
+
+#: The open PM QoS request (the kernel drops it when the file is closed, at the latest at exit).
+_cpu_latency_fd: int | None = None
+
+
+def hold_cpu_latency(logger: Any, latency_us: int,
+                     device: str = '/dev/cpu_dma_latency') -> bool:
+    """Hold a PM QoS request for at most ``latency_us`` of CPU wake-up latency until the process
+    ends (see the module docstring); a second call replaces the first request. ``latency_us``
+    below 0 leaves the CPUs alone. Needs root; without it the node logs one warning and runs on.
+    """
+    global _cpu_latency_fd
+    if latency_us < 0:
+        return False
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+        try:
+            os.write(fd, int(latency_us).to_bytes(4, sys.byteorder, signed=True))
+        except OSError:
+            os.close(fd)
+            raise
+    except OSError as exc:
+        logger.warn(f'cpu_latency_us={latency_us}: not granted ({exc}); idle CPUs may halt')
+        return False
+    if _cpu_latency_fd is not None:
+        os.close(_cpu_latency_fd)
+    _cpu_latency_fd = fd
     return True
 
 
