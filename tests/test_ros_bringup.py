@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -126,6 +127,8 @@ def test_killing_bringup_stops_its_nodes(ros, tmp_path):
         assert {n: fifo[n] for n in ('plant', 'controller', 'demand', 'recorder')} == {
             'plant': (os.SCHED_FIFO, 50), 'controller': (os.SCHED_FIFO, 50),
             'demand': (os.SCHED_FIFO, 45), 'recorder': (os.SCHED_FIFO, 40)}, fifo
+        with open('/dev/cpu_dma_latency', 'rb') as f:       # the loops' request, held
+            assert int.from_bytes(f.read(4), sys.byteorder, signed=True) == 0
         time.sleep(3.0)
         proc.kill()
         proc.communicate(timeout=10)
@@ -146,6 +149,8 @@ def test_bringup_refuses_bad_options_before_starting_anything(tmp_path):
     assert r.returncode == 2 and '--mu' in r.stderr
     r = bringup(tmp_path / 'x', '--controller', 'full-smc')
     assert r.returncode == 2 and 'full-smc' in r.stderr
+    r = bringup(tmp_path / 'x', '--mode', 'realtime', '--cpu-latency-us', '-2')
+    assert r.returncode == 2 and '--cpu-latency-us=-2' in r.stderr
     assert not (tmp_path / 'x').exists()
     assert ros_processes_of_this_session() == []
 

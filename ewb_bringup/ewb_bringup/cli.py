@@ -37,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep',
                         help='lockstep: deterministic, simulated time; realtime: wall-clock '
                         'schedule [%(default)s]')
+    parser.add_argument('--cpu-latency-us', type=int, default=0, metavar='US',
+                        help='realtime: the CPU wake-up latency the loops ask of the kernel '
+                        'while they run (/dev/cpu_dma_latency; 0: idle CPUs poll instead of '
+                        'halting, which costs their power); -1: ask nothing [%(default)s]')
     parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
     parser.add_argument('--record', default=None, metavar='DIR',
                         help='keep the recording of every topic as this bag directory '
@@ -70,12 +74,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise SpecError('--voltage-profile: offline only (ewb-sim run)')
     except SpecError as exc:
         exc.exit(parser.prog)
+    if not -1 <= args.cpu_latency_us <= 1_000_000:
+        parser.error(f'--cpu-latency-us={args.cpu_latency_us}: -1 (none) or 0..1000000 us')
     if args.live is not None and not 0 <= args.live <= 65535:
         parser.error(f'--live={args.live}: a TCP port is 0..65535')
     if args.record is not None and Path(args.record).exists():
         parser.error(f'--record={args.record!r}: exists already (a bag is never overwritten)')
     demand = {ns: spec.demand_profile for ns, spec in specs.items()}
-    sc = Scenario(specs, args.mode, demand)
+    sc = Scenario(specs, args.mode, demand, args.cpu_latency_us)
     record = Path(args.record) if args.record is not None else None
 
     # On a terminal: one line of simulated time, real-time factor, late periods; else quiet.

@@ -53,11 +53,14 @@ TIMING_KEYS_FLOAT = ('run_wall_s', 'rtt_p50_us', 'rtt_p99_us', 'rtt_max_us')
 class Scenario:
     """What to run: corners (namespaces, ``''`` for none) and each corner's RunSpec."""
 
-    def __init__(self, specs: dict[str, RunSpec], mode: str, demand: dict[str, str]) -> None:
+    def __init__(self, specs: dict[str, RunSpec], mode: str, demand: dict[str, str],
+                 cpu_latency_us: int = 0) -> None:
         self.specs = specs
         self.mode = mode
         self.demand = demand          #: per corner: the demand player's profile spec
         self.corners = list(specs)
+        #: Realtime: the loops' CPU latency request (their cpu_latency_us; -1: none).
+        self.cpu_latency_us = cpu_latency_us
 
 
 def _ros_args(ns: str, params: dict[str, Any]) -> list[str]:
@@ -102,7 +105,8 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
         tag = f'{ns}_' if ns else ''
         # The loops: SCHED_FIFO, and idle CPUs kept polling while they run (an idle vCPU here
         # halts, and its wake-up made 2.5-4.9 % of the periods late instead of 0.5 %).
-        prio = {'realtime_priority': REALTIME_PRIORITY, 'cpu_latency_us': 0} if rt else {}
+        prio = {'realtime_priority': REALTIME_PRIORITY,
+                'cpu_latency_us': sc.cpu_latency_us} if rt else {}
         out[f'{tag}plant'] = [str(find_executable('ewb_plant', 'plant')), *_ros_args(ns, {
             **_params_file(spec, out_dir, f'{tag}plant', True), **prio,
             'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
