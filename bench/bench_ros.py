@@ -7,10 +7,12 @@ Rows
 machine (baseline)
     ``hiccup.py``: a single-threaded SCHED_FIFO process above every node's priority sleeps to
     each 1 ms deadline and records how late it wakes, one pinned to each CPU (a sleeper sees
-    only its own CPU's stalls), with each CPU's steal time - alone (``machine_idle``, 60 s)
-    and beside the realtime row (``machine_during_realtime``). Its stalls are the kernel's or
-    the hypervisor's; the realtime row counts how many of its ERROR onsets came within 0.3 s
-    after one on either CPU.
+    only its own CPU's stalls), with each CPU's steal time - alone (``machine_idle``, 60 s),
+    alone with idle CPUs kept polling (``machine_idle_polling``, 30 s, this process holding
+    the 0 us CPU latency request the loops hold in realtime) and beside the realtime row
+    (``machine_during_realtime``). Its stalls are the kernel's or the hypervisor's; the
+    realtime row counts how many of its ERROR onsets came within 0.3 s after one on either
+    CPU.
 echo (baseline)
     Two processes ping-pong a serialized JointState (the encoder) and answer with a
     Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
@@ -31,7 +33,9 @@ realtime
     ``ewb-bringup --mode realtime`` for ``--realtime-s`` (120 s by default) with the recorder:
     share of late periods, the encoder -> command round trip measured by the plant (p50/p99/
     max) against the echo's, and the number of ERRORs on /diagnostics (none is expected),
-    with the onsets that followed a machine stall.
+    with the onsets that followed a machine stall. Then half as long with
+    ``--cpu-latency-us -1`` (``realtime_idle_cpus_halting``): the loops' latency request's
+    baseline.
 four corners
     Lockstep with ``--corners fl,fr,rl,rr``: simulated seconds per wall second, also as a share
     of the four-corner pattern floor.
@@ -295,6 +299,21 @@ def probe_result(probes: list[subprocess.Popen], stop: bool = False) -> dict:
             'per_cpu': [{k: v for k, v in m.items() if k != 'events'} for m in per_cpu]}
 
 
+def idle_polling(seconds: float) -> dict:
+    """The machine's stalls with idle CPUs kept polling (the loops' 0 us latency request, held
+    by this process meanwhile)."""
+    from ewb_runtime.realtime import hold_cpu_latency, release_cpu_latency
+
+    class _Log:
+        def warn(self, msg: str) -> None:
+            print(msg, file=sys.stderr)
+    hold_cpu_latency(_Log(), 0)
+    try:
+        return probe_result(hiccup_probe(seconds))
+    finally:
+        release_cpu_latency()
+
+
 def stalls_at(errors_s: list[float], probe: dict, before_s: float = 0.3) -> int:
     """How many ERROR onsets came at most ``before_s`` after a machine stall began, on any CPU
     (a late command is judged 10 ms after it was due, the silence of the encoder after 50 ms)."""
@@ -339,6 +358,15 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
     return res
 
 
+def _realtime(rt: dict, seconds: float) -> str:
+    t = rt['timing']
+    return (f'{seconds:g} s without the loops latency request: late '
+            f'{100 * (t.get("late_share") or 0):.2f} %, rtt p99 {t.get("rtt_p99_us")} max '
+            f'{t.get("rtt_max_us")} us, {len(rt["error_onsets_wall_s"])} ERROR onsets '
+            f'({rt["error_onsets_after_a_machine_stall"]} after a machine stall), fail-safe '
+            f'entries {t.get("failsafe_entries")}')
+
+
 def _stalls(m: dict) -> str:
     if not m:
         return 'no probe result'
@@ -359,6 +387,7 @@ def main() -> int:
     rt_s = 10.0 if args.quick else args.realtime_s
     idle_s = 10.0 if args.quick else 60.0
     report: dict = {'machine_idle': probe_result(hiccup_probe(idle_s)),
+                    'machine_idle_polling': idle_polling(idle_s / 2),
                     'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
                     'echo_take_loop_udpv4': echo('take', transports='UDPv4'),
                     'plant_step_cpu': plant_step_cold(),
@@ -380,6 +409,14 @@ def main() -> int:
     rt['rtt_p99_to_floor_p99'] = t.get('rtt_p99_us', float('nan')) / f1k['rtt_p99_us']
     report['realtime'] = rt
     report['machine_during_realtime'] = m_rt
+    # The same run with halting idle CPUs (the loops ask no latency), shorter: the baseline of
+    # the loops' latency request.
+    probe = hiccup_probe(rt_s / 2 + 120.0)
+    halt = bringup('--mode', 'realtime', '--mu', '0.35', '--cpu-latency-us', '-1',
+                   duration=rt_s / 2)
+    halt['machine'] = m_halt = probe_result(probe, stop=True)
+    halt['error_onsets_after_a_machine_stall'] = stalls_at(halt['error_onsets_wall_s'], m_halt)
+    report['realtime_idle_cpus_halting'] = halt
     rt['error_onsets_after_a_machine_stall'] = stalls_at(rt['error_onsets_wall_s'], m_rt)
     four = bringup('--mode', 'lockstep', '--corners', 'fl,fr,rl,rr',
                    '--mu', 'fl=0.6,fr=0.6,rl=0.3,rr=0.3', duration=2.0)
@@ -427,7 +464,9 @@ def main() -> int:
          f'ERROR statuses {rt["error_statuses"]} ({len(rt["error_onsets_wall_s"])} onsets, '
          f'{rt["error_onsets_after_a_machine_stall"]} after a machine stall), '
          f'fail-safe entries {t.get("failsafe_entries")}'),
+        ('realtime, CPUs halting', _realtime(halt, rt_s / 2)),
         ('machine stalls, idle', _stalls(report['machine_idle'])),
+        ('machine, idle, CPUs polling', _stalls(report['machine_idle_polling'])),
         ('machine stalls, realtime', _stalls(m_rt)),
         ('four corners, lockstep', f'{four["sim_s_per_wall_s"]:.2f} x real time (goal >= 0.6), '
                                    f'{four["ratio_to_floor"]:.2f} of the four-corner floor '

@@ -91,11 +91,12 @@ class Loop:
         self.tmp_path = tmp_path
         self.probe = Probe(TOPICS)
         self._observer_tids = _observer_priority(True) if mode == 'realtime' else []
-        rt = {'realtime_priority': PRIORITY, 'cpu_latency_us': 0} if mode == 'realtime' else {}
+        rt = {'realtime_priority': PRIORITY} if mode == 'realtime' else {}
+        loop = {**rt, 'cpu_latency_us': 0}                 # as ewb-bringup runs the loops
         env, prefix = env or {}, prefix or {}
         params = {
-            'plant': ('ewb-plant', {'pad_mu': pad_mu, 'mode': mode, **rt, **(plant or {})}),
-            'controller': ('ewb-controller', {'mode': mode, **rt, **(controller or {})}),
+            'plant': ('ewb-plant', {'pad_mu': pad_mu, 'mode': mode, **loop, **(plant or {})}),
+            'controller': ('ewb-controller', {'mode': mode, **loop, **(controller or {})}),
             'demand': ('ewb-demand', {'profile': demand, 'mode': mode,
                                       'rate_hz': 50.0 if mode == 'realtime' else 1000.0,
                                       **({'realtime_priority': PRIORITY - 5} if rt else {}),

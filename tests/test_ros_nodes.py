@@ -392,24 +392,23 @@ def _cpu_latency_request_us() -> int:
 
 @pytest.mark.skipif(not os.access('/dev/cpu_dma_latency', os.R_OK | os.W_OK),
                     reason='needs root (the PM QoS device)')
-def test_a_realtime_loop_holds_its_cpu_latency_request_while_it_runs(ros, tmp_path):
-    """cpu_latency_us with realtime_priority: the request is the kernel's while the node runs
-    and gone when it ends; without a priority (or -1) nothing is asked."""
+def test_a_loop_holds_its_cpu_latency_request_while_it_runs(ros, tmp_path):
+    """cpu_latency_us: the request is the kernel's while the node runs (lockstep too) and gone
+    when it ends; by default (-1) nothing is asked."""
     before = _cpu_latency_request_us()
     assert before > 0, 'another process holds a 0 us request: the test cannot tell'
-    plain = NodeProcess('controller', 'ewb-controller', {'mode': 'realtime',
-                                                         'cpu_latency_us': 0}, tmp_path)
+    plain = NodeProcess('controller', 'ewb-controller', {'mode': 'lockstep'}, tmp_path)
     try:
         probe = Probe((ifc.DIAGNOSTICS,))
         probe.wait_for(lambda: probe.statuses(CONTROLLER), 30, 'the controller')
         probe.close()
         time.sleep(0.3)
-        unprivileged = _cpu_latency_request_us()
+        by_default = _cpu_latency_request_us()
     finally:
         assert plain.stop() == 0, plain.log()[-2000:]
     held = []
-    node = NodeProcess('controller', 'ewb-controller', {
-        'mode': 'realtime', 'realtime_priority': 50, 'cpu_latency_us': 0}, tmp_path)
+    node = NodeProcess('controller', 'ewb-controller', {'mode': 'lockstep', 'cpu_latency_us': 0},
+                       tmp_path)
     try:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not held:
@@ -420,6 +419,6 @@ def test_a_realtime_loop_holds_its_cpu_latency_request_while_it_runs(ros, tmp_pa
         code = node.stop()
     assert code == 0, node.log()[-2000:]
     after = _cpu_latency_request_us()
-    assert unprivileged == before                      # no priority asked: no request
+    assert by_default == before
     assert held == [True]
     assert after == before                             # the request ended with the process

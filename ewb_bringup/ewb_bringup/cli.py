@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='lockstep: deterministic, simulated time; realtime: wall-clock '
                         'schedule [%(default)s]')
     parser.add_argument('--cpu-latency-us', type=int, default=0, metavar='US',
-                        help='realtime: the CPU wake-up latency the loops ask of the kernel '
+                        help='the CPU wake-up latency the loops ask of the kernel '
                         'while they run (/dev/cpu_dma_latency; 0: idle CPUs poll instead of '
                         'halting, which costs their power); -1: ask nothing [%(default)s]')
     parser.add_argument('--out', required=True, metavar='DIR', help='output directory')

@@ -59,7 +59,7 @@ class Scenario:
         self.mode = mode
         self.demand = demand          #: per corner: the demand player's profile spec
         self.corners = list(specs)
-        #: Realtime: the loops' CPU latency request (their cpu_latency_us; -1: none).
+        #: The loops' CPU latency request (their cpu_latency_us; -1: none).
         self.cpu_latency_us = cpu_latency_us
 
 
@@ -103,10 +103,11 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
     for ns in sc.corners:
         spec = sc.specs[ns]
         tag = f'{ns}_' if ns else ''
-        # The loops: SCHED_FIFO, and idle CPUs kept polling while they run (an idle vCPU here
-        # halts, and its wake-up made 2.5-4.9 % of the periods late instead of 0.5 %).
-        prio = {'realtime_priority': REALTIME_PRIORITY,
-                'cpu_latency_us': sc.cpu_latency_us} if rt else {}
+        # The loops: SCHED_FIFO in realtime, and in both modes idle CPUs kept polling while
+        # they run (a halted vCPU here wakes late: 2.5-4.9 % of the realtime periods were late
+        # instead of 0.5 %, and each lockstep hop waited for one).
+        prio = {'realtime_priority': REALTIME_PRIORITY} if rt else {}
+        prio['cpu_latency_us'] = sc.cpu_latency_us
         out[f'{tag}plant'] = [str(find_executable('ewb_plant', 'plant')), *_ros_args(ns, {
             **_params_file(spec, out_dir, f'{tag}plant', True), **prio,
             'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),

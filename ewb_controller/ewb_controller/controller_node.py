@@ -409,8 +409,7 @@ class ControllerNode(EwbNode):
 
     # -- the loop -------------------------------------------------------------------------------
     def serve(self) -> None:
-        if not self.lockstep:
-            self.enter_realtime()
+        self.enter_loop(not self.lockstep)
         quiet_gc()
         while running():
             self.loop.spin_once(self._wait_s())

@@ -154,7 +154,7 @@ class DemandNode(EwbNode):
         # The controller's demand times out (demand_timeout_s, an ERROR): a player left at
         # normal priority beside SCHED_FIFO loops is the inversion the loops' own DDS threads
         # were moved out of; ewb-bringup runs it just below them.
-        self.enter_realtime()
+        self.enter_loop(True)
         quiet_gc()
         period = 1.0 / self.cfg.rate_hz
         t0 = time.monotonic()

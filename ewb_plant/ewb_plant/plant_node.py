@@ -406,8 +406,7 @@ class PlantNode(EwbNode):
             time.sleep(0.005)
         self.get_logger().info('simulation started')
         self.t_run_start = time.monotonic()
-        if self.mode == 'realtime':
-            self.enter_realtime()
+        self.enter_loop(self.mode == 'realtime')
         quiet_gc()
         try:
             if self.mode == 'lockstep':

@@ -193,7 +193,7 @@ class LiveNode(EwbNode):
                 **self.forwarded}
 
     def serve(self) -> None:
-        self.enter_realtime()
+        self.enter_loop(True)
         quiet_gc()
         period = self.cfg.time_period_s
         next_time = time.monotonic()

@@ -547,7 +547,7 @@ class RecorderNode(EwbNode):
 
     # -- the loop -------------------------------------------------------------------------------
     def serve(self) -> None:
-        self.enter_realtime()
+        self.enter_loop(True)
         quiet_gc()
         next_discovery = next_space = time.monotonic()
         try:

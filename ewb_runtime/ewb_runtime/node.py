@@ -82,9 +82,9 @@ class CommonConfig:
         'SCHED_FIFO priority of the loop thread (its middleware threads one below); 0: normal '
         'scheduling. Needs root or CAP_SYS_NICE.', range=(0, 98)))
     cpu_latency_us: int = dataclasses.field(default=-1, metadata=param(
-        'With realtime_priority: the CPU wake-up latency asked of the kernel while the node '
-        'runs (PM QoS, /dev/cpu_dma_latency), us; 0 keeps idle CPUs polling instead of '
-        'halting; -1: no request. Needs root.', range=(-1, 1_000_000)))
+        'The CPU wake-up latency asked of the kernel while the loop runs (PM QoS, '
+        '/dev/cpu_dma_latency), us; 0 keeps idle CPUs polling instead of halting; -1: no '
+        'request. Needs root.', range=(-1, 1_000_000)))
     status_clear_s: float = dataclasses.field(default=2.0, metadata=param(
         'A WARN/ERROR clears this long after its cause is gone, s.', range=(0.0, 3600.0)))
 
@@ -343,11 +343,12 @@ class EwbNode(Node):
         self.pub_diag.publish(arr)
 
     # -- the loop -------------------------------------------------------------------------------
-    def enter_realtime(self) -> None:
-        """For the calling (loop) thread: SCHED_FIFO at ``realtime_priority`` for the process'
-        threads, and, with a priority, the CPU latency request of ``cpu_latency_us``."""
-        if request_realtime_priority(self.get_logger(), self.values['realtime_priority']):
-            hold_cpu_latency(self.get_logger(), self.values['cpu_latency_us'])
+    def enter_loop(self, realtime: bool) -> None:
+        """For the calling (loop) thread: in realtime SCHED_FIFO at ``realtime_priority`` for
+        the process' threads; in either mode the CPU latency request of ``cpu_latency_us``."""
+        if realtime:
+            request_realtime_priority(self.get_logger(), self.values['realtime_priority'])
+        hold_cpu_latency(self.get_logger(), self.values['cpu_latency_us'])
 
     def serve(self) -> None:
         """The node's loop (main thread); returns when :func:`running` turns false."""

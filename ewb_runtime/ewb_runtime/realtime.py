@@ -12,12 +12,13 @@ interpreter's switch interval, so a thread that wants the GIL waits 0.5 ms for i
 
 CPU wake-up latency: on this VM an idle vCPU halts, and a halted vCPU is woken by the
 hypervisor - late, and by a varying amount. A loop that sleeps between its periods pays that
-on almost every period. :func:`hold_cpu_latency` asks the kernel (PM QoS, the
-``/dev/cpu_dma_latency`` request that cyclictest makes) for a wake-up latency bound while the
-process runs; 0 keeps idle CPUs in their polling state instead of halting. Measured here
-(30 s realtime runs, alternated): late periods 0.48-0.49 % with the request against 2.5-4.9 %
-without. The price is idle CPUs that spin while the loop runs; the request ends with the
-process.
+on almost every period, and so does every DDS hop to a process that waits on another CPU.
+:func:`hold_cpu_latency` asks the kernel (PM QoS, the ``/dev/cpu_dma_latency`` request that
+cyclictest makes) for a wake-up latency bound while the process runs; 0 keeps idle CPUs in
+their polling state instead of halting. Measured here, alternated: late realtime periods
+0.48-0.49 % with the request against 2.5-4.9 % without (30 s runs); lockstep 2.21-2.25x real
+time against 1.59-1.62x, the take-loop echo 9.6-10.8 k round trips/s against 3.6-3.9 k. The
+price is idle CPUs that spin while the loop runs; the request ends with the process.
 
 Garbage collection: CPython's cyclic collector can pause for milliseconds, fed by every message
 allocated. :func:`quiet_gc` freezes what start-up allocated (the collector never scans it again)
@@ -34,7 +35,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
-__all__ = ['request_realtime_priority', 'hold_cpu_latency', 'quiet_gc', 'thread_ids']
+__all__ = ['request_realtime_priority', 'hold_cpu_latency', 'release_cpu_latency', 'quiet_gc',
+           'thread_ids']
 
 
 def thread_ids() -> list[int]:
@@ -107,6 +109,14 @@ def hold_cpu_latency(logger: Any, latency_us: int,
         os.close(_cpu_latency_fd)
     _cpu_latency_fd = fd
     return True
+
+
+def release_cpu_latency() -> None:
+    """End the request :func:`hold_cpu_latency` made, if any."""
+    global _cpu_latency_fd
+    if _cpu_latency_fd is not None:
+        os.close(_cpu_latency_fd)
+        _cpu_latency_fd = None
 
 
 def quiet_gc() -> None:
