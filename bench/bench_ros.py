@@ -16,7 +16,10 @@ machine (baseline)
 echo (baseline)
     Two processes ping-pong a serialized JointState (the encoder) and answer with a
     Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
-    through DDS goes here, as the nodes run (``choose_middleware``: shared memory on one host).
+    through DDS goes here, as the nodes run (``choose_middleware``: shared memory on one host;
+    idle CPUs kept polling, the CPU latency request ewb-bringup's loops hold, as for every
+    baseline of a row whose nodes hold it). Also with idle CPUs halting
+    (``echo_take_loop_halting``, the baseline as the issue measured it).
     Also through rclpy's default executor, and over UDPv4 on loopback only
     (``fastdds_udpv4_loopback.xml``), for the cost of that choice.
 pattern floor (baseline)
@@ -109,6 +112,7 @@ import tempfile
 import textwrap
 import time
 from pathlib import Path
+from typing import Callable
 
 BIN = Path(sys.executable).parent
 OUT = Path(__file__).resolve().parents[1] / 'out' / 'bench'
@@ -299,9 +303,10 @@ def probe_result(probes: list[subprocess.Popen], stop: bool = False) -> dict:
             'per_cpu': [{k: v for k, v in m.items() if k != 'events'} for m in per_cpu]}
 
 
-def idle_polling(seconds: float) -> dict:
-    """The machine's stalls with idle CPUs kept polling (the loops' 0 us latency request, held
-    by this process meanwhile)."""
+def polling(measure: Callable[[], dict]) -> dict:
+    """``measure()`` with idle CPUs kept polling: the 0 us CPU latency request ewb-bringup's
+    loops hold while they run, held by this process meanwhile (the nodes' condition, for a
+    baseline)."""
     from ewb_runtime.realtime import hold_cpu_latency, release_cpu_latency
 
     class _Log:
@@ -309,7 +314,7 @@ def idle_polling(seconds: float) -> dict:
             print(msg, file=sys.stderr)
     hold_cpu_latency(_Log(), 0)
     try:
-        return probe_result(hiccup_probe(seconds))
+        return measure()
     finally:
         release_cpu_latency()
 
@@ -387,16 +392,22 @@ def main() -> int:
     rt_s = 10.0 if args.quick else args.realtime_s
     idle_s = 10.0 if args.quick else 60.0
     report: dict = {'machine_idle': probe_result(hiccup_probe(idle_s)),
-                    'machine_idle_polling': idle_polling(idle_s / 2),
-                    'echo_take_loop': echo('take'), 'echo_default_executor': echo('executor'),
-                    'echo_take_loop_udpv4': echo('take', transports='UDPv4'),
+                    'machine_idle_polling': polling(
+                        lambda: probe_result(hiccup_probe(idle_s / 2))),
+                    'echo_take_loop': polling(lambda: echo('take')),
+                    'echo_take_loop_halting': echo('take'),
+                    'echo_default_executor': polling(lambda: echo('executor')),
+                    'echo_take_loop_udpv4': polling(lambda: echo('take', transports='UDPv4')),
                     'plant_step_cpu': plant_step_cold(),
-                    'pattern_floor': pattern_floor(),
+                    'pattern_floor': polling(pattern_floor),
+                    # (paced: its plant and controller hold the request themselves)
                     'pattern_floor_1khz': pattern_floor(10.0 if args.quick else 30.0, 1000.0)}
     e = report['echo_take_loop']
     lock = bringup('--mode', 'lockstep', '--mu', '0.6', duration=5.0)
     lock['sim_s_per_wall_s'] = 5.0 / lock['timing'].get('run_wall_s', float('inf'))
     lock['ratio_to_echo'] = lock['sim_s_per_wall_s'] * 1000.0 / e['per_s']
+    lock['ratio_to_echo_halting'] = (lock['sim_s_per_wall_s'] * 1000.0
+                                     / report['echo_take_loop_halting']['per_s'])
     lock['ratio_to_floor'] = lock['sim_s_per_wall_s'] * 1000.0 / report['pattern_floor']['per_s']
     report['lockstep'] = lock
     probe = hiccup_probe(rt_s + 120.0)
@@ -423,7 +434,8 @@ def main() -> int:
     walls = [c.get('run_wall_s', float('inf')) for c in four['timing'].values()] \
         if isinstance(four['timing'], dict) and four['timing'] else [float('inf')]
     four['sim_s_per_wall_s'] = 2.0 / max(walls)
-    report['pattern_floor_four_corners'] = f4 = pattern_floor(corners='fl,fr,rl,rr')
+    report['pattern_floor_four_corners'] = f4 = polling(
+        lambda: pattern_floor(corners='fl,fr,rl,rr'))
     four['ratio_to_floor'] = four['sim_s_per_wall_s'] * 1000.0 / f4['per_s']
     report['four_corners_lockstep'] = four
     report['overhead'] = {}
@@ -436,12 +448,16 @@ def main() -> int:
     (OUT / 'ros.json').write_text(json.dumps(report, indent=2) + '\n')
 
     x = report['echo_default_executor']
+    eh = report['echo_take_loop_halting']
     m = report['echo_take_loop_udpv4']
     late = 100 * (rt['late_share'] or 0)
     rtt = f'rtt p50 {t.get("rtt_p50_us")} p99 {t.get("rtt_p99_us")} max {t.get("rtt_max_us")} us'
     rows = [
         ('echo, take loop', f'{e["per_s"]:7.0f} round trips/s  p50 {e["p50_us"]:6.0f} us  '
                             f'p99 {e["p99_us"]:6.0f} us  max {e["max_us"]:7.0f} us'),
+        ('echo, take loop, halting', f'{eh["per_s"]:7.0f} round trips/s  p50 '
+                                     f'{eh["p50_us"]:6.0f} us  p99 {eh["p99_us"]:6.0f} us  max '
+                                     f'{eh["max_us"]:7.0f} us'),
         ('echo, default executor', f'{x["per_s"]:7.0f} round trips/s  '
                                    f'p50 {x["p50_us"]:6.0f} us  p99 {x["p99_us"]:6.0f} us'),
         ('echo, take loop, UDPv4', f'{m["per_s"]:7.0f} round trips/s  p50 {m["p50_us"]:6.0f} us  '
@@ -455,7 +471,8 @@ def main() -> int:
                                  f'{f1k["rtt_p99_us"]:6.0f} us  max {f1k["rtt_max_us"]:7.0f} us  '
                                  f'late {100 * f1k.get("late_share", 0.0):.2f} %'),
         ('lockstep', f'{lock["sim_s_per_wall_s"]:.2f} x real time = '
-                     f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8), '
+                     f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8; '
+                     f'{lock["ratio_to_echo_halting"]:.2f} of the halting echo), '
                      f'{lock["ratio_to_floor"]:.2f} of the pattern floor'),
         (f'realtime 1 kHz, {rt_s:g} s',
          f'late {late:.2f} % (goal <= 0.5 %), {rtt}; '
