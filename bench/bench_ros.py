@@ -17,21 +17,25 @@ echo (baseline)
     Two processes ping-pong a serialized JointState (the encoder) and answer with a
     Vector3Stamped (the command) through the suite's take loop: the fastest a round trip
     through DDS goes here, as the nodes run (``choose_middleware``: shared memory on one host;
-    idle CPUs kept polling, the CPU latency request ewb-bringup's loops hold, as for every
-    baseline of a row whose nodes hold it). Also with idle CPUs halting
-    (``echo_take_loop_halting``, the baseline as the issue measured it).
+    idle CPUs kept polling, the CPU latency request ewb-bringup's realtime loops hold, this
+    process holding it meanwhile; ``cpu_latency_granted`` says whether it was granted). Also
+    with idle CPUs halting (``echo_take_loop_halting``: the default lockstep's baseline, and
+    the echo as the issue measured it).
     Also through rclpy's default executor, and over UDPv4 on loopback only
     (``fastdds_udpv4_loopback.xml``), for the cost of that choice.
 pattern floor (baseline)
     ``pattern_floor.py``: the lockstep's messages per period (the plant's four samples, the
     controller's command and two estimates, a demand; a sink that takes them all, as the
     recorder) between processes that do nothing else - what the middleware alone allows with
-    this message pattern; paced at 1 kHz with the nodes' priorities (the realtime round trip's
+    this message pattern; also with idle CPUs polling (``pattern_floor_polling``); paced at 1
+    kHz with the nodes' priorities and CPU latency request (the realtime round trip's
     baseline), and for four corners (a plant, controller and player per corner, one sink).
 lockstep
-    Simulated seconds per wall second of ``ewb-bringup`` (recorder on: it is the collector);
-    goal >= 0.8 of the echo's round trips per second (the echo is 1000 round trips per
-    simulated second at 1 kHz); also as a share of the pattern floor.
+    Simulated seconds per wall second of ``ewb-bringup`` (recorder on: it is the collector),
+    as it runs by default (idle CPUs halting); goal >= 0.8 of the halting echo's round trips
+    per second (the echo is 1000 round trips per simulated second at 1 kHz); also as a share
+    of the pattern floor. Then with ``--cpu-latency-us 0`` (``lockstep_cpus_polling``)
+    against the polling echo and floor.
 realtime
     ``ewb-bringup --mode realtime`` for ``--realtime-s`` (120 s by default) with the recorder:
     share of late periods, the encoder -> command round trip measured by the plant (p50/p99/
@@ -312,9 +316,9 @@ def polling(measure: Callable[[], dict]) -> dict:
     class _Log:
         def warn(self, msg: str) -> None:
             print(msg, file=sys.stderr)
-    hold_cpu_latency(_Log(), 0)
+    granted = hold_cpu_latency(_Log(), 0)
     try:
-        return measure()
+        return {**measure(), 'cpu_latency_granted': granted}
     finally:
         release_cpu_latency()
 
@@ -399,17 +403,24 @@ def main() -> int:
                     'echo_default_executor': polling(lambda: echo('executor')),
                     'echo_take_loop_udpv4': polling(lambda: echo('take', transports='UDPv4')),
                     'plant_step_cpu': plant_step_cold(),
-                    'pattern_floor': polling(pattern_floor),
+                    'pattern_floor': pattern_floor(),
+                    'pattern_floor_polling': polling(pattern_floor),
                     # (paced: its plant and controller hold the request themselves)
                     'pattern_floor_1khz': pattern_floor(10.0 if args.quick else 30.0, 1000.0)}
     e = report['echo_take_loop']
-    lock = bringup('--mode', 'lockstep', '--mu', '0.6', duration=5.0)
-    lock['sim_s_per_wall_s'] = 5.0 / lock['timing'].get('run_wall_s', float('inf'))
-    lock['ratio_to_echo'] = lock['sim_s_per_wall_s'] * 1000.0 / e['per_s']
-    lock['ratio_to_echo_halting'] = (lock['sim_s_per_wall_s'] * 1000.0
-                                     / report['echo_take_loop_halting']['per_s'])
-    lock['ratio_to_floor'] = lock['sim_s_per_wall_s'] * 1000.0 / report['pattern_floor']['per_s']
-    report['lockstep'] = lock
+    # Lockstep as ewb-bringup runs it by default (no CPU latency request: idle CPUs halt),
+    # against the baselines measured so; and with --cpu-latency-us 0 against the polling ones.
+    eh = report['echo_take_loop_halting']
+    for key, extra, echo_, floor in (
+            ('lockstep', (), eh, report['pattern_floor']),
+            ('lockstep_cpus_polling', ('--cpu-latency-us', '0'), e,
+             report['pattern_floor_polling'])):
+        lock = bringup('--mode', 'lockstep', '--mu', '0.6', *extra, duration=5.0)
+        lock['sim_s_per_wall_s'] = 5.0 / lock['timing'].get('run_wall_s', float('inf'))
+        lock['ratio_to_echo'] = lock['sim_s_per_wall_s'] * 1000.0 / echo_['per_s']
+        lock['ratio_to_floor'] = lock['sim_s_per_wall_s'] * 1000.0 / floor['per_s']
+        report[key] = lock
+    lock, lockp = report['lockstep'], report['lockstep_cpus_polling']
     probe = hiccup_probe(rt_s + 120.0)
     rt = bringup('--mode', 'realtime', '--mu', '0.35', duration=rt_s)
     m_rt = probe_result(probe, stop=True)
@@ -434,8 +445,7 @@ def main() -> int:
     walls = [c.get('run_wall_s', float('inf')) for c in four['timing'].values()] \
         if isinstance(four['timing'], dict) and four['timing'] else [float('inf')]
     four['sim_s_per_wall_s'] = 2.0 / max(walls)
-    report['pattern_floor_four_corners'] = f4 = polling(
-        lambda: pattern_floor(corners='fl,fr,rl,rr'))
+    report['pattern_floor_four_corners'] = f4 = pattern_floor(corners='fl,fr,rl,rr')
     four['ratio_to_floor'] = four['sim_s_per_wall_s'] * 1000.0 / f4['per_s']
     report['four_corners_lockstep'] = four
     report['overhead'] = {}
@@ -448,7 +458,6 @@ def main() -> int:
     (OUT / 'ros.json').write_text(json.dumps(report, indent=2) + '\n')
 
     x = report['echo_default_executor']
-    eh = report['echo_take_loop_halting']
     m = report['echo_take_loop_udpv4']
     late = 100 * (rt['late_share'] or 0)
     rtt = f'rtt p50 {t.get("rtt_p50_us")} p99 {t.get("rtt_p99_us")} max {t.get("rtt_max_us")} us'
@@ -463,7 +472,8 @@ def main() -> int:
         ('echo, take loop, UDPv4', f'{m["per_s"]:7.0f} round trips/s  p50 {m["p50_us"]:6.0f} us  '
                                  f'p99 {m["p99_us"]:6.0f} us  max {m["max_us"]:7.0f} us'),
         ('pattern floor', f'{report["pattern_floor"]["per_s"]:7.0f} periods/s (the lockstep\'s '
-                          'messages, no work)'),
+                          'messages, no work); CPUs polling '
+                          f'{report["pattern_floor_polling"]["per_s"]:7.0f}/s'),
         ('plant step, CPU', 'hot {hot_us:.1f} us, after a sleep {after_sleep_us:.1f} us, after '
                             'an eviction {after_eviction_us:.1f} us per period'.format(
                                 **report['plant_step_cpu'])),
@@ -471,9 +481,11 @@ def main() -> int:
                                  f'{f1k["rtt_p99_us"]:6.0f} us  max {f1k["rtt_max_us"]:7.0f} us  '
                                  f'late {100 * f1k.get("late_share", 0.0):.2f} %'),
         ('lockstep', f'{lock["sim_s_per_wall_s"]:.2f} x real time = '
-                     f'{lock["ratio_to_echo"]:.2f} of the echo (goal >= 0.8; '
-                     f'{lock["ratio_to_echo_halting"]:.2f} of the halting echo), '
+                     f'{lock["ratio_to_echo"]:.2f} of the halting echo (goal >= 0.8), '
                      f'{lock["ratio_to_floor"]:.2f} of the pattern floor'),
+        ('lockstep, CPUs polling', f'{lockp["sim_s_per_wall_s"]:.2f} x real time = '
+                                   f'{lockp["ratio_to_echo"]:.2f} of the polling echo, '
+                                   f'{lockp["ratio_to_floor"]:.2f} of the polling floor'),
         (f'realtime 1 kHz, {rt_s:g} s',
          f'late {late:.2f} % (goal <= 0.5 %), {rtt}; '
          f'p99 / echo p99 {rt["rtt_p99_to_echo_p99"]:.2f} (goal <= 1.2), / the 1 kHz floor\'s '

@@ -91,8 +91,9 @@ class Loop:
         self.tmp_path = tmp_path
         self.probe = Probe(TOPICS)
         self._observer_tids = _observer_priority(True) if mode == 'realtime' else []
+        # The loops as ewb-bringup runs them: in realtime SCHED_FIFO, idle CPUs polling.
         rt = {'realtime_priority': PRIORITY} if mode == 'realtime' else {}
-        loop = {**rt, 'cpu_latency_us': 0}                 # as ewb-bringup runs the loops
+        loop = {**rt, 'cpu_latency_us': 0} if mode == 'realtime' else {}
         env, prefix = env or {}, prefix or {}
         params = {
             'plant': ('ewb-plant', {'pad_mu': pad_mu, 'mode': mode, **loop, **(plant or {})}),

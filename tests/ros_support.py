@@ -41,6 +41,22 @@ def ros_processes_of_this_session() -> list[int]:
     return found
 
 
+def holds_cpu_latency_request(pid: int) -> bool:
+    """Whether process ``pid`` has the PM QoS device open (its CPU latency request): by the
+    process, not by the kernel's aggregate, which any other holder would set."""
+    try:
+        fds = list(Path(f'/proc/{pid}/fd').iterdir())
+    except OSError:
+        return False
+    for fd in fds:
+        try:
+            if os.readlink(fd) == '/dev/cpu_dma_latency':
+                return True
+        except OSError:
+            continue
+    return False
+
+
 # The node processes an ewb-bringup started, by node name (shared with the long-run bench).
 from ewb_bringup.processes import node_children  # noqa: E402,F401
 

@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -14,7 +13,8 @@ import pytest
 
 from ewb_sim.io import read_trace_csv
 from ewb_sim.metrics import TRACE_COLUMNS
-from ros_support import BIN, node_children, ros_processes_of_this_session
+from ros_support import (BIN, holds_cpu_latency_request, node_children,
+                         ros_processes_of_this_session)
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -120,15 +120,24 @@ def test_killing_bringup_stops_its_nodes(ros, tmp_path):
     proc, children = _start_realtime_bringup(tmp_path)
     try:
         assert {'plant', 'controller', 'demand', 'recorder'} <= set(children), children
-        # Realtime as ewb-bringup runs it: the loops first, then the demand they time out,
-        # then the bag (each process' main thread; their other threads below it).
-        fifo = {name: (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority)
-                for name, pid in children.items()}
-        assert {n: fifo[n] for n in ('plant', 'controller', 'demand', 'recorder')} == {
-            'plant': (os.SCHED_FIFO, 50), 'controller': (os.SCHED_FIFO, 50),
-            'demand': (os.SCHED_FIFO, 45), 'recorder': (os.SCHED_FIFO, 40)}, fifo
-        with open('/dev/cpu_dma_latency', 'rb') as f:       # the loops' request, held
-            assert int.from_bytes(f.read(4), sys.byteorder, signed=True) == 0
+        if os.geteuid() == 0:                  # (without the privilege the nodes warn)
+            # Realtime as ewb-bringup runs it: the loops first, then the demand they time out,
+            # then the bag (each process' main thread; their other threads below it); the
+            # loops hold the CPU latency request. (A plant says 'running' just before its
+            # loop asks for its priority.)
+            want = {'plant': (os.SCHED_FIFO, 50), 'controller': (os.SCHED_FIFO, 50),
+                    'demand': (os.SCHED_FIFO, 45), 'recorder': (os.SCHED_FIFO, 40)}
+            deadline = time.monotonic() + 10
+            while True:
+                fifo = {n: (os.sched_getscheduler(children[n]),
+                            os.sched_getparam(children[n]).sched_priority) for n in want}
+                if fifo == want or time.monotonic() > deadline:
+                    break
+                time.sleep(0.05)
+            assert fifo == want
+            assert holds_cpu_latency_request(children['plant'])
+            assert holds_cpu_latency_request(children['controller'])
+            assert not holds_cpu_latency_request(children['recorder'])
         time.sleep(3.0)
         proc.kill()
         proc.communicate(timeout=10)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -16,7 +17,8 @@ import pytest
 
 from ewb_msgs_py import cdr, interface as ifc
 from ros_support import (BIN, NodeProcess, Probe, all_finite, get_parameters,
-                         ros_processes_of_this_session, set_parameters, status_values)
+                         holds_cpu_latency_request, ros_processes_of_this_session,
+                         set_parameters, status_values)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -335,6 +337,7 @@ def test_demand_player_refuses_a_bad_profile_at_start_and_at_runtime(ros, tmp_pa
     assert code == 0, demand.log()[-2000:]
 
 
+@pytest.mark.skipif(os.geteuid() != 0, reason='needs root (SCHED_FIFO)')
 def test_realtime_demand_player_runs_under_sched_fifo_and_counts_the_samples_it_missed(
         ros, tmp_path):
     """Realtime: the controller times its demand out (an ERROR), so the player runs its threads
@@ -383,42 +386,64 @@ def test_realtime_demand_player_runs_under_sched_fifo_and_counts_the_samples_it_
     assert float(values['max_late_ms']) >= 1e3 * gap - 15.0, (gap, values)
 
 
-def _cpu_latency_request_us() -> int:
-    """The kernel's current PM QoS CPU latency bound (the tightest request held), us."""
-    import sys
-    with open('/dev/cpu_dma_latency', 'rb') as f:
-        return int.from_bytes(f.read(4), sys.byteorder, signed=True)
+ROOT = pytest.mark.skipif(os.geteuid() != 0, reason='needs root (SCHED_FIFO, PM QoS)')
 
 
-@pytest.mark.skipif(not os.access('/dev/cpu_dma_latency', os.R_OK | os.W_OK),
-                    reason='needs root (the PM QoS device)')
+@ROOT
 def test_a_loop_holds_its_cpu_latency_request_while_it_runs(ros, tmp_path):
-    """cpu_latency_us: the request is the kernel's while the node runs (lockstep too) and gone
-    when it ends; by default (-1) nothing is asked."""
-    before = _cpu_latency_request_us()
-    assert before > 0, 'another process holds a 0 us request: the test cannot tell'
+    """cpu_latency_us: the node holds the PM QoS request while it runs (lockstep too) and the
+    kernel's bound is 0 meanwhile; by default (-1) nothing is asked."""
     plain = NodeProcess('controller', 'ewb-controller', {'mode': 'lockstep'}, tmp_path)
     try:
         probe = Probe((ifc.DIAGNOSTICS,))
         probe.wait_for(lambda: probe.statuses(CONTROLLER), 30, 'the controller')
         probe.close()
         time.sleep(0.3)
-        by_default = _cpu_latency_request_us()
+        by_default = holds_cpu_latency_request(plain.proc.pid)
     finally:
         assert plain.stop() == 0, plain.log()[-2000:]
-    held = []
     node = NodeProcess('controller', 'ewb-controller', {'mode': 'lockstep', 'cpu_latency_us': 0},
                        tmp_path)
     try:
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not held:
-            if _cpu_latency_request_us() == 0:
-                held.append(True)
+        while time.monotonic() < deadline and not holds_cpu_latency_request(node.proc.pid):
             time.sleep(0.05)
+        held = holds_cpu_latency_request(node.proc.pid)
+        with open('/dev/cpu_dma_latency', 'rb') as f:
+            bound_us = int.from_bytes(f.read(4), sys.byteorder, signed=True)
     finally:
         code = node.stop()
     assert code == 0, node.log()[-2000:]
-    after = _cpu_latency_request_us()
-    assert by_default == before
-    assert held == [True]
-    assert after == before                             # the request ended with the process
+    assert not by_default
+    assert held and bound_us == 0
+
+
+@ROOT
+def test_a_realtime_player_faster_than_its_publishes_never_runs_busy(ros, tmp_path):
+    """100 kHz asked under SCHED_FIFO: the player sleeps MIN_IDLE_S between samples, so it
+    takes a fraction of a CPU (busy it would take all of one, above the recorder and every
+    ordinary process) and counts the samples it could not send."""
+    from ewb_controller.demand_node import MIN_IDLE_S
+    probe = Probe((ifc.CLAMP_FORCE_DEMAND, ifc.DIAGNOSTICS))
+    demand = NodeProcess('demand', 'ewb-demand', {'profile': 'step:1000', 'mode': 'realtime',
+                                                  'rate_hz': 100000.0, 'realtime_priority': 45},
+                         tmp_path)
+    tick = os.sysconf('SC_CLK_TCK')
+
+    def cpu_s() -> float:
+        fields = open(f'/proc/{demand.proc.pid}/stat').read().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / tick          # utime + stime
+    try:
+        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 100, 30, 'samples')
+        c0, t0, n0 = cpu_s(), time.monotonic(), probe.count(ifc.CLAMP_FORCE_DEMAND)
+        time.sleep(2.0)
+        share = (cpu_s() - c0) / (time.monotonic() - t0)
+        rate = (probe.count(ifc.CLAMP_FORCE_DEMAND) - n0) / (time.monotonic() - t0)
+        probe.wait_for(lambda: probe.statuses(DEMAND) and int(status_values(
+            probe.statuses(DEMAND)[-1][1]).get('late_samples', 0)) > 10000, 10, 'the count')
+    finally:
+        code = demand.stop()
+        probe.close()
+    assert code == 0, demand.log()[-2000:]
+    assert share < 0.5, share
+    assert 0 < rate <= 1.0 / MIN_IDLE_S, rate

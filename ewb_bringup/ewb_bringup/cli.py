@@ -37,10 +37,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep',
                         help='lockstep: deterministic, simulated time; realtime: wall-clock '
                         'schedule [%(default)s]')
-    parser.add_argument('--cpu-latency-us', type=int, default=0, metavar='US',
-                        help='the CPU wake-up latency the loops ask of the kernel '
-                        'while they run (/dev/cpu_dma_latency; 0: idle CPUs poll instead of '
-                        'halting, which costs their power); -1: ask nothing [%(default)s]')
+    parser.add_argument('--cpu-latency-us', type=int, default=None, metavar='US',
+                        help='the CPU wake-up latency the loops ask of the kernel while they '
+                        'run (/dev/cpu_dma_latency, system-wide; 0: idle CPUs poll instead of '
+                        'halting, which costs their power); -1: ask nothing [0 in realtime, '
+                        '-1 in lockstep]')
     parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
     parser.add_argument('--record', default=None, metavar='DIR',
                         help='keep the recording of every topic as this bag directory '
@@ -74,7 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise SpecError('--voltage-profile: offline only (ewb-sim run)')
     except SpecError as exc:
         exc.exit(parser.prog)
-    if not -1 <= args.cpu_latency_us <= 1_000_000:
+    if args.cpu_latency_us is not None and not -1 <= args.cpu_latency_us <= 1_000_000:
         parser.error(f'--cpu-latency-us={args.cpu_latency_us}: -1 (none) or 0..1000000 us')
     if args.live is not None and not 0 <= args.live <= 65535:
         parser.error(f'--live={args.live}: a TCP port is 0..65535')

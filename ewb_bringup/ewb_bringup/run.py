@@ -54,13 +54,16 @@ class Scenario:
     """What to run: corners (namespaces, ``''`` for none) and each corner's RunSpec."""
 
     def __init__(self, specs: dict[str, RunSpec], mode: str, demand: dict[str, str],
-                 cpu_latency_us: int = 0) -> None:
+                 cpu_latency_us: int | None = None) -> None:
         self.specs = specs
         self.mode = mode
         self.demand = demand          #: per corner: the demand player's profile spec
         self.corners = list(specs)
-        #: The loops' CPU latency request (their cpu_latency_us; -1: none).
-        self.cpu_latency_us = cpu_latency_us
+        #: The loops' CPU latency request (their cpu_latency_us; -1: none). By default 0 in
+        #: realtime, where the deadlines are; none in lockstep, where it would only buy speed
+        #: with CPUs that spin (system-wide) for every test run.
+        self.cpu_latency_us = (cpu_latency_us if cpu_latency_us is not None
+                               else 0 if mode == 'realtime' else -1)
 
 
 def _ros_args(ns: str, params: dict[str, Any]) -> list[str]:
@@ -103,11 +106,11 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
     for ns in sc.corners:
         spec = sc.specs[ns]
         tag = f'{ns}_' if ns else ''
-        # The loops: SCHED_FIFO in realtime, and in both modes idle CPUs kept polling while
-        # they run (a halted vCPU here wakes late: 2.5-4.9 % of the realtime periods were late
-        # instead of 0.5 %, and each lockstep hop waited for one).
+        # The loops: SCHED_FIFO in realtime, and idle CPUs kept polling while they run where
+        # asked (a halted vCPU here wakes late: see Scenario.cpu_latency_us).
         prio = {'realtime_priority': REALTIME_PRIORITY} if rt else {}
-        prio['cpu_latency_us'] = sc.cpu_latency_us
+        if sc.cpu_latency_us >= 0:
+            prio['cpu_latency_us'] = sc.cpu_latency_us
         out[f'{tag}plant'] = [str(find_executable('ewb_plant', 'plant')), *_ros_args(ns, {
             **_params_file(spec, out_dir, f'{tag}plant', True), **prio,
             'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),

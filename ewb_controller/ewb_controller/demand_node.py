@@ -5,9 +5,9 @@ mode it publishes the profile on a grid of ``rate_hz`` (set it to the control ra
 stamped with its time, staying ``lookahead_s`` ahead of ``/clock``: the controller answers a
 sample once it holds the demand for that time, which makes the run deterministic, and the
 lookahead keeps the player off the loop's critical path. In realtime mode it publishes at
-``rate_hz`` stamped with the current time, under SCHED_FIFO at ``realtime_priority`` if given;
-samples it did not send because it fell behind by more than a period are counted
-(``late_samples``), and its latest wake-up is reported (``max_late_ms``).
+``rate_hz`` stamped with the current time, under SCHED_FIFO at ``realtime_priority`` if given,
+sleeping at least ``MIN_IDLE_S`` between two samples; samples it did not send because it fell
+behind are counted (``late_samples``), and its latest wake-up is reported (``max_late_ms``).
 
 ``/clock`` is read with the standard clock QoS (best effort, volatile), so any clock source
 drives it. Its catch-up is bounded: a forward jump of more than ``max_catch_up_s`` skips to the
@@ -31,6 +31,12 @@ from ewb_runtime.process import running
 from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['DemandConfig', 'DemandNode', 'main']
+
+#: Realtime: the least the player sleeps between two samples, s. It runs under SCHED_FIFO above
+#: the recorder and every ordinary process; at a rate its publishes cannot keep up with it
+#: would otherwise never yield the CPU. It bounds the player to ~2 kHz (late_samples counts
+#: the rest), twice the control rate.
+MIN_IDLE_S = 0.0005
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,12 +172,14 @@ class DemandNode(EwbNode):
             self.publish(clock.now().nanoseconds, time.monotonic() - t0)
             k += 1
             delay = t0 + k * period - time.monotonic()
-            if delay < -period:
-                # Fell behind: no burst of old samples; the ones not sent are counted.
-                behind = math.ceil((time.monotonic() - t0) / period)
+            if delay < MIN_IDLE_S:
+                # Behind (or a rate faster than a publish): the next grid point at least
+                # MIN_IDLE_S away, so that a player under SCHED_FIFO never runs busy; no burst
+                # of old samples, and the ones not sent are counted.
+                behind = math.ceil((time.monotonic() + MIN_IDLE_S - t0) / period)
                 self.counts['late_samples'] += behind - k
                 k = behind
-                delay = t0 + k * period - time.monotonic()     # the grid's next point
+                delay = t0 + k * period - time.monotonic()
             time.sleep(max(0.0, delay))
 
 
