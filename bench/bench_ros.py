@@ -367,6 +367,17 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
     return res
 
 
+def realtime_run(seconds: float, *args: str) -> dict:
+    """A realtime ``ewb-bringup`` run with the probes beside it (``machine``) and the count
+    of its ERROR onsets that followed a machine stall."""
+    probe = hiccup_probe(seconds + 120.0)
+    res = bringup('--mode', 'realtime', '--mu', '0.35', *args, duration=seconds)
+    res['machine'] = probe_result(probe, stop=True)
+    res['error_onsets_after_a_machine_stall'] = stalls_at(res['error_onsets_wall_s'],
+                                                          res['machine'])
+    return res
+
+
 def _realtime(rt: dict, seconds: float) -> str:
     t = rt['timing']
     return (f'{seconds:g} s without the loops latency request: late '
@@ -421,9 +432,8 @@ def main() -> int:
         lock['ratio_to_floor'] = lock['sim_s_per_wall_s'] * 1000.0 / floor['per_s']
         report[key] = lock
     lock, lockp = report['lockstep'], report['lockstep_cpus_polling']
-    probe = hiccup_probe(rt_s + 120.0)
-    rt = bringup('--mode', 'realtime', '--mu', '0.35', duration=rt_s)
-    m_rt = probe_result(probe, stop=True)
+    rt = realtime_run(rt_s)
+    m_rt = rt.pop('machine')
     t = rt['timing']
     rt['late_share'] = t.get('late_share')
     rt['rtt_p99_to_echo_p99'] = t.get('rtt_p99_us', float('nan')) / e['p99_us']
@@ -433,13 +443,7 @@ def main() -> int:
     report['machine_during_realtime'] = m_rt
     # The same run with halting idle CPUs (the loops ask no latency), shorter: the baseline of
     # the loops' latency request.
-    probe = hiccup_probe(rt_s / 2 + 120.0)
-    halt = bringup('--mode', 'realtime', '--mu', '0.35', '--cpu-latency-us', '-1',
-                   duration=rt_s / 2)
-    halt['machine'] = m_halt = probe_result(probe, stop=True)
-    halt['error_onsets_after_a_machine_stall'] = stalls_at(halt['error_onsets_wall_s'], m_halt)
-    report['realtime_idle_cpus_halting'] = halt
-    rt['error_onsets_after_a_machine_stall'] = stalls_at(rt['error_onsets_wall_s'], m_rt)
+    report['realtime_idle_cpus_halting'] = halt = realtime_run(rt_s / 2, '--cpu-latency-us', '-1')
     four = bringup('--mode', 'lockstep', '--corners', 'fl,fr,rl,rr',
                    '--mu', 'fl=0.6,fr=0.6,rl=0.3,rr=0.3', duration=2.0)
     walls = [c.get('run_wall_s', float('inf')) for c in four['timing'].values()] \

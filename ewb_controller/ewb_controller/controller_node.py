@@ -45,7 +45,6 @@ from ewb_runtime.guards import SourceGate, StampGate, in_range
 from ewb_runtime.node import EwbNode, Level, resolve_name
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
-from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['ControllerConfig', 'ControllerNode', 'main', 'NODE_CONTROLLERS']
 
@@ -410,7 +409,6 @@ class ControllerNode(EwbNode):
     # -- the loop -------------------------------------------------------------------------------
     def serve(self) -> None:
         self.enter_loop(not self.lockstep)
-        quiet_gc()
         while running():
             self.loop.spin_once(self._wait_s())
             if not running():

@@ -28,7 +28,6 @@ from ewb_msgs_py import cdr, interface as ifc
 from ewb_runtime.node import EwbNode, Level
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
-from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['DemandConfig', 'DemandNode', 'main']
 
@@ -161,7 +160,6 @@ class DemandNode(EwbNode):
         # normal priority beside SCHED_FIFO loops is the inversion the loops' own DDS threads
         # were moved out of; ewb-bringup runs it just below them.
         self.enter_loop(True)
-        quiet_gc()
         period = 1.0 / self.cfg.rate_hz
         t0 = time.monotonic()
         k = 0

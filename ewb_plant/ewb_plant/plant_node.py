@@ -44,7 +44,6 @@ from ewb_runtime.node import EwbNode, Level, resolve_name
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.guards import SourceGate
 from ewb_runtime.process import running
-from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['PlantConfig', 'PlantNode', 'main', 'RoundTrips']
 
@@ -407,7 +406,6 @@ class PlantNode(EwbNode):
         self.get_logger().info('simulation started')
         self.t_run_start = time.monotonic()
         self.enter_loop(self.mode == 'realtime')
-        quiet_gc()
         try:
             if self.mode == 'lockstep':
                 self.run_lockstep()

@@ -45,7 +45,6 @@ from ewb_recorder.recorder_node import reader_qos, recorded_topics
 from ewb_runtime.node import EwbNode
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import StartupRefused, running
-from ewb_runtime.realtime import quiet_gc
 
 __all__ = ['LiveConfig', 'LiveNode', 'SUBPROTOCOL', 'main']
 
@@ -194,7 +193,6 @@ class LiveNode(EwbNode):
 
     def serve(self) -> None:
         self.enter_loop(True)
-        quiet_gc()
         period = self.cfg.time_period_s
         next_time = time.monotonic()
         while running():

@@ -58,7 +58,6 @@ from ewb_recorder.snapshot import (LEVEL_NAMES, LevelTrigger, Snapshot, Snapshot
 from ewb_runtime.node import EwbNode, Level
 from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
 from ewb_runtime.process import running
-from ewb_runtime.realtime import quiet_gc
 from ewb_runtime.signals import STOP
 
 __all__ = ['RecorderConfig', 'RecorderNode', 'main', 'recorded_topics', 'reader_qos']
@@ -548,7 +547,6 @@ class RecorderNode(EwbNode):
     # -- the loop -------------------------------------------------------------------------------
     def serve(self) -> None:
         self.enter_loop(True)
-        quiet_gc()
         next_discovery = next_space = time.monotonic()
         try:
             while running():

@@ -25,7 +25,7 @@ from rclpy.node import Node
 from ewb_msgs_py import interface as ifc
 from ewb_runtime.parameters import ParamSpec, declare_parameters, fmt_value, param, specs_of
 from ewb_runtime.process import running
-from ewb_runtime.realtime import hold_cpu_latency, request_realtime_priority
+from ewb_runtime.realtime import hold_cpu_latency, quiet_gc, request_realtime_priority
 from ewb_runtime.status import Level, StatusBoard
 from ewb_runtime.take_loop import Handler, TakeLoop
 
@@ -344,11 +344,13 @@ class EwbNode(Node):
 
     # -- the loop -------------------------------------------------------------------------------
     def enter_loop(self, realtime: bool) -> None:
-        """For the calling (loop) thread: in realtime SCHED_FIFO at ``realtime_priority`` for
-        the process' threads; in either mode the CPU latency request of ``cpu_latency_us``."""
+        """For the calling (loop) thread, once start-up is done: in realtime SCHED_FIFO at
+        ``realtime_priority`` for the process' threads; in either mode the CPU latency request
+        of ``cpu_latency_us`` and the quiet collector (:mod:`ewb_runtime.realtime`)."""
         if realtime:
             request_realtime_priority(self.get_logger(), self.values['realtime_priority'])
         hold_cpu_latency(self.get_logger(), self.values['cpu_latency_us'])
+        quiet_gc()
 
     def serve(self) -> None:
         """The node's loop (main thread); returns when :func:`running` turns false."""
