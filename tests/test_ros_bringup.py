@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,6 +121,11 @@ def test_killing_bringup_stops_its_nodes(ros, tmp_path):
     proc, children = _start_realtime_bringup(tmp_path)
     try:
         assert {'plant', 'controller', 'demand', 'recorder'} <= set(children), children
+        # ewb-bringup hands its nodes its own setting: no BLAS thread pool (the user's wins).
+        blas = f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '1')}".encode()
+        for name in ('plant', 'controller', 'demand', 'recorder'):
+            environ = Path(f'/proc/{children[name]}/environ').read_bytes().split(b'\0')
+            assert blas in environ, name
         if os.geteuid() == 0:                  # (without the privilege the nodes warn)
             # Realtime as ewb-bringup runs it: the loops first, then the demand they time out,
             # then the bag (each process' main thread; their other threads below it); the

@@ -11,10 +11,15 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ewb_bringup.progress import Progress
-from ewb_bringup.run import Scenario, run_scenario
-from ewb_bringup.scenario import corner_list, corner_specs
-from ewb_sim.spec import SpecError, add_run_arguments, out_dir_ok
+from ewb_runtime.entry import single_threaded_blas
+
+# Before anything imports numpy (see there); the nodes inherit it.
+single_threaded_blas()
+
+from ewb_bringup.progress import Progress  # noqa: E402
+from ewb_bringup.run import Scenario, run_scenario  # noqa: E402
+from ewb_bringup.scenario import corner_list, corner_specs  # noqa: E402
+from ewb_sim.spec import SpecError, add_run_arguments, out_dir_ok  # noqa: E402
 
 __all__ = ['main', 'build_parser', 'LIVE_PORT']
 

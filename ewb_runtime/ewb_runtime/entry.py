@@ -12,7 +12,23 @@ import sys
 
 from ewb_runtime.signals import install_stop_signals
 
-__all__ = ['run']
+__all__ = ['run', 'single_threaded_blas']
+
+#: The variable OpenBLAS (numpy's BLAS in these wheels) reads when it is loaded.
+BLAS_THREADS_ENV = 'OPENBLAS_NUM_THREADS'
+
+
+def single_threaded_blas() -> None:
+    """No BLAS thread pool in this process (unless the user's environment asks for one).
+
+    Must run before numpy is imported: OpenBLAS starts its pool when it is loaded. The nodes'
+    numpy work is the 5th-order model and the law, far below any size OpenBLAS would spread over
+    threads, so the pool only costs: its threads spin as they start (measured here: 0.3-0.5
+    CPU-s more for a one-corner ewb-bringup, whose five processes start at once on two cores),
+    and a realtime node puts every thread of the process under SCHED_FIFO, the pool's too.
+    Children inherit the setting (ewb-bringup's nodes).
+    """
+    os.environ.setdefault(BLAS_THREADS_ENV, '1')
 
 
 def run(module: str, node_class: str) -> None:
@@ -28,6 +44,7 @@ def run(module: str, node_class: str) -> None:
         from ewb_runtime.signals import version_of
         print(version_of(module.split('.')[0]) % {'prog': prog})
         return
+    single_threaded_blas()
     if '--help' in own or '-h' in own:
         # Without starting anything: the node class knows its parameters.
         mod = importlib.import_module(module)
