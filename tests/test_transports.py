@@ -105,17 +105,21 @@ def _initial_peers(path) -> list[str]:
         './/f:initialPeersList//f:address', NS)]
 
 
-def _timings(path) -> list[tuple[int, int]]:
+def _timings(path) -> list:
+    """Periodic announcement, initial announcements' period, heartbeat (s, ns); the count of
+    initial announcements."""
     root = ET.parse(path).getroot()
-    return [(int(e.find('f:sec', NS).text), int(e.find('f:nanosec', NS).text))
-            for e in (root.find('.//f:leaseAnnouncement', NS),
-                      root.find('.//f:heartbeatPeriod', NS))]
+    initial = root.find('.//f:initialAnnouncements', NS)
+    return [*((int(e.find('f:sec', NS).text), int(e.find('f:nanosec', NS).text))
+              for e in (root.find('.//f:leaseAnnouncement', NS), initial.find('f:period', NS),
+                        root.find('.//f:heartbeatPeriod', NS))),
+            int(initial.find('f:count', NS).text)]
 
 
 def test_the_profiles_set_what_their_comments_give():
     # Installed with the package, and what they set is what their comments say.
     for path in (middleware.PROFILE_PATH, middleware.LOCALHOST_PROFILE_PATH):
-        assert _timings(path) == [(0, 250_000_000), (0, 100_000_000)], path
+        assert _timings(path) == [(0, 250_000_000), (0, 50_000_000), (0, 50_000_000), 20], path
     # No transports in the general one: those are Fast DDS' and rmw's.
     root = ET.parse(middleware.PROFILE_PATH).getroot()
     assert root.find('.//f:userTransports', NS) is None
