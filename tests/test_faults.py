@@ -166,6 +166,45 @@ def test_controller_dies_or_stalls(loop_factory, report, when, how):
         assert abs(force[-1] - 30000.0) <= 0.02 * 30000.0
 
 
+def test_a_stall_of_the_whole_machine_is_no_fault(loop_factory, report):
+    """Every node stopped at once for 80 ms, as a stall of both vCPUs stops them (the bench's
+    probes see such stalls here, 5-80 ms), and resumed a few ms apart, as the vCPUs and the
+    scheduler resume them: no node failed, so no ERROR and no release. Before the loops' clocks
+    left their own stalls out (ewb_runtime.run_clock), the plant that resumed first found its
+    last command 80 ms old and released, and a controller that resumed first found the encoder
+    silent for 80 ms. The same stall of the controller alone is still a release (the test
+    above)."""
+    loop = loop_factory()
+    loop.wait_force(*STEADY_20KN)
+    entries_before = loop.counter(PLANT, 'failsafe_entries')
+    t_first, wall_first = time.monotonic(), time.time()
+    for first, second in (('plant', 'controller'), ('controller', 'plant')):
+        for name in ('plant', 'controller', 'demand'):
+            loop.signal(name, signal.SIGSTOP)
+        time.sleep(0.08)
+        for name in (first, second, 'demand'):
+            loop.signal(name, signal.SIGCONT)
+            time.sleep(0.003)
+        time.sleep(1.0)
+    time.sleep(1.2)            # (a status a second: the last counters)
+    fig = loop.figures('every node stopped 80 ms, twice', t_first)
+    trace = (f'plant: {loop.timeline(PLANT, wall_first)}; controller: '
+             f'{loop.timeline(CONTROLLER, wall_first)}')
+    stalls = {n: loop.counter(n, 'own_stalls') for n in (PLANT, CONTROLLER)}
+    entries = loop.counter(PLANT, 'failsafe_entries')
+    t, force = loop.force()
+    after = t > wall_first
+    report(f'  own stalls counted: plant {stalls[PLANT]}, controller {stalls[CONTROLLER]}; '
+           f'force {np.min(force[after]) / 1e3:.2f}-{np.max(force[after]) / 1e3:.2f} kN')
+    judged(loop, fig, report)
+    assert fig.error_after_s is None, (fig.line(), trace)
+    assert entries == entries_before, trace
+    # Each loop saw both stalls as its own (and may have seen the machine's too).
+    assert stalls[PLANT] >= 2 and stalls[CONTROLLER] >= 2, (stalls, trace)
+    # The brake held its force through them.
+    assert np.all(np.abs(force[after] - 20000.0) <= 0.02 * 20000.0), trace
+
+
 def test_plant_dies(loop_factory, report):
     loop = loop_factory()
     loop.wait_force(*STEADY_20KN)

@@ -46,7 +46,7 @@ REALTIME_PRIORITY = 50
 CORNERS_LOOKAHEAD_S = 0.1
 TIMING_KEYS_INT = ('late', 'steps', 'published', 'overrun_steps', 'refused_voltage',
                    'foreign_voltage', 'stale_voltage', 'clipped_commands', 'guarded_periods',
-                   'failsafe_entries', 'failsafe_periods')
+                   'failsafe_entries', 'failsafe_periods', 'own_stalls')
 TIMING_KEYS_FLOAT = ('run_wall_s', 'rtt_p50_us', 'rtt_p99_us', 'rtt_max_us')
 
 

@@ -148,7 +148,10 @@ class ControllerNode(EwbNode):
         self.force_N = math.nan
         self.pending: collections.deque[tuple[int, float, float, float]] = collections.deque(
             maxlen=10000)
-        self.last_valid_encoder = time.monotonic()
+        # The input timeouts run on the loop's clock, which stops while this process itself
+        # could not run: a sample it could not take is no peer's silence (run_clock says why).
+        self.run_clock = self.loop.clock
+        self.last_valid_encoder = self.run_clock.now()
         self.silent = False
         self.plant_ended = False
         self.last_theta = 0.0
@@ -264,7 +267,7 @@ class ControllerNode(EwbNode):
         if why:
             self._refuse('refused_encoder', why)
             return
-        self.last_valid_encoder = time.monotonic()
+        self.last_valid_encoder = self.run_clock.now()
         self.last_encoder_ns = t_ns
         self.plant_ended = False
         if self.silent:
@@ -296,7 +299,7 @@ class ControllerNode(EwbNode):
         if self.lockstep:
             self.aligner.add('demand', t_ns, float(value))
         else:
-            self.watch.on_valid(float(value), time.monotonic())
+            self.watch.on_valid(float(value), self.run_clock.now())
 
     def on_force(self, data: bytes, info: dict[str, Any]) -> None:
         try:
@@ -341,7 +344,7 @@ class ControllerNode(EwbNode):
                     self.watch.on_valid(value, t_s)
             value, state = self.watch.demand(t_s)
         else:
-            value, state = self.watch.demand(time.monotonic())
+            value, state = self.watch.demand(self.run_clock.now())
         self.demand_N = value
         if state != self.demand_state:
             self._demand_state_changed(state)
@@ -424,7 +427,7 @@ class ControllerNode(EwbNode):
             # spin starving this process's own DDS threads (seen: 0.65 s stalls).
             return 0.1
         timeout = self._encoder_timeout()
-        return min(0.01, max(0.0, self.last_valid_encoder + timeout - time.monotonic()))
+        return min(0.01, max(0.0, self.last_valid_encoder + timeout - self.run_clock.now()))
 
     def _encoder_timeout(self) -> float:
         return self.cfg.lockstep_timeout_s if self.lockstep else self.values['encoder_timeout_s']
@@ -446,7 +449,7 @@ class ControllerNode(EwbNode):
             if self.aligner.ready(t_ns):
                 pending.popleft()
                 self.answer(t_ns, theta, omega)
-            elif time.monotonic() - arrived > self.cfg.lockstep_timeout_s:
+            elif self.run_clock.now() - arrived > self.cfg.lockstep_timeout_s:
                 # The demand (or force) for t_k never came: answer under the stale policy.
                 pending.popleft()
                 self.answer(t_ns, theta, omega, aligned=False)
@@ -456,7 +459,7 @@ class ControllerNode(EwbNode):
     def _check_silence(self) -> None:
         if self.silent or self.plant_ended or self.counts['answered'] == 0 or self.pending:
             return
-        silent_for = time.monotonic() - self.last_valid_encoder
+        silent_for = self.run_clock.now() - self.last_valid_encoder
         timeout = self._encoder_timeout()
         if silent_for > timeout:
             self.silent = True

@@ -184,6 +184,10 @@ class PlantNode(EwbNode):
         self.answered_ns = -1          # lockstep: the sample whose answer arrived
         self.answer_V = 0.0
         self.published_at = 0.0
+        # Realtime, on the loop's clock without this process' own stalls (the driver's clock):
+        # when the last sample went out, and the driver's time, which never goes back.
+        self.published_at_run = 0.0
+        self.driver_now = -math.inf
         self.last_sample_ns = 0
 
         self.encode_encoder = cdr.EncoderWriter(self.identity)
@@ -317,7 +321,7 @@ class PlantNode(EwbNode):
             self.driver.command(u, t_ns * 1e-9)
             self.answered_ns = t_ns
         else:
-            self.driver.command(u, time.monotonic())
+            self.driver.command(u, self.loop.clock.now())
             if t_ns == self.last_sample_ns:
                 self.round_trips.add(time.monotonic() - self.published_at)
                 self.answered_ns = t_ns
@@ -335,6 +339,7 @@ class PlantNode(EwbNode):
         # The encoder first: it is what the controller waits for.
         self.pub_encoder.publish(self.encode_encoder(t_ns, theta, omega))
         self.published_at = time.monotonic()
+        self.published_at_run = self.loop.clock.at(self.published_at)
         self.pub_force.publish(self.encode_wrench(t_ns, force, mu_now * force))
         self.pub_mu.publish(self.encode_vector(t_ns, mu_now))
         self.pub_motor.publish(self.encode_vector(t_ns, float(x[4]), voltage, energy))
@@ -501,12 +506,18 @@ class PlantNode(EwbNode):
             if self.answered_ns != self.last_sample_ns:
                 self.counts['late'] += 1
             self.counts['overrun_steps'] += behind
+            run = self.loop.clock
             for i in range(behind + 1):
-                # The driver's clock stops a period after the last published sample: while the
-                # simulation itself is late no sample reaches the controller, so no answer can
-                # come - that is the simulator's overrun, not a lost command.
-                now = min(deadline + i * self.dt, self.published_at + self.dt)
-                sample = self.step(now)
+                # The driver's clock is the loop's without this process' own stalls (a sample
+                # not published cannot be answered: ewb_runtime.run_clock), and it stops a
+                # period after the last published sample: while the simulation itself is late
+                # no sample reaches the controller, so no answer can come - that is the
+                # simulator's overrun, not a lost command. A stall excused after the sample
+                # was stamped would set it back: it never goes back (the fail-safe's release
+                # ramp runs on it).
+                now = min(run.at(deadline + i * self.dt), self.published_at_run + self.dt)
+                self.driver_now = max(self.driver_now, now)
+                sample = self.step(self.driver_now)
             self.publish_sample(clock.now().nanoseconds, sample.pad_mu,
                                 sample.voltage_applied_V, sample.step_energy_J)
             if self.done():

@@ -330,6 +330,11 @@ class EwbNode(Node):
             with self._status_lock:
                 level, message = self.status.summary(self.now_s(), self.ok_message())
         values: dict[str, Any] = dict(self.counts)
+        # This process' own stalls, excused from its input timeouts (ewb_runtime.run_clock).
+        clock = self.loop.clock
+        values['own_stalls'] = clock.stalls
+        if clock.stalls:
+            values['own_stall_max_ms'] = round(clock.longest_s * 1e3, 3)
         values.update(self.status_values())
         values.update({READERS_PREFIX + t: n for t, n in self.readers().items()})
         # What poll_writers last saw (nodes that do not poll report no writers).

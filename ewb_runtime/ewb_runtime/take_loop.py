@@ -25,6 +25,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
+from ewb_runtime.run_clock import RunClock
 from ewb_runtime.signals import on_stop
 
 __all__ = ['TakeGroup', 'TakeLoop', 'Handler']
@@ -69,6 +70,9 @@ class TakeLoop:
         #: Where the last spin_once spent its time (monotonic): entered, woke, returned - for
         #: the loops' overrun reports.
         self.last_spin = (0.0, 0.0, 0.0)
+        #: Monotonic time without this process' own stalls, ticked at every wake-up before the
+        #: handlers run: the clock of the node's input timeouts (ewb_runtime.run_clock).
+        self.clock = RunClock()
 
     def subscribe(self, msg_type: Any, topic: str, qos: Any, handler: Handler,
                   raw: bool = True) -> Subscription:
@@ -87,6 +91,7 @@ class TakeLoop:
         """Wait up to ``timeout_s`` and handle every message that is ready; returns how many."""
         if not self._subs:                 # rcl refuses to wait on an empty set
             time.sleep(max(0.0, timeout_s))
+            self.clock.tick(timeout_s)
             return 0
         ws = self._wait_set
         if ws is None:
@@ -99,6 +104,7 @@ class TakeLoop:
         entered = time.monotonic()
         ws.wait(max(0, int(timeout_s * 1e9)))
         woke = time.monotonic()
+        self.clock.tick(timeout_s, woke)
         ready = ws.get_ready_entities('subscription')
         if not ready:
             self.last_spin = (entered, woke, woke)
