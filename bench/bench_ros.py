@@ -40,7 +40,8 @@ realtime
     ``ewb-bringup --mode realtime`` for ``--realtime-s`` (120 s by default) with the recorder:
     share of late periods, the encoder -> command round trip measured by the plant (p50/p99/
     max) against the echo's, and the number of ERRORs on /diagnostics (none is expected),
-    with the onsets that followed a machine stall. Then half as long with
+    with the onsets that followed a machine stall, and the stalls of its own the plant left out
+    of its command timeout (``own_stalls``, ewb_runtime.run_clock). Then half as long with
     ``--cpu-latency-us -1`` (``realtime_idle_cpus_halting``): the loops' latency request's
     baseline.
 four corners
@@ -384,7 +385,7 @@ def _realtime(rt: dict, seconds: float) -> str:
             f'{100 * (t.get("late_share") or 0):.2f} %, rtt p99 {t.get("rtt_p99_us")} max '
             f'{t.get("rtt_max_us")} us, {len(rt["error_onsets_wall_s"])} ERROR onsets '
             f'({rt["error_onsets_after_a_machine_stall"]} after a machine stall), fail-safe '
-            f'entries {t.get("failsafe_entries")}')
+            f'entries {t.get("failsafe_entries")}, the plant\'s own stalls {t.get("own_stalls")}')
 
 
 def _stalls(m: dict) -> str:
@@ -496,7 +497,8 @@ def main() -> int:
          f'{rt["rtt_p99_to_floor_p99"]:.2f}; '
          f'ERROR statuses {rt["error_statuses"]} ({len(rt["error_onsets_wall_s"])} onsets, '
          f'{rt["error_onsets_after_a_machine_stall"]} after a machine stall), '
-         f'fail-safe entries {t.get("failsafe_entries")}'),
+         f'fail-safe entries {t.get("failsafe_entries")}, the plant\'s own stalls left out of '
+         f'its timeout {t.get("own_stalls")}'),
         ('realtime, CPUs halting', _realtime(halt, rt_s / 2)),
         ('machine stalls, idle', _stalls(report['machine_idle'])),
         ('machine, idle, CPUs polling', _stalls(report['machine_idle_polling'])),
