@@ -98,10 +98,24 @@ far (8 of 8, and 5 of 6 ERROR onsets in the last three bench runs) followed one 
 stalls. Paced at 1 kHz, the pattern floor's round trip is the nodes' within 12-29 % at p99, and
 the floor's own p99 is 1.2-1.3x the echo's: the p99 goal is the message pattern's too.
 
-Start-up is one Python process per node (imports ~0.25 s each, a DDS participant) - five on two
-cores - then discovery (the suite's profile: announcements every 0.25 s); stop is each node's
-flush of its reliable writers (one 0.1 s heartbeat) and exit (``os._exit`` after rclpy's
-shutdown), the recorder last.
+Start-up is one Python process per node (imports ~0.15 s each, a DDS participant) - five on two
+cores, both CPUs busy until the last node exists (sampled from /proc/stat every 50 ms) - then
+discovery; stop is each node's flush of its reliable writers (one heartbeat period) and exit
+(``os._exit`` after rclpy's shutdown), the recorder last. The /proc/stat samples showed both
+CPUs idle for 0.25-0.3 s before the graph was complete: the first participants' five initial
+announcements were over before the last ones existed, and the run waited for a periodic
+announcement; twenty every 50 ms (the suite's profiles) took the connect phase from 0.96-0.98
+s to 0.66-0.86 s. The stop waited one whole heartbeat period twice (the nodes', then the
+recorder's): 0.05 s heartbeats took it from 0.28-0.33 s to 0.15-0.23 s. And OpenBLAS's thread
+pool, which numpy starts on import, spun 0.43-0.57 CPU-s of a one-corner start; no EWB process
+starts one now (``ewb_runtime.entry.single_threaded_blas``).
+
+The ERROR onsets of the realtime runs: each followed a machine stall. After the loops' timeouts
+stopped counting the process' own stalls (``ewb_runtime.run_clock``), what remains is a
+stall of the CPU of one process alone longer than its peer's timeout (the controller's CPU
+stalled 9.6 ms: the plant's 10 ms command timeout, correctly), and silences longer than a
+peer's timeout that come after a long stall of both CPUs while the silent peer no longer
+stalls (seen once: the encoder silent 101.6 ms after 96/70 ms stalls of the two CPUs).
 
 Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """
