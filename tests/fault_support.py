@@ -186,6 +186,22 @@ class Loop:
         os.killpg(proc.pid, sig)
         return t
 
+    def main_threads_asleep(self, *names: str) -> bool:
+        """Whether the main thread of every process of these nodes is asleep (state S), as a
+        loop is in its wait between periods."""
+        for name in names:
+            group = self.nodes[name].proc.pid
+            for entry in Path('/proc').iterdir():
+                if not entry.name.isdigit():
+                    continue
+                try:
+                    fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+                except OSError:
+                    continue
+                if int(fields[2]) == group and fields[0] != 'S':
+                    return False
+        return True
+
     def stop(self) -> dict[str, int]:
         codes = {}
         for n in self.extra:

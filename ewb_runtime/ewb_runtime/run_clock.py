@@ -11,18 +11,22 @@ onset of the bench's realtime runs (5 of 5) followed such a stall, and tests/tes
 makes one (every node stopped at once for 80 ms, resumed a few ms apart: a release each time
 without this clock, none with it).
 
-:class:`ewb_runtime.take_loop.TakeLoop` ticks its clock each time its wait returns, before any
-handler runs, with the wait it asked as the time it may be away; a gap between two wake-ups
-beyond that by at least ``min_stall_s`` is the process' own stall (in the wait or in the loop's
-work between two waits). It is counted and taken out of :meth:`RunClock.now`, so a peer's
-silence is judged on the time this process was able to hear it, and whatever the handlers stamp
-after a stall is already on the clock without it. A peer that stalls alone is still timed out in
-full: its stall is not ours. What a stall costs here is a late judgement: a peer that died
-during our own stall is timed out that much later - time in which this process could not have
-acted either.
+:class:`ewb_runtime.take_loop.TakeLoop` reports every wait it makes, before any handler runs:
+a wait that returned later than it asked, by at least ``min_stall_s``, means the process was
+not run - the machine stalled, or the process was stopped or starved. That lateness is counted
+and taken out of :meth:`RunClock.now`, so a peer's silence is judged on the time this process
+was able to hear it, and whatever the handlers stamp afterwards is already on the clock without
+it. Only waits: time spent in the loop's own work - a step, a publish that the middleware holds
+back (a stopped reader can block a writer's publish, README), a lock - is never taken out,
+since a peer can cause it. A machine stall that lands in the work rather than in a wait is
+therefore not left out (the loops wait most of each period), and the clock never goes back:
+what is taken out lies inside a wait, when the loop stamps nothing.
 
-Gaps shorter than ``min_stall_s`` are never excused: a loop that is merely late every period (an
-overloaded machine) keeps the full wall-clock timeouts.
+A peer that stalls alone is still timed out in full: its stall is not ours. What a stall costs
+is a late judgement: a peer that died during our own stall is timed out that much later - time
+in which this process could not have acted either. A process denied its real-time priority
+(normal scheduling) may wake 5 ms or more late on a loaded machine; those wake-ups are left out
+too, and counted.
 """
 
 from __future__ import annotations
@@ -44,24 +48,20 @@ class RunClock:
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.min_stall_s = min_stall_s
         self._clock = clock
-        self._last: float | None = None
         self.stalled_s = 0.0           #: total excused
         self.stalls = 0                #: gaps excused
         self.longest_s = 0.0           #: the longest gap excused
 
-    def tick(self, allowed_s: float, monotonic_s: float | None = None) -> float:
-        """A wake-up (at ``monotonic_s``, default now): the time since the last tick beyond
-        ``allowed_s`` (the longest the loop may legitimately be away: the wait it asked) is a
-        stall if it is at least ``min_stall_s``. Returns :meth:`now`."""
-        t = self._clock() if monotonic_s is None else monotonic_s
-        if self._last is not None:
-            excess = t - self._last - allowed_s
-            if excess >= self.min_stall_s:
-                self.stalled_s += excess
-                self.stalls += 1
-                self.longest_s = max(self.longest_s, excess)
-        self._last = t
-        return t - self.stalled_s
+    def waited(self, asked_s: float, entered_s: float, woke_s: float) -> float:
+        """A wait for ``asked_s`` that began at ``entered_s`` returned at ``woke_s``
+        (time.monotonic() readings): lateness of ``min_stall_s`` or more is a stall of this
+        process, left out from now on. Returns :meth:`now`."""
+        late = woke_s - entered_s - asked_s
+        if late >= self.min_stall_s:
+            self.stalled_s += late
+            self.stalls += 1
+            self.longest_s = max(self.longest_s, late)
+        return woke_s - self.stalled_s
 
     def now(self) -> float:
         return self._clock() - self.stalled_s

@@ -70,8 +70,8 @@ class TakeLoop:
         #: Where the last spin_once spent its time (monotonic): entered, woke, returned - for
         #: the loops' overrun reports.
         self.last_spin = (0.0, 0.0, 0.0)
-        #: Monotonic time without this process' own stalls, ticked at every wake-up before the
-        #: handlers run: the clock of the node's input timeouts (ewb_runtime.run_clock).
+        #: Monotonic time without this process' own stalls (its waits' lateness, reported before
+        #: the handlers run): the clock of the node's input timeouts (ewb_runtime.run_clock).
         self.clock = RunClock()
 
     def subscribe(self, msg_type: Any, topic: str, qos: Any, handler: Handler,
@@ -90,8 +90,9 @@ class TakeLoop:
     def spin_once(self, timeout_s: float) -> int:
         """Wait up to ``timeout_s`` and handle every message that is ready; returns how many."""
         if not self._subs:                 # rcl refuses to wait on an empty set
+            entered = time.monotonic()
             time.sleep(max(0.0, timeout_s))
-            self.clock.tick(timeout_s)
+            self.clock.waited(timeout_s, entered, time.monotonic())
             return 0
         ws = self._wait_set
         if ws is None:
@@ -104,7 +105,7 @@ class TakeLoop:
         entered = time.monotonic()
         ws.wait(max(0, int(timeout_s * 1e9)))
         woke = time.monotonic()
-        self.clock.tick(timeout_s, woke)
+        self.clock.waited(max(0.0, timeout_s), entered, woke)
         ready = ws.get_ready_entities('subscription')
         if not ready:
             self.last_spin = (entered, woke, woke)
