@@ -186,20 +186,32 @@ class Loop:
         os.killpg(proc.pid, sig)
         return t
 
-    def main_threads_asleep(self, *names: str) -> bool:
-        """Whether the main thread of every process of these nodes is asleep (state S), as a
-        loop is in its wait between periods."""
-        for name in names:
-            group = self.nodes[name].proc.pid
-            for entry in Path('/proc').iterdir():
-                if not entry.name.isdigit():
-                    continue
-                try:
-                    fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
-                except OSError:
-                    continue
-                if int(fields[2]) == group and fields[0] != 'S':
+    def processes(self, *names: str) -> list[int]:
+        """The processes of these nodes (their process groups)."""
+        groups = {self.nodes[n].proc.pid for n in names}
+        pids = []
+        for entry in Path('/proc').iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) in groups:
+                pids.append(int(entry.name))
+        return pids
+
+    @staticmethod
+    def main_threads_asleep(pids: list[int]) -> bool:
+        """Whether the main thread of every one of these processes is asleep (state S), as a
+        loop is in its wait between periods (one read of /proc per process: a 1 ms loop's
+        wait is short)."""
+        for pid in pids:
+            try:
+                if open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()[0] != 'S':
                     return False
+            except OSError:
+                return False
         return True
 
     def stop(self) -> dict[str, int]:
