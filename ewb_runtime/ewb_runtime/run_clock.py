@@ -22,6 +22,14 @@ since a peer can cause it. A machine stall that lands in the work rather than in
 therefore not left out (the loops wait most of each period), and the clock never goes back:
 what is taken out lies inside a wait, when the loop stamps nothing.
 
+One way round that remains: the wait releases the GIL and takes it back before it returns, so
+a wait also ends late while another thread of the process holds the GIL - and rclpy holds it
+through a publish. The executor thread's /diagnostics publish, held back by a reader stopped
+for over a second (README, real-time limits), would be left out as the loop's own stall. No
+single fault of a control peer does that (neither the plant nor the controller reads
+/diagnostics); a stopped recorder or monitor does, and then only delays a judgement the loop
+could not have made meanwhile (it had no GIL).
+
 A peer that stalls alone is still timed out in full: its stall is not ours. What a stall costs
 is a late judgement: a peer that died during our own stall is timed out that much later - time
 in which this process could not have acted either. A process denied its real-time priority

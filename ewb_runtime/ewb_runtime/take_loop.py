@@ -92,7 +92,7 @@ class TakeLoop:
         if not self._subs:                 # rcl refuses to wait on an empty set
             entered = time.monotonic()
             time.sleep(max(0.0, timeout_s))
-            self.clock.waited(timeout_s, entered, time.monotonic())
+            self.clock.waited(max(0.0, timeout_s), entered, time.monotonic())
             return 0
         ws = self._wait_set
         if ws is None:
