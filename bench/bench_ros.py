@@ -110,12 +110,14 @@ recorder's): 0.05 s heartbeats took it from 0.28-0.33 s to 0.15-0.23 s. And Open
 pool, which numpy starts on import, spun 0.43-0.57 CPU-s of a one-corner start; no EWB process
 starts one now (``ewb_runtime.entry.single_threaded_blas``).
 
-The ERROR onsets of the realtime runs: each followed a machine stall. After the loops' timeouts
-stopped counting the process' own stalls (``ewb_runtime.run_clock``), what remains is a
-stall of the CPU of one process alone longer than its peer's timeout (the controller's CPU
-stalled 9.6 ms: the plant's 10 ms command timeout, correctly), and silences longer than a
-peer's timeout that come after a long stall of both CPUs while the silent peer no longer
-stalls (seen once: the encoder silent 101.6 ms after 96/70 ms stalls of the two CPUs).
+The ERROR onsets of the realtime runs: each followed a machine stall. The loops' timeouts now
+leave out a stall that lands in a loop's wait (``ewb_runtime.run_clock``); what remains (three
+evening runs, 2026-12-14): a stall of both CPUs that the plant's loop met in its work between
+two waits (a command 85.5 ms old after 20 and 68 ms stalls; the work is never left out, since a
+peer can hold a publish back there), a stall of one process' CPU alone longer than its peer's
+timeout (the controller's CPU stalled 9.6 ms: a correct release), and a silence longer than a
+peer's timeout after long stalls of both CPUs (the encoder silent 101.6 ms of the controller's
+own running time after 96 and 70 ms stalls).
 
 Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """
