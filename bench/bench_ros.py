@@ -105,8 +105,10 @@ discovery; stop is each node's flush of its reliable writers (one heartbeat peri
 CPUs idle for 0.25-0.3 s before the graph was complete: the first participants' five initial
 announcements were over before the last ones existed, and the run waited for a periodic
 announcement; twenty every 50 ms (the suite's profiles) took the connect phase from 0.96-0.98
-s to 0.66-0.86 s. The stop waited one whole heartbeat period twice (the nodes', then the
-recorder's): 0.05 s heartbeats took it from 0.28-0.33 s to 0.15-0.23 s. And OpenBLAS's thread
+s to 0.66-0.86 s. The stop waits one whole heartbeat period twice (the nodes', then the
+recorder's): 0.05 s heartbeats took it from 0.28-0.33 s to 0.15-0.23 s, but made the realtime
+loop later (0.40-0.68 % against 0.27-0.37 % late periods, 4 of 4 alternated 30 s pairs), so
+the period stays 0.1 s. And OpenBLAS's thread
 pool, which numpy starts on import, spun 0.43-0.57 CPU-s of a one-corner start; no EWB process
 starts one now (``ewb_runtime.entry.single_threaded_blas``).
 

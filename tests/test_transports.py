@@ -119,7 +119,7 @@ def _timings(path) -> list:
 def test_the_profiles_set_what_their_comments_give():
     # Installed with the package, and what they set is what their comments say.
     for path in (middleware.PROFILE_PATH, middleware.LOCALHOST_PROFILE_PATH):
-        assert _timings(path) == [(0, 250_000_000), (0, 50_000_000), (0, 50_000_000), 20], path
+        assert _timings(path) == [(0, 250_000_000), (0, 50_000_000), (0, 100_000_000), 20], path
     # No transports in the general one: those are Fast DDS' and rmw's.
     root = ET.parse(middleware.PROFILE_PATH).getroot()
     assert root.find('.//f:userTransports', NS) is None

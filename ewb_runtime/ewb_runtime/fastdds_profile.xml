@@ -14,15 +14,15 @@
     lockstep runs, 4-5 each, 2026-12-14): connect phase 0.66-0.86 s against 0.96-0.98 s;
     four corners 3.2-3.3 s against 3.6-3.9 s. Nothing changes after a participant's first
     second.
-  * heartbeatPeriod 0.05 s for every writer (Fast DDS: 3 s). A reliable reader acknowledges on
+  * heartbeatPeriod 0.1 s for every writer (Fast DDS: 3 s). A reliable reader acknowledges on
     a heartbeat, so a node's last sample (its final status) was acknowledged up to 3 s after
-    it was written, and every stopping node waited that long in its flush: 3.1 s of stop.
-    The wait is one whole period (a write restarts the writer's heartbeat timer), twice per
-    run: the nodes', then the recorder's, which stops after them. With 0.1 s the stop took
-    0.28-0.33 s, with 0.05 s 0.15-0.23 s; lockstep ran as fast (three alternated 5 s pairs,
-    1.33-1.53x against 1.36-1.55x real time, 2026-12-14). A heartbeat is sent only while a
-    reader has not acknowledged everything, and costs no Python. Repairs of lost samples are
-    requested sooner too.
+    it was written, and every stopping node waited that long in its flush: 3.1 s of stop, now
+    0.28-0.33 s. The wait is one whole period (a write restarts the writer's heartbeat timer),
+    twice per run: the nodes', then the recorder's, which stops after them. 0.05 s took the
+    stop to 0.15-0.23 s with lockstep as fast, but cost the realtime loop: 30 s realtime runs,
+    four alternated pairs (2026-12-14), late periods 0.40-0.68 % against 0.27-0.37 % and a
+    higher p99 round trip in 4 of 4 (the heartbeats and their acknowledgements wake the DDS
+    threads of the loop processes). Repairs of lost samples are requested sooner too.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="ewb_participant" is_default_profile="true">
@@ -40,7 +40,7 @@
   </participant>
   <data_writer profile_name="ewb_writer" is_default_profile="true">
     <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
     </times>
   </data_writer>
 </profiles>
