@@ -113,8 +113,10 @@ pool, which numpy starts on import, spun 0.43-0.57 CPU-s of a one-corner start; 
 starts one now (``ewb_runtime.entry.single_threaded_blas``).
 
 The ERROR onsets of the realtime runs: each followed a machine stall. The loops' timeouts now
-leave out a stall that lands in a loop's wait (``ewb_runtime.run_clock``); what remains (three
-evening runs, 2026-12-14): a stall of both CPUs that the plant's loop met in its work between
+leave out a stall that lands in a loop's wait (``ewb_runtime.run_clock``); what remains (four
+evening runs, 2026-12-14): a stall of one CPU alone (99.5 ms: the threads on it did not run,
+and the plant and the controller each found the other silent), a stall of both CPUs that the
+plant's loop met in its work between
 two waits (a command 85.5 ms old after 20 and 68 ms stalls; the work is never left out, since a
 peer can hold a publish back there), a stall of one process' CPU alone longer than its peer's
 timeout (the controller's CPU stalled 9.6 ms: a correct release), and a silence longer than a
