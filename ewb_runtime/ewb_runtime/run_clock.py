@@ -2,14 +2,15 @@
 
 Why: a timeout on a peer's silence - the plant's command watchdog, the controller's encoder and
 demand timeouts - is meant to measure how long the peer has had the chance to speak. On this VM
-both vCPUs stall together for 5-80 ms at times (the bench's probes, one pinned to each CPU, see
+both vCPUs stall together for 5-100 ms at times (the bench's probes, one pinned to each CPU, see
 them, with no steal time reported), and every process is frozen at once. On resume each process
 read the stall as its peer's silence: the plant found its last command older than its 10 ms
 timeout before the controller had answered the first sample after the stall, and released the
 brake; the controller found the encoder silent for 87 ms after an 81 ms stall. Every ERROR
 onset of the bench's realtime runs (5 of 5) followed such a stall, and tests/test_faults.py
-makes one (every node stopped at once for 80 ms, resumed a few ms apart: a release each time
-without this clock, none with it).
+makes one (every node stopped at once for 80 ms while the loops wait, resumed a few ms apart:
+a release on a command 83-90 ms old each time without this clock; with it the stall is never
+held against the peer).
 
 :class:`ewb_runtime.take_loop.TakeLoop` reports every wait it makes, before any handler runs:
 a wait that returned later than it asked, by at least ``min_stall_s``, means the process was
