@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from ewb_msgs_py import interface as ifc
-from ros_support import NodeProcess, Probe, all_finite, status_values
+from ros_support import (NodeProcess, Probe, all_finite, processes_in_groups, stat_fields,
+                         status_values)
 
 ERROR = b'\x02'
 TOPICS = (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PLANT_MOTOR, ifc.MOTOR_VOLTAGE,
@@ -188,31 +189,17 @@ class Loop:
 
     def processes(self, *names: str) -> list[int]:
         """The processes of these nodes (their process groups)."""
-        groups = {self.nodes[n].proc.pid for n in names}
-        pids = []
-        for entry in Path('/proc').iterdir():
-            if not entry.name.isdigit():
-                continue
-            try:
-                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) in groups:
-                pids.append(int(entry.name))
-        return pids
+        return processes_in_groups({self.nodes[n].proc.pid for n in names})
 
     @staticmethod
     def main_threads_asleep(pids: list[int]) -> bool:
         """Whether the main thread of every one of these processes is asleep (state S), as a
         loop is in its wait between periods (one read of /proc per process: a 1 ms loop's
         wait is short)."""
-        for pid in pids:
-            try:
-                if open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()[0] != 'S':
-                    return False
-            except OSError:
-                return False
-        return True
+        try:
+            return all(stat_fields(pid)[0] == 'S' for pid in pids)
+        except OSError:
+            return False
 
     def stop(self) -> dict[str, int]:
         codes = {}

@@ -26,6 +26,24 @@ def _processes():
             yield int(entry.name), entry
 
 
+def stat_fields(pid: int) -> list[str]:
+    """``/proc/PID/stat`` after the command name: state first, then ppid, pgrp, ... (OSError
+    if the process is gone)."""
+    return open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
+
+
+def processes_in_groups(groups: set[int]) -> list[int]:
+    """Live processes whose process group is one of ``groups``."""
+    found = []
+    for pid, _ in _processes():
+        try:
+            if os.getpgid(pid) in groups:
+                found.append(pid)
+        except ProcessLookupError:
+            continue
+    return found
+
+
 def ros_processes_of_this_session() -> list[int]:
     """PIDs of live processes carrying this test session's ROS_DOMAIN_ID (orphan check)."""
     mine = f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}'.encode()
@@ -33,7 +51,7 @@ def ros_processes_of_this_session() -> list[int]:
     for pid, entry in _processes():
         try:
             env = (entry / 'environ').read_bytes().split(b'\0')
-            state = (entry / 'stat').read_text().split(')')[-1].split()[0]
+            state = stat_fields(pid)[0]
         except OSError:
             continue
         if mine in env and state != 'Z':

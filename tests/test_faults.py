@@ -9,7 +9,6 @@ driver's command timeout.
 from __future__ import annotations
 
 import math
-import os
 import re
 import signal
 import time
@@ -182,15 +181,14 @@ def test_a_stall_of_the_whole_machine_is_not_counted_against_a_peer(loop_factory
     loop.wait_force(*STEADY_20KN)
     judged_stalls, bad, lines = 0, [], []
     loops = loop.processes('plant', 'controller')
-    groups = [loop.nodes[n].proc.pid for n in ('plant', 'controller', 'demand')]
     wall_first = time.time()
     for first, second in (('plant', 'controller'), ('controller', 'plant')) * 3:
         before = {n: loop.counter(n, 'own_stalls') for n in (PLANT, CONTROLLER)}
         deadline = time.monotonic() + 2.0
         while not loop.main_threads_asleep(loops) and time.monotonic() < deadline:
             pass
-        for group in groups:
-            os.killpg(group, signal.SIGSTOP)
+        for name in ('plant', 'controller', 'demand'):
+            loop.signal(name, signal.SIGSTOP)
         t_stall = time.monotonic()
         time.sleep(0.08)
         for name in (first, second, 'demand'):

@@ -18,7 +18,7 @@ import pytest
 from ewb_msgs_py import cdr, interface as ifc
 from ros_support import (BIN, NodeProcess, Probe, all_finite, get_parameters,
                          holds_cpu_latency_request, ros_processes_of_this_session,
-                         set_parameters, status_values)
+                         set_parameters, stat_fields, status_values)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -431,7 +431,7 @@ def test_a_realtime_player_faster_than_its_publishes_never_runs_busy(ros, tmp_pa
     tick = os.sysconf('SC_CLK_TCK')
 
     def cpu_s() -> float:
-        fields = open(f'/proc/{demand.proc.pid}/stat').read().rsplit(')', 1)[1].split()
+        fields = stat_fields(demand.proc.pid)
         return (int(fields[11]) + int(fields[12])) / tick          # utime + stime
     try:
         probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 100, 30, 'samples')

@@ -24,9 +24,9 @@ def single_threaded_blas() -> None:
     Must run before numpy is imported: OpenBLAS starts its pool when it is loaded. The nodes'
     numpy work is the 5th-order model and the law, far below any size OpenBLAS would spread over
     threads, so the pool only costs: its threads spin as they start (measured here: 0.43-0.57
-    CPU-s more for a one-corner ewb-bringup, whose five processes start at once on two cores,
-    and 0.16-0.26 s more wall time),
-    and a realtime node puts every thread of the process under SCHED_FIFO, the pool's too.
+    CPU-s and 0.16-0.26 s of wall time more for a one-corner ewb-bringup, whose five processes
+    start at once on two cores), and a realtime node puts every thread of the process under
+    SCHED_FIFO, the pool's too.
     Children inherit the setting (ewb-bringup's nodes).
     """
     os.environ.setdefault(BLAS_THREADS_ENV, '1')
