@@ -236,13 +236,22 @@ def test_bad_demands_and_measurements_are_refused_named_and_keep_the_last_valid(
     assert ok, where
 
 
-def _play_clock(probe, qos, until_ms=120):
+def _play_clock(probe, qos, until_ms, played, what):
+    """/clock every 5 ms up to ``until_ms``, then that time again every 20 ms until
+    ``played()``: the player reads /clock best effort, and a writer can match its reader
+    before the reader knows the writer, so a single pass can be lost (CI, 2026-12-14)."""
     pub = probe.node.create_publisher(ifc.Clock, ifc.CLOCK, qos)
     probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the player on /clock')
     time.sleep(0.3)
     for k in range(0, until_ms + 1, 5):             # the plant's /clock: every 5 ms
         pub.publish(cdr.encode_clock(k * 1_000_000))
         time.sleep(0.005)
+    deadline = time.monotonic() + 10
+    while not played():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after 10 s waiting for {what}')
+        pub.publish(cdr.encode_clock(until_ms * 1_000_000))
+        time.sleep(0.02)
     return pub
 
 
@@ -258,9 +267,8 @@ def test_demand_player_plays_a_csv_profile_on_the_clock_grid(ros, tmp_path, cloc
                          tmp_path)
     qos = ifc.CLOCK_PUBLISH_QOS if clock_qos == 'reliable' else ifc.CLOCK_QOS
     try:
-        _play_clock(probe, qos)
-        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 141, 10,
-                       'samples up to /clock + lookahead')
+        _play_clock(probe, qos, 120, lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 141,
+                    'samples up to /clock + lookahead')
         time.sleep(0.3)
     finally:
         code = demand.stop()
@@ -280,8 +288,8 @@ def test_demand_player_bounds_its_catch_up_after_a_clock_jump(ros, tmp_path):
     demand = NodeProcess('demand', 'ewb-demand', {'profile': 'step:1000', 'mode': 'lockstep'},
                          tmp_path)
     try:
-        pub = _play_clock(probe, ifc.CLOCK_PUBLISH_QOS, until_ms=50)
-        probe.wait_for(lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 71, 10, 'the first part')
+        pub = _play_clock(probe, ifc.CLOCK_PUBLISH_QOS, 50,
+                          lambda: probe.count(ifc.CLAMP_FORCE_DEMAND) >= 71, 'the first part')
         before = probe.count(ifc.CLAMP_FORCE_DEMAND)
         pub.publish(cdr.encode_clock(3600_050_000_000))
         probe.wait_for(lambda: any('jumped ahead' in m for m in messages_of(probe, DEMAND)), 10,
