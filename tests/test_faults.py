@@ -218,6 +218,42 @@ def test_a_stall_of_the_whole_machine_is_not_counted_against_a_peer(loop_factory
     assert np.max(force[after]) <= 1.02 * 20000.0, lines
 
 
+def test_a_reader_that_joins_a_realtime_run_is_served_a_bounded_history(loop_factory, report,
+                                                                       tmp_path):
+    """A recorder started during the hold, as ``ros2 bag record`` beside a running corner: each
+    writer replays its history to a transient-local reader that joins, from the loop's own
+    process. Realtime keeps ifc.REALTIME_CONTROL_QOS (0.2 s): the late bag gets that much from
+    before it joined, and the loop holds its force (with 5000 kept, a recorder joining a
+    realtime ewb-bringup cost 4-11 fail-safe releases on late commands, 3 of 3 runs)."""
+    from ewb_recorder.bag import read_raw
+    loop = loop_factory()
+    loop.wait_force(*STEADY_20KN)
+    t_join = time.monotonic()
+    bag = tmp_path / 'late_bag'
+    loop.start_extra('late_recorder', 'ewb-recorder', {'output': str(bag)})
+    time.sleep(3.0)                     # its start, discovery and the replay, then live samples
+    fig = loop.figures('a recorder joins the realtime hold', t_join, PLANT, 'no valid command')
+    releases = [m for _, m in errors_of(loop, PLANT, t_join) if 'no valid command' in m]
+    _, force = loop.force()
+    judged(loop, fig, report, survivors=('plant', 'controller', 'demand', 'late_recorder'))
+    encoder = [(log_ns, cdr.decode_encoder(data)[0]) for topic, log_ns, data in read_raw(bag)
+               if topic == ifc.topic_in('', ifc.ENCODER)]
+    first_delivery_ns = min(log_ns for log_ns, _ in encoder)
+    served = sum(stamp_ns < first_delivery_ns for _, stamp_ns in encoder)
+    depth = ifc.REALTIME_CONTROL_QOS.depth
+    report(f'  a recorder joined the realtime hold: served {served} encoder samples from before '
+           f'its first delivery (history {depth}), {len(encoder)} in all; plant releases '
+           f'{len(releases)}')
+    # The history, and nothing older: the plant had run for more than a second.
+    assert depth <= served <= depth + 10, served
+    assert len(encoder) > 1500            # then every live sample, at 1 kHz
+    # A late reader is not a fault of the loop's: at most the one release a shared-memory port
+    # opening can cause (the writer waits up to a third of a second for the new reader's port
+    # to show a live listener - the README's limits).
+    assert len(releases) <= 1, releases
+    assert np.min(force[-500:]) >= STEADY_20KN[0] - 200.0
+
+
 def test_plant_dies(loop_factory, report):
     loop = loop_factory()
     loop.wait_force(*STEADY_20KN)

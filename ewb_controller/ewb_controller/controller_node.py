@@ -165,7 +165,7 @@ class ControllerNode(EwbNode):
         self.encode_voltage = cdr.Vector3Writer(self.identity)
         self.encode_vector = cdr.Vector3Writer(self.identity)
         self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
-        q = ifc.CONTROL_QOS
+        q = ifc.control_qos(self.lockstep)
         self.pub_voltage = self.create_publisher(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE, q)
         self.pub_mu = self.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE, q)
         self.pub_force = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_ESTIMATE, q)

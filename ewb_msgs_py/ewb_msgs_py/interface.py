@@ -64,7 +64,7 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
     'DIAGNOSTICS', 'CLOCK', 'EWB_TOPICS', 'CORNER_TOPICS', 'PLANT_TOPICS', 'MOTOR_JOINT',
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
     'topic_in', 'corner_of_topic', 'relative_topic', 'CONTROL_QOS', 'LATCHED_QOS',
-    'DEEP_DEMAND_QOS', 'demand_qos',
+    'DEEP_DEMAND_QOS', 'demand_qos', 'REALTIME_CONTROL_QOS', 'control_qos',
     'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
     'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
     'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
@@ -80,6 +80,25 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The control topics in realtime: as CONTROL_QOS, 0.2 s deep at 1 kHz. A writer replays its
+#: whole history to a transient-local reader that joins, and repairs what a stalled reader
+#: missed, from its own process - the plant's and the controller's, whose loops then wait for
+#: their writers (measured 2026-12-14, a recorder started 8 s into a 14 s realtime
+#: ewb-bringup, three runs each: 5000 deep, 4, 11 and 10 fail-safe releases on a late command
+#: and late periods 6.9-11.3 % over the run; 500 deep, 0, 0 and 9; 200 deep, 0, 0 and 1, that
+#: one after a 333 ms shared-memory port opening, late periods 1.0-2.3 %). What a realtime
+#: loop missed is of no use to it later, so depth only buys a recorder completeness through
+#: its own stalls: up to 0.2 s here (this VM stops a process for up to ~140 ms).
+REALTIME_CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                                  reliability=CONTROL_QOS.reliability,
+                                  durability=CONTROL_QOS.durability)
+
+
+def control_qos(lockstep: bool) -> QoSProfile:
+    """The control topics' QoS for the loops' writers and readers in that mode."""
+    return CONTROL_QOS if lockstep else REALTIME_CONTROL_QOS
+
+
 #: Slowly changing inputs (the demand): the newest value is what counts for a late joiner.
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE,

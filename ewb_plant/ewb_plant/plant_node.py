@@ -193,7 +193,7 @@ class PlantNode(EwbNode):
         self.encode_encoder = cdr.EncoderWriter(self.identity)
         self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
         self.encode_vector = cdr.Vector3Writer(self.identity)
-        q = ifc.CONTROL_QOS
+        q = ifc.control_qos(self.mode == 'lockstep')
         self.pub_encoder = self.create_publisher(ifc.JointState, ifc.ENCODER, q)
         self.pub_force = self.create_publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE, q)
         self.pub_mu = self.create_publisher(ifc.Vector3Stamped, ifc.PAD_MU, q)
