@@ -22,10 +22,10 @@ sink
     takes everything on every topic and drops it, batched as the recorder takes
     (``take_batch_s``): a recorder without its bag.
 
-Every topic with the nodes' QoS (reliable, transient local, 5000 deep), serialized messages of
-the nodes' sizes, the suite's take loop, no law, no model, no bag. The bench compares the
-lockstep's simulated s per wall s with this floor, and the realtime round trip with the
-paced floor's: the remaining gap is the nodes' own Python.
+Every topic with the nodes' QoS (reliable, transient local, 5000 deep; paced, as in realtime,
+200 deep), serialized messages of the nodes' sizes, the suite's take loop, no law, no model, no
+bag. The bench compares the lockstep's simulated s per wall s with this floor, and the realtime
+round trip with the paced floor's: the remaining gap is the nodes' own Python.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def main() -> None:
     rclpy.init()
     corner_name = f'_{corners[0]}' if corners[0] and role != 'sink' else ''
     node = rclpy.create_node(f'pattern_floor_{role}{corner_name}')
-    q = ifc.CONTROL_QOS
+    q = ifc.control_qos(lockstep=not rate_hz)      # paced: the realtime nodes' history
     loop = TakeLoop(node)
     vec = cdr.Vector3Writer('/floor')
 
