@@ -123,6 +123,14 @@ timeout (the controller's CPU stalled 9.6 ms: a correct release), and a silence 
 peer's timeout after long stalls of both CPUs (the encoder silent 101.6 ms of the controller's
 own running time after 96 and 70 ms stalls).
 
+A reader that joins a realtime run is replayed each writer's history, and a stalled reader
+that resumes is repaired from it, by the writers' own processes - the loops'. With 5000 kept, a
+recorder joining a realtime ewb-bringup cost 4-11 fail-safe releases (3 runs), and 26-126 in
+the fault campaign's loop; realtime keeps 200 now (``ifc.REALTIME_CONTROL_QOS``): 0-1. The two
+bench runs after that change (2026-12-14 night, a slower machine): realtime late periods 0.61
+and 0.68 %, p99 round trip 668 and 708 us, ERROR onsets 0 and 2 (one of them with no machine
+stall of 5 ms or more beside it) - the steady run as before within the noise.
+
 Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """
 
