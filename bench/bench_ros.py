@@ -129,7 +129,7 @@ recorder joining a realtime ewb-bringup cost 4-11 fail-safe releases (3 runs), a
 the fault campaign's loop; realtime keeps 200 now (``ifc.REALTIME_CONTROL_QOS``): 0-1. The two
 bench runs after that change (2026-12-14 night, a slower machine): realtime late periods 0.61
 and 0.68 %, p99 round trip 668 and 708 us, ERROR onsets 0 and 2 (one of them with no machine
-stall of 5 ms or more beside it) - the steady run as before within the noise.
+stall of 5 ms or more beside it) - the steady run not distinguishable from before in two runs.
 
 Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """

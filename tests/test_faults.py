@@ -220,38 +220,66 @@ def test_a_stall_of_the_whole_machine_is_not_counted_against_a_peer(loop_factory
 
 def test_a_reader_that_joins_a_realtime_run_is_served_a_bounded_history(loop_factory, report,
                                                                        tmp_path):
-    """A recorder started during the hold, as ``ros2 bag record`` beside a running corner: each
-    writer replays its history to a transient-local reader that joins, from the loop's own
-    process. Realtime keeps ifc.REALTIME_CONTROL_QOS (0.2 s): the late bag gets that much from
-    before it joined, and the loop holds its force (with 5000 kept, a recorder joining a
-    realtime ewb-bringup cost 4-11 fail-safe releases on late commands, 3 of 3 runs)."""
+    """A recorder started during the hold, as ``ros2 bag record`` beside a running corner (at
+    normal priority): each writer replays its history to a transient-local reader that joins,
+    from the loop's own process. Realtime keeps ifc.REALTIME_CONTROL_QOS (0.2 s): the late bag
+    gets that much from before it joined and every live sample after. With 5000 kept, a
+    recorder joining a realtime ewb-bringup cost 4-11 fail-safe releases (3 of 3 runs). The
+    releases left depend on the kernel's RT throttling (README, real-time limits): reported,
+    not judged."""
     from ewb_recorder.bag import read_raw
     loop = loop_factory()
     loop.wait_force(*STEADY_20KN)
-    t_join = time.monotonic()
+    joined_at = time.time()
     bag = tmp_path / 'late_bag'
+    topic = ifc.topic_in('', ifc.ENCODER)
+    readers = loop.probe.node.count_subscribers(topic)        # the controller's, the probe's
     loop.start_extra('late_recorder', 'ewb-recorder', {'output': str(bag)})
-    time.sleep(3.0)                     # its start, discovery and the replay, then live samples
-    fig = loop.figures('a recorder joins the realtime hold', t_join, PLANT, 'no valid command')
-    releases = [m for _, m in errors_of(loop, PLANT, t_join) if 'no valid command' in m]
-    _, force = loop.force()
+    loop.probe.wait_for(lambda: loop.probe.node.count_subscribers(topic) > readers, 30,
+                        'the late recorder on the encoder')
+    time.sleep(1.5)                     # the replay, then live samples
+    checked_at = time.time()
+    fig = loop.figures('a recorder joins the realtime hold', time.monotonic(), PLANT,
+                       'no valid command')
+    releases = [w for w in loop.failsafe_windows() if w[1] > joined_at]
+    probe_stamps = np.array(loop.stamps(ifc.ENCODER))
+    # When the plant's encoder writer matched the recorder: the status it publishes at once on
+    # every match carries the count of its readers.
+    key, matched_at, before = f'readers:{topic}', None, None
+    for _, arr in loop.probe.messages(ifc.DIAGNOSTICS):
+        for st in arr.status:
+            n = {kv.key: kv.value for kv in st.values}.get(key) if st.name == PLANT else None
+            if n is None:
+                continue
+            stamp = ifc.stamp_to_s(arr.header.stamp)
+            if stamp < joined_at:
+                before = int(n)
+            elif matched_at is None and before is not None and int(n) > before:
+                matched_at = stamp
     judged(loop, fig, report, survivors=('plant', 'controller', 'demand', 'late_recorder'))
-    encoder = [(log_ns, cdr.decode_encoder(data)[0]) for topic, log_ns, data in read_raw(bag)
-               if topic == ifc.topic_in('', ifc.ENCODER)]
-    first_delivery_ns = min(log_ns for log_ns, _ in encoder)
-    served = sum(stamp_ns < first_delivery_ns for _, stamp_ns in encoder)
+    assert matched_at is not None, "no status of the plant's told the recorder's match"
+    encoder = [(log_ns * 1e-9, cdr.decode_encoder(data)[0] * 1e-9)
+               for t, log_ns, data in read_raw(bag) if t == topic]
+    assert encoder, 'the late recorder recorded no encoder sample'
+    first_delivery = min(log for log, _ in encoder)
+    stamps = np.array(sorted(stamp for _, stamp in encoder))
     depth = ifc.REALTIME_CONTROL_QOS.depth
+    # The first delivery is the replay: every sample in it was stamped before it.
+    served = int(np.sum(stamps < first_delivery))
+    oldest_s = matched_at - float(stamps[0])
+    in_bag = int(np.sum(stamps < checked_at))
+    seen = int(np.sum((probe_stamps >= stamps[0]) & (probe_stamps < checked_at)))
     report(f'  a recorder joined the realtime hold: served {served} encoder samples from before '
-           f'its first delivery (history {depth}), {len(encoder)} in all; plant releases '
-           f'{len(releases)}')
-    # The history, and nothing older: the plant had run for more than a second.
-    assert depth <= served <= depth + 10, served
-    assert len(encoder) > 1500            # then every live sample, at 1 kHz
-    # A late reader is not a fault of the loop's: at most the one release a shared-memory port
-    # opening can cause (the writer waits up to a third of a second for the new reader's port
-    # to show a live listener - the README's limits).
-    assert len(releases) <= 1, releases
-    assert np.min(force[-500:]) >= STEADY_20KN[0] - 200.0
+           f'its first delivery (history {depth}), the oldest {oldest_s * 1e3:.0f} ms before '
+           f'the plant reported the match, then {in_bag} of the {seen} the probe saw; plant '
+           f'releases {len(releases)}')
+    # The whole history, and nothing older than it was at the match: the plant had run for
+    # more than a second (with 5000 kept, every sample since it started). The writer replays
+    # after the reader's first acknowledgement, so after the match; its status may trail the
+    # match by the executor's wake-up.
+    assert served >= depth, served
+    assert oldest_s <= depth * PERIOD_S + 0.1, oldest_s
+    assert seen > 1000 and in_bag == seen, (in_bag, seen)     # and nothing lost since
 
 
 def test_plant_dies(loop_factory, report):

@@ -40,6 +40,7 @@ graph is detected by name as well).
 
 from __future__ import annotations
 
+import copy
 import importlib
 import math
 from typing import Any
@@ -80,18 +81,18 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: The control topics in realtime: as CONTROL_QOS, 0.2 s deep at 1 kHz. A writer replays its
-#: whole history to a transient-local reader that joins, and repairs what a stalled reader
-#: missed, from its own process - the plant's and the controller's, whose loops then wait for
-#: their writers (measured 2026-12-14, a recorder started 8 s into a 14 s realtime
-#: ewb-bringup, three runs each: 5000 deep, 4, 11 and 10 fail-safe releases on a late command
-#: and late periods 6.9-11.3 % over the run; 500 deep, 0, 0 and 9; 200 deep, 0, 0 and 1, that
-#: one after a 333 ms shared-memory port opening, late periods 1.0-2.3 %). What a realtime
-#: loop missed is of no use to it later, so depth only buys a recorder completeness through
-#: its own stalls: up to 0.2 s here (this VM stops a process for up to ~140 ms).
-REALTIME_CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
-                                  reliability=CONTROL_QOS.reliability,
-                                  durability=CONTROL_QOS.durability)
+#: The control topics in realtime: CONTROL_QOS kept 0.2 s deep at 1 kHz. A writer replays its
+#: history to a transient-local reader that joins, and repairs what a stalled reader missed,
+#: from its own process - the plant's and the controller's, whose loops then wait for their
+#: writers. Measured 2026-12-14, a recorder started 8 s into a 14 s realtime ewb-bringup,
+#: three runs each: 5000 deep, 4, 11 and 10 fail-safe releases on a late command, late periods
+#: 6.9-11.3 % over the run; 500 deep, 0, 0 and 9; 200 deep, 0, 0 and 1, late periods 1.0-2.3 %
+#: (few runs: the choice between 200 and 500 rests on them). The releases left come with the
+#: kernel's RT throttling (README, real-time limits). What a realtime loop missed is of no use
+#: to it later, so depth only buys a recorder time to be repaired after its own stalls: 0.2 s
+#: of the writers' history (this VM stops a process for up to ~140 ms).
+REALTIME_CONTROL_QOS = copy.copy(CONTROL_QOS)
+REALTIME_CONTROL_QOS.depth = 200
 
 
 def control_qos(lockstep: bool) -> QoSProfile:

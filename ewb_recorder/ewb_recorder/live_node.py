@@ -17,15 +17,16 @@ realtime
     received it.
 
 It reads the topics as the recorder does: the suite's QoS (reliable and transient-local on the
-control topics, so a viewer that matches late still gets the first samples; /diagnostics and
-the clocks 1000 deep), the take loop
-(every ready sample of every topic taken in one pass, no executor callback per message). It
-never slows the control loop: the loop nodes run above it (SCHED_FIFO in realtime; give this
-node a ``realtime_priority`` below theirs, as ``ewb-bringup --live`` does, so that ordinary
-processes cannot starve it - a reliable reader that stops taking makes the writers' publishes
-slower), and a client that cannot keep up loses the oldest messages in the SDK's per-client
-backlog (``message_backlog``), never the node's readers. ``bench/bench_recorder.py`` measures
-the realtime loop's late periods with and without it.
+control topics, so a viewer that matches late still gets the first samples (in realtime the
+last 0.2 s of them); /diagnostics and the clocks 1000 deep), the take loop (every ready sample
+of every topic taken in one pass, no executor callback per message). It never slows the control
+loop: the loop nodes run above it (SCHED_FIFO in realtime; give this node a
+``realtime_priority`` below theirs, as ``ewb-bringup --live`` does, so that ordinary processes
+cannot starve it - a reliable reader that stops taking makes the writers' publishes slower),
+and a client that cannot keep up loses the oldest messages in the SDK's per-client backlog
+(``message_backlog``), never the node's readers. ``bench/bench_recorder.py`` measures the
+realtime loop's late periods with and without it. Its FIFO load counts towards the kernel's RT
+throttling, which stalls the loops too (README, real-time limits).
 """
 
 from __future__ import annotations
