@@ -125,8 +125,11 @@ own running time after 96 and 70 ms stalls).
 
 A reader that joins a realtime run is replayed each writer's history, and a stalled reader
 that resumes is repaired from it, by the writers' own processes - the loops'. With 5000 kept, a
-recorder joining a realtime ewb-bringup cost 4-11 fail-safe releases (3 runs), and 26-126 in
-the fault campaign's loop; realtime keeps 200 now (``ifc.REALTIME_CONTROL_QOS``): 0-1. The two
+recorder joining a realtime ewb-bringup cost 4-11 fail-safe releases (3 runs); realtime keeps
+200 now (``ifc.REALTIME_CONTROL_QOS``): 0-1. What is left of them comes with the kernel's RT
+throttling (FIFO processes over 95 % of a CPU in a second are stalled, the loops with them): in
+the fault campaign's loop 0 releases in 6 joins with throttling off, against releases in 5 of
+17 joins of a normal-priority recorder and 4 of 4 of a FIFO 40 one with it on. The two
 bench runs after that change (2026-12-14 night, a slower machine): realtime late periods 0.61
 and 0.68 %, p99 round trip 668 and 708 us, ERROR onsets 0 and 2 (one of them with no machine
 stall of 5 ms or more beside it) - the steady run not distinguishable from before in two runs.
