@@ -427,6 +427,29 @@ def _stalls(m: dict) -> str:
             f'{m["p99_us"]:.0f} us; steal {m["steal_ms"]:.0f} ms (FIFO: {m["fifo"]})')
 
 
+def rt_throttling() -> dict:
+    """The kernel's RT throttling: SCHED_FIFO threads together get at most runtime of each
+    period on a CPU, then wait out the rest of it - the loops with them (README, real-time
+    limits). A runtime of -1 is off."""
+    out = {}
+    for key in ('sched_rt_runtime_us', 'sched_rt_period_us'):
+        try:
+            out[key] = int(Path(f'/proc/sys/kernel/{key}').read_text())
+        except (OSError, ValueError):
+            out[key] = None
+    return out
+
+
+def _throttling(k: dict) -> str:
+    runtime, period = k.get('sched_rt_runtime_us'), k.get('sched_rt_period_us')
+    if runtime is None or not period:
+        return 'not readable'
+    if runtime < 0:
+        return 'off (sched_rt_runtime_us -1)'
+    return (f'on: FIFO threads get {100 * runtime / period:.0f} % of each CPU per '
+            f'{period / 1e6:g} s, then are stalled')
+
+
 def main() -> int:
     # The nodes' middleware settings, for this process's participants too.
     from ewb_runtime.middleware import choose_middleware
@@ -438,7 +461,8 @@ def main() -> int:
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     rt_s = 10.0 if args.quick else args.realtime_s
     idle_s = 10.0 if args.quick else 60.0
-    report: dict = {'machine_idle': probe_result(hiccup_probe(idle_s)),
+    report: dict = {'kernel_rt_throttling': rt_throttling(),
+                    'machine_idle': probe_result(hiccup_probe(idle_s)),
                     'machine_idle_polling': polling(
                         lambda: probe_result(hiccup_probe(idle_s / 2))),
                     'echo_take_loop': polling(lambda: echo('take')),
@@ -531,6 +555,7 @@ def main() -> int:
          f'fail-safe entries {t.get("failsafe_entries")}, the plant\'s own stalls left out of '
          f'its timeout {t.get("own_stalls")}'),
         ('realtime, CPUs halting', _realtime(halt, rt_s / 2)),
+        ('kernel RT throttling', _throttling(report['kernel_rt_throttling'])),
         ('machine stalls, idle', _stalls(report['machine_idle'])),
         ('machine, idle, CPUs polling', _stalls(report['machine_idle_polling'])),
         ('machine stalls, realtime', _stalls(m_rt)),
