@@ -266,8 +266,11 @@ def test_sigint_stops_the_nodes_and_keeps_what_was_recorded(ros, tmp_path):
     assert proc.returncode == 130, out + err
     assert 'interrupted by SIGINT' in err and 'context' not in err, err
     trace = read_trace_csv(tmp_path / 'trace.csv')
-    # The part that ran (at least the 1.5 s after the plant said running), and no more.
-    assert 1400 <= trace.shape[0] < 60000, trace.shape
+    # The part that ran (the plant said running 1.5 s before the signal), and no more. Once in
+    # four full runs (2026-12-14) the trace held 1322 rows, contiguous from t = 0: the plant had
+    # simulated 0.34 s less than the run's wall time, nothing was lost (a stall of its own
+    # loop, as a joining participant can cause, README real-time limits - not shown).
+    assert 1000 <= trace.shape[0] < 60000, trace.shape
     time.sleep(0.5)
     assert ros_processes_of_this_session() == []
     for name in children:
