@@ -18,7 +18,7 @@ import pytest
 
 from ewb_msgs_py import cdr, interface as ifc
 from fault_support import CONTROLLER, DEMAND, PLANT, Figures, Loop
-from ros_support import ros_processes_of_this_session
+from ros_support import ros_processes_of_this_session, status_values
 
 #: Each test here is a realtime run of three SCHED_FIFO processes and an observer on a shared
 #: 2-core VM, judged to the millisecond. Stalls of the VM itself (tens of ms, any process) make a
@@ -248,7 +248,7 @@ def test_a_reader_that_joins_a_realtime_run_is_served_a_bounded_history(loop_fac
     key, matched_at, before = f'readers:{topic}', None, None
     for _, arr in loop.probe.messages(ifc.DIAGNOSTICS):
         for st in arr.status:
-            n = {kv.key: kv.value for kv in st.values}.get(key) if st.name == PLANT else None
+            n = status_values(st).get(key) if st.name == PLANT else None
             if n is None:
                 continue
             stamp = ifc.stamp_to_s(arr.header.stamp)

@@ -237,7 +237,7 @@ def test_bad_demands_and_measurements_are_refused_named_and_keep_the_last_valid(
 
 
 def _play_clock(probe, qos, until_ms, played, what):
-    """/clock every 5 ms up to ``until_ms``, then that time again every 20 ms until
+    """/clock every 5 ms up to ``until_ms``, then that time again at each poll until
     ``played()``: the player reads /clock best effort, and a writer can match its reader
     before the reader knows the writer, so a single pass can be lost (CI, 2026-12-14)."""
     pub = probe.node.create_publisher(ifc.Clock, ifc.CLOCK, qos)
@@ -246,12 +246,12 @@ def _play_clock(probe, qos, until_ms, played, what):
     for k in range(0, until_ms + 1, 5):             # the plant's /clock: every 5 ms
         pub.publish(cdr.encode_clock(k * 1_000_000))
         time.sleep(0.005)
-    deadline = time.monotonic() + 10
-    while not played():
-        if time.monotonic() > deadline:
-            raise AssertionError(f'timed out after 10 s waiting for {what}')
+    def played_or_again() -> bool:
+        if played():
+            return True
         pub.publish(cdr.encode_clock(until_ms * 1_000_000))
-        time.sleep(0.02)
+        return False
+    probe.wait_for(played_or_again, 10, what)
     return pub
 
 
