@@ -462,16 +462,25 @@ def test_a_clock_jump_in_lockstep_leaves_the_run_exact(loop_factory, report, tmp
     loop.probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30,
                         'the demand player matching the clock writer')
     loop.wait_sim_time(0.3)
+
+    def jump_reports() -> list[str]:
+        return [st.message for _, st in loop.probe.statuses(DEMAND) if 'jumped' in st.message]
     t_fault = time.monotonic()
     sim_at_fault = loop.probe.last_stamp_s(ifc.ENCODER)
-    pub.publish(cdr.encode_clock(3600 * 10**9 + 300_000_000))
+    # The player keeps one /clock sample (the standard clock QoS): the plant's next one, 5 ms
+    # later, can replace the jump before the player takes it (2 of 4 runs, 2026-12-14). A jump
+    # it never saw leaves no trace, so it is sent again until the player reports it.
+    for _ in range(20):
+        pub.publish(cdr.encode_clock(3600 * 10**9 + 300_000_000))
+        try:
+            loop.probe.wait_for(jump_reports, 0.25, "the player's report of the jump")
+            break
+        except AssertionError:
+            continue
     assert sim_at_fault < 5.0, 'the jump came too late in the run'
     loop.probe.wait_for(lambda: loop.probe.count(ifc.ENCODER) >= 6002
                         and loop.probe.count(ifc.CLAMP_FORCE) >= 6001, 60, 'the end of the run')
     fig = loop.figures('/clock jump of +3600 s (lockstep)', t_fault, None)
-
-    def jump_reports() -> list[str]:
-        return [st.message for _, st in loop.probe.statuses(DEMAND) if 'jumped' in st.message]
     try:
         loop.probe.wait_for(jump_reports, 5.0, "the player's report of the jump")
     except AssertionError:
