@@ -152,7 +152,18 @@ def lone_controller(ros, tmp_path):
     dem = probe.publisher(ifc.CLAMP_FORCE_DEMAND)
     probe.wait_for(lambda: enc.get_subscription_count() > 0 and dem.get_subscription_count() > 0,
                    30, 'the controller')
-    time.sleep(0.3)
+    # The writers' side of the match is not the readers': the controller learns of the probe's
+    # writers from their own announcements, which can come an announcement period later. Samples
+    # it gets before then come back from the history, stale, and are refused, so that a test's
+    # stream would go unanswered (CI, 2026-12-14: still 'waiting for the encoder' after 0.55 s).
+    # Streamed until the controller answers: the tests start from a controller that has heard
+    # the probe.
+    stream = EncoderStream(probe)
+    deadline = time.monotonic() + 30
+    while probe.count(ifc.MOTOR_VOLTAGE) == 0:
+        assert time.monotonic() < deadline, ('the controller never answered the probe',
+                                             ctrl.log()[-2000:])
+        stream.run(0.05)
     yield probe, ctrl
     code = ctrl.stop()
     probe.close()
@@ -165,6 +176,7 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
     probe, ctrl = lone_controller
     timeout, period = 0.05, 1e-3
     stream = EncoderStream(probe)
+    begun = time.monotonic()        # a gap after the fixture's stream is not this test's silence
     # The silence counts from the controller's receipt of this sample, never before its
     # publication: the moment run() returns is up to a period later.
     last_valid = stream.run(0.3)
@@ -175,7 +187,7 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
         probe.inject(ifc.ENCODER, enc(time.time_ns(), math.nan, 0.0))
         time.sleep(0.01)
     silent = [(t, st) for t, st in probe.statuses(CONTROLLER)
-              if st.message.startswith('encoder silent')]
+              if t > begun and st.message.startswith('encoder silent')]
     assert silent, messages_of(probe, CONTROLLER)[-5:]
     t_err, st_err = silent[0]
     assert st_err.level == b'\x02'                                      # ERROR
@@ -196,7 +208,7 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
     assert probe.count(ifc.MOTOR_VOLTAGE) == n_volts
     stream.run(1.6)
     resumed = [t for t, st in probe.statuses(CONTROLLER)
-               if 'encoder samples resumed' in st.message]
+               if t > t_err and 'encoder samples resumed' in st.message]
     assert resumed, messages_of(probe, CONTROLLER)[-5:]
     assert probe.count(ifc.MOTOR_VOLTAGE) > n_volts + 1000
     # ...and once the cause has been gone for status_clear_s (0.5 s), the status is OK again

@@ -163,6 +163,21 @@ def _decoded(diagnostics: list[bytes]) -> list:
     return [deserialize_message(d, ifc.DiagnosticArray) for d in diagnostics]
 
 
+def _hear_every_writer(probe, topics: list[str], recorders: tuple[str, ...]) -> bool:
+    """Each of ``recorders`` reports (``writers:<topic>`` in its status) as many writers on
+    every one of ``topics`` as the graph shows."""
+    from ewb_runtime.node import WRITERS_PREFIX
+    for name in recorders:
+        seen = probe.statuses(name)
+        if not seen:
+            return False
+        values = status_values(seen[-1][1])
+        if any(int(values.get(WRITERS_PREFIX + t, 0)) < probe.node.count_publishers(t)
+               for t in topics):
+            return False
+    return True
+
+
 class _Recorder:
     """An ewb-recorder under its own node name (ewb-bringup runs the usual one)."""
 
@@ -253,13 +268,26 @@ def test_encoder_silence_in_a_realtime_run_gives_one_snapshot_equal_to_the_recor
         probe.wait_for(lambda: all(node.count_publishers(t) >= 1
                                    and node.count_subscribers(t) >= 2 for t in topics),
                        60, 'the graph')
+        # ... and matched from the recorders' side too: a reader learns of a writer from the
+        # writer's own announcement, which can come an announcement period after the graph
+        # shows both. /diagnostics is volatile: what comes before the match is never kept.
+        probe.wait_for(lambda: _hear_every_writer(probe, [*topics, ifc.DIAGNOSTICS],
+                                                  ('/ewb_snapshot_recorder', '/ewb_recorder')),
+                       60, "the recorders' matches")
         time.sleep(1.0)
         _start(node, '/ewb_plant/start')
         probe.wait_for(lambda: any(float(status_values(st).get('sim_time_s', 0)) >= 4.0
                                    for _, st in probe.statuses('/ewb_plant')), 60,
                        '4 s into the run')
         os.kill(loop[0].proc.pid, signal.SIGSTOP)     # the plant freezes: no encoder sample
-        time.sleep(0.8)
+        # Frozen at least 0.8 s, and until the controller has said so: its timeout runs on its
+        # own clock, which leaves out the stalls of its own process (ewb_runtime.run_clock),
+        # so on a loaded machine 0.25 s of it can take longer than 0.8 s of the wall's.
+        frozen = time.monotonic()
+        probe.wait_for(lambda: any('encoder silent' in st.message
+                                   for _, st in probe.statuses('/ewb_controller')), 30,
+                       "the controller's encoder-silence ERROR")
+        time.sleep(max(0.0, frozen + 0.8 - time.monotonic()))
         os.kill(loop[0].proc.pid, signal.SIGCONT)
         probe.wait_for(lambda: any(st.message == 'finished'
                                    for _, st in probe.statuses('/ewb_plant')), 60, 'the end')
