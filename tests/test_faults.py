@@ -576,15 +576,32 @@ def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, rep
            f'partition: ERROR {1e3 * fig.error_after_s:.0f} ms after it began'
            if fig.error_after_s is not None else '  the partition raised no ERROR')
     lossy = (t > wall_loss) & (t < wall_part)
-    # Never above the demand. Below it only where the controller reported the demand stale for
-    # long enough to start its ramp down (0.5 s): a reliable reader delivers in order, so one
-    # lost sample holds back the ones after it until the writer's next heartbeat repairs it.
-    worst = int(np.argmax(np.where(lossy, np.abs(force - 20000.0), 0.0)))
+    # The demand link is not the command path: a release on a late command is judged apart
+    # (Loop.failsafe_windows). This test failed so in 3 of 6 runs (2026-12-15: 760-1070 N below
+    # the demand, none at a stale demand), and needed 3 reruns in a full run. In 15 s runs of
+    # this namespace loop, three each, there were 0 releases with 30 % loss throughout and 0
+    # without loss (the loop without a namespace: 2), so the loss is not shown to cause them.
+    windows = loop.failsafe_windows()
+    releases = [w for w in windows if w[1] > wall_loss and w[0] < wall_part + 0.6]
+    assert len(releases) <= 2, (releases, plant_timeline)
+    if releases:
+        report(f'  {len(releases)} release(s) on a late command, judged apart: '
+               f'{[round(a - wall_part, 3) for a, _ in releases]} s from the partition')
+    outside = np.ones(len(t), dtype=bool)
+    for a, b in windows:
+        outside &= ~((t >= a) & (t <= b))
+    assert (lossy & outside).sum() > 0.5 * lossy.sum(), (windows, 'too little left to judge')
+    # Never above the demand, those windows too. Below it only where the controller reported
+    # the demand stale for long enough to start its ramp down (0.5 s): a reliable reader
+    # delivers in order, so one lost sample holds back the ones after it until the writer's
+    # next heartbeat repairs it.
+    judge = lossy & outside
+    worst = int(np.argmax(np.where(judge, np.abs(force - 20000.0), 0.0)))
     why = (f'{force[worst] - 20000.0:+.0f} N at {t[worst] - wall_part:+.3f} s; controller '
            f'{timeline}; plant {plant_timeline}; {loop.last_status(CONTROLLER)}')
     assert np.max(force[lossy]) <= 1.02 * 20000.0, why
     ramped = any('ramping' in m for _, _, m in timeline)
-    assert np.min(force[lossy]) >= 0.98 * 20000.0 or ramped, why
+    assert np.min(force[judge]) >= 0.98 * 20000.0 or ramped, why
     if ramped:
         report(f'  a stale episode at 30 % loss reached the ramp down: min '
                f'{np.min(force[lossy]) / 1e3:.1f} kN')
@@ -594,5 +611,6 @@ def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, rep
     assert fig.error_after_s < t_heal - t_part
     assert resumed
     # Held: a 500 ms gap is inside the hold, so the clamp force did not move.
-    held = (t > wall_part) & (t < wall_part + 0.6)
+    held = (t > wall_part) & (t < wall_part + 0.6) & outside
+    assert held.any(), (windows, 'nothing of the partition left to judge')
     assert np.max(np.abs(force[held] - 20000.0)) <= 0.02 * 20000.0

@@ -163,12 +163,13 @@ def _decoded(diagnostics: list[bytes]) -> list:
     return [deserialize_message(d, ifc.DiagnosticArray) for d in diagnostics]
 
 
-def _hear_every_writer(probe, topics: list[str], recorders: tuple[str, ...]) -> bool:
-    """Each of ``recorders`` reports (``writers:<topic>`` in its status) as many writers on
-    every one of ``topics`` as the graph shows."""
+def _hear_every_writer(probe, topics: list[str], recorders: tuple[str, ...],
+                       since: float = 0.0) -> bool:
+    """Each of ``recorders`` reports (``writers:<topic>`` in a status received after
+    ``since``, probe time) as many writers on every one of ``topics`` as the graph shows."""
     from ewb_runtime.node import WRITERS_PREFIX
     for name in recorders:
-        seen = probe.statuses(name)
+        seen = [(t, st) for t, st in probe.statuses(name) if t > since]
         if not seen:
             return False
         values = status_values(seen[-1][1])
@@ -422,7 +423,7 @@ def test_service_snapshot_and_pause_resume(ros, tmp_path):
     import rclpy
     node = rclpy.create_node('ewb_test_snapshot_caller')
     encode = cdr.EncoderWriter('/ewb_test')
-    probe = Probe((ENCODER,))                 # the wire bytes as another reader sees them
+    probe = Probe((ENCODER, ifc.DIAGNOSTICS))  # the wire bytes as another reader sees them
     try:
         pub = probe.publisher(ENCODER)
         # Snapshot mode: ~/snapshot writes the last snapshot_s at once and names the bag.
@@ -430,7 +431,9 @@ def test_service_snapshot_and_pause_resume(ros, tmp_path):
         rec = NodeProcess('rec_snapshot', 'ewb-recorder', {
             'output': str(snaps), 'mode': 'snapshot', 'snapshot_s': 1.0,
             'topics': ENCODER}, tmp_path)
-        probe.wait_for(lambda: pub.get_subscription_count() >= 2, 30, 'the recorder')
+        probe.wait_for(lambda: pub.get_subscription_count() >= 2
+                       and _hear_every_writer(probe, [ENCODER], ('/ewb_recorder',)), 30,
+                       'the recorder')
         time.sleep(0.3)
         _stream(pub, encode, 0, 2500)
         reply = _call(node, '/ewb_recorder/snapshot')
@@ -448,9 +451,12 @@ def test_service_snapshot_and_pause_resume(ros, tmp_path):
         assert called - S <= got[0][0] <= called - S + 5 * MS
         # Continuous mode: what arrives while paused is not in the bag, the rest is.
         bag = tmp_path / 'bag'
+        started = time.monotonic()               # the first recorder had the same name
         rec = NodeProcess('rec_continuous', 'ewb-recorder', {
             'output': str(bag), 'topics': ENCODER}, tmp_path)
-        probe.wait_for(lambda: pub.get_subscription_count() >= 2, 30, 'the recorder')
+        probe.wait_for(lambda: pub.get_subscription_count() >= 2
+                       and _hear_every_writer(probe, [ENCODER], ('/ewb_recorder',), started),
+                       30, 'the recorder')
         time.sleep(0.3)
         reply = _call(node, '/ewb_recorder/snapshot')
         assert not reply.success and 'continuous' in reply.message
