@@ -340,15 +340,29 @@ def test_demand_player_dies(loop_factory, report):
     # The player published every 20 ms: the last valid demand is at most that old at the fault.
     assert fig.error_after_s <= DEMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
     # The documented policy: the last demand held 0.5 s past the timeout, then 20 kN/s down.
+    # Judged outside a release on a late command (the demand is not the command path, see
+    # Loop.failsafe_windows), once at most.
+    windows = [w for w in loop.failsafe_windows() if w[1] > wall_fault]
+    assert len(windows) <= 1, windows
+    outside = np.ones(len(t), dtype=bool)
+    for a, b in windows:
+        outside &= ~((t >= a) & (t <= b))
     rel = t - wall_fault
-    hold = (rel > 0.05) & (rel < DEMAND_TIMEOUT_S + 0.45)
-    assert np.all(np.abs(force[hold] - 20000.0) <= 0.02 * 20000.0)
-    ramp_end = rel > DEMAND_TIMEOUT_S + 0.5 + 1.0 + 0.25       # 20 kN at 20 kN/s, then settle
+    hold = (rel > 0.05) & (rel < DEMAND_TIMEOUT_S + 0.45) & outside
+    assert hold.any() and np.all(np.abs(force[hold] - 20000.0) <= 0.02 * 20000.0), windows
+    ramp_end = (rel > DEMAND_TIMEOUT_S + 0.5 + 1.0 + 0.25) & outside  # 20 kN at 20 kN/s, settled
     assert not ramp_end.any() or np.max(force[ramp_end]) < 2000.0
     # Half-way down the ramp (the modified reference follows it ~0.1 s behind).
-    mid = (rel > DEMAND_TIMEOUT_S + 0.5 + 0.45) & (rel < DEMAND_TIMEOUT_S + 0.5 + 0.55)
-    assert mid.any() and np.all((force[mid] > 6000.0) & (force[mid] < 15000.0))
-    assert np.all(np.diff(force[rel > DEMAND_TIMEOUT_S + 0.6]) <= 1.0)    # only down
+    mid = (rel > DEMAND_TIMEOUT_S + 0.5 + 0.45) & (rel < DEMAND_TIMEOUT_S + 0.5 + 0.55) & outside
+    if not windows:
+        assert mid.any()
+    assert np.all((force[mid] > 6000.0) & (force[mid] < 15000.0)), windows
+    down = (rel > DEMAND_TIMEOUT_S + 0.6) & outside
+    pairs = down[:-1] & down[1:]                          # neighbours, both outside a release
+    assert np.all(np.diff(force)[pairs] <= 1.0), windows  # only down
+    if windows:
+        report(f'  and a release on a late command, judged apart '
+               f'({windows[0][0] - wall_fault:+.3f} s from the fault)')
 
 
 @pytest.mark.parametrize('rogue', ('0 V', '-12 V', 'spoofed 0 V'))

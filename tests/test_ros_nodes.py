@@ -211,10 +211,18 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
                if t > t_err and 'encoder samples resumed' in st.message]
     assert resumed, messages_of(probe, CONTROLLER)[-5:]
     assert probe.count(ifc.MOTOR_VOLTAGE) > n_volts + 1000
-    # ...and once the cause has been gone for status_clear_s (0.5 s), the status is OK again
-    # (the 1 Hz status within the 1.6 s of samples after the recovery).
-    assert any(st.level == b'\x00' and resumed[0] + 0.5 < t < resumed[0] + 1.6
-               for t, st in probe.statuses(CONTROLLER)), messages_of(probe, CONTROLLER)[-5:]
+    # ...and once the cause has been gone for status_clear_s (0.5 s), the status is OK again,
+    # with the next 1 Hz status at the latest. Streamed until it comes: a status that came just
+    # before the clear, and the next one a period later, left the 1.6 s above too short once
+    # (a full run, 2026-12-15).
+    def ok_after_clear() -> list[float]:
+        return [t for t, st in probe.statuses(CONTROLLER)
+                if st.level == b'\x00' and t > resumed[0] + 0.5]
+    deadline = time.monotonic() + 3.0
+    while not ok_after_clear() and time.monotonic() < deadline:
+        stream.run(0.1)
+    ok = ok_after_clear()
+    assert ok and ok[0] < resumed[0] + 0.5 + 1.0 + 0.25, messages_of(probe, CONTROLLER)[-5:]
     ok, where = all_finite(probe, (ifc.MOTOR_VOLTAGE, ifc.PAD_MU_ESTIMATE))
     assert ok, where
 
