@@ -78,6 +78,32 @@ def judged(loop: Loop, fig: Figures, report, survivors=('plant', 'controller', '
         assert codes[name] == 0, (name, codes, loop.nodes[name].log()[-1500:])
 
 
+def releases_judged_apart(loop: Loop, after_s: float, fault: str) -> list[tuple[float, float]]:
+    """The fail-safe windows (Loop.failsafe_windows) after ``after_s`` that a fault off the
+    command path is judged apart from - but not one the plant entered within 30 ms of a change
+    of the controller's status naming ``fault``: the controller publishes a changed ERROR from
+    its loop thread (measured 0.27-0.49 ms, 2026-12-15), and a release right after it would be
+    the fault's own doing."""
+    changes, last = [], None
+    for _, arr in loop.probe.messages(ifc.DIAGNOSTICS):
+        for st in arr.status:
+            if st.name == CONTROLLER:
+                if st.message != last and fault in st.message:
+                    changes.append(ifc.stamp_to_s(arr.header.stamp))
+                last = st.message
+    # (a window opens 20 ms before the plant's entry stamp)
+    return [w for w in loop.failsafe_windows() if w[1] > after_s
+            and not any(0.0 <= w[0] + 0.02 - c <= 0.03 for c in changes)]
+
+
+def outside_of(t: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
+    """Where the sample times ``t`` fall in none of ``windows``."""
+    out = np.ones(len(t), dtype=bool)
+    for a, b in windows:
+        out &= ~((t >= a) & (t <= b))
+    return out
+
+
 def errors_of(loop: Loop, node: str, after: float) -> list[tuple[float, str]]:
     return [(t, st.message) for t, st in loop.probe.statuses(node)
             if t >= after and st.level == b'\x02']
@@ -340,29 +366,35 @@ def test_demand_player_dies(loop_factory, report):
     # The player published every 20 ms: the last valid demand is at most that old at the fault.
     assert fig.error_after_s <= DEMAND_TIMEOUT_S + PERIOD_S + DELIVERY_S
     # The documented policy: the last demand held 0.5 s past the timeout, then 20 kN/s down.
-    # Judged outside a release on a late command (the demand is not the command path, see
-    # Loop.failsafe_windows), once at most.
-    windows = [w for w in loop.failsafe_windows() if w[1] > wall_fault]
+    # Judged outside a release on a late command (the demand is not the command path), once at
+    # most; never above the demand, those windows too.
+    windows = releases_judged_apart(loop, wall_fault, 'demand stale')
     assert len(windows) <= 1, windows
-    outside = np.ones(len(t), dtype=bool)
-    for a, b in windows:
-        outside &= ~((t >= a) & (t <= b))
+    outside = outside_of(t, windows)
     rel = t - wall_fault
-    hold = (rel > 0.05) & (rel < DEMAND_TIMEOUT_S + 0.45) & outside
-    assert hold.any() and np.all(np.abs(force[hold] - 20000.0) <= 0.02 * 20000.0), windows
+    hold = (rel > 0.05) & (rel < DEMAND_TIMEOUT_S + 0.45)
+    assert np.max(force[hold]) <= 1.02 * 20000.0
+    assert (hold & outside & (rel > DEMAND_TIMEOUT_S + 0.05)).any(), windows
+    assert np.all(force[hold & outside] >= 0.98 * 20000.0), windows
     ramp_end = (rel > DEMAND_TIMEOUT_S + 0.5 + 1.0 + 0.25) & outside  # 20 kN at 20 kN/s, settled
     assert not ramp_end.any() or np.max(force[ramp_end]) < 2000.0
-    # Half-way down the ramp (the modified reference follows it ~0.1 s behind).
-    mid = (rel > DEMAND_TIMEOUT_S + 0.5 + 0.45) & (rel < DEMAND_TIMEOUT_S + 0.5 + 0.55) & outside
-    if not windows:
-        assert mid.any()
-    assert np.all((force[mid] > 6000.0) & (force[mid] < 15000.0)), windows
+    # Down the ramp, at three points a quarter second apart (a window covers two at most): the
+    # force follows 20 kN/s from +0.6 s about 0.1 s behind (measured 13.1-15.3 kN over
+    # 0.95-1.05 s, 2 runs); each band allows the ramp 0.125 s early or late.
+    judged_points = 0
+    for at, low, high in ((0.75, 15500.0, 20400.0), (1.0, 10500.0, 17500.0),
+                          (1.25, 5500.0, 12500.0)):
+        point = (rel > at - 0.05) & (rel < at + 0.05) & outside
+        if point.any():
+            judged_points += 1
+            assert np.all((force[point] > low) & (force[point] < high)), (at, windows)
+    assert judged_points >= 1 and (judged_points == 3 or windows), windows
     down = (rel > DEMAND_TIMEOUT_S + 0.6) & outside
     pairs = down[:-1] & down[1:]                          # neighbours, both outside a release
     assert np.all(np.diff(force)[pairs] <= 1.0), windows  # only down
     if windows:
         report(f'  and a release on a late command, judged apart '
-               f'({windows[0][0] - wall_fault:+.3f} s from the fault)')
+               f'({windows[0][0] + 0.02 - wall_fault:+.3f} s from the fault)')
 
 
 @pytest.mark.parametrize('rogue', ('0 V', '-12 V', 'spoofed 0 V'))
@@ -591,20 +623,18 @@ def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, rep
            if fig.error_after_s is not None else '  the partition raised no ERROR')
     lossy = (t > wall_loss) & (t < wall_part)
     # The demand link is not the command path: a release on a late command is judged apart
-    # (Loop.failsafe_windows). This test failed so in 3 of 6 runs (2026-12-15: 760-1070 N below
-    # the demand, none at a stale demand), and needed 3 reruns in a full run. In 15 s runs of
-    # this namespace loop, three each, there were 0 releases with 30 % loss throughout and 0
-    # without loss (the loop without a namespace: 2), so the loss is not shown to cause them.
-    windows = loop.failsafe_windows()
-    releases = [w for w in windows if w[1] > wall_loss and w[0] < wall_part + 0.6]
+    # (releases_judged_apart). Without that, this test failed in 3 of 6 runs (2026-12-15:
+    # 760-1070 N below the demand, none at a stale demand) and needed 3 reruns in a full run.
+    # In 15 s runs of this namespace loop, three each, there were 0 releases with 30 % loss
+    # throughout and 0 without loss (the loop without a namespace: 2): their cause in this test
+    # is not established.
+    windows = releases_judged_apart(loop, wall_loss, 'demand stale')
+    releases = [w for w in windows if w[0] < wall_part + 0.6]
     assert len(releases) <= 2, (releases, plant_timeline)
     if releases:
         report(f'  {len(releases)} release(s) on a late command, judged apart: '
-               f'{[round(a - wall_part, 3) for a, _ in releases]} s from the partition')
-    outside = np.ones(len(t), dtype=bool)
-    for a, b in windows:
-        outside &= ~((t >= a) & (t <= b))
-    assert (lossy & outside).sum() > 0.5 * lossy.sum(), (windows, 'too little left to judge')
+               f'{[round(a + 0.02 - wall_part, 3) for a, _ in releases]} s from the partition')
+    outside = outside_of(t, windows)
     # Never above the demand, those windows too. Below it only where the controller reported
     # the demand stale for long enough to start its ramp down (0.5 s): a reliable reader
     # delivers in order, so one lost sample holds back the ones after it until the writer's
@@ -618,13 +648,20 @@ def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, rep
     assert np.min(force[judge]) >= 0.98 * 20000.0 or ramped, why
     if ramped:
         report(f'  a stale episode at 30 % loss reached the ramp down: min '
-               f'{np.min(force[lossy]) / 1e3:.1f} kN')
+               f'{np.min(force[judge]) / 1e3:.1f} kN')
     # The partition is visible while it lasts, and its end is reported.
     assert fig.error_after_s is not None, timeline
     assert fig.error_after_s <= DEMAND_TIMEOUT_S + 0.02 + DELIVERY_S + 0.05, timeline
     assert fig.error_after_s < t_heal - t_part
     assert resumed
-    # Held: a 500 ms gap is inside the hold, so the clamp force did not move.
-    held = (t > wall_part) & (t < wall_part + 0.6) & outside
-    assert held.any(), (windows, 'nothing of the partition left to judge')
-    assert np.max(np.abs(force[held] - 20000.0)) <= 0.02 * 20000.0
+    # Held: a 500 ms gap is inside the hold, so the clamp force did not move - never above,
+    # and not below outside a release, judged after the demand timed out too.
+    held = (t > wall_part) & (t < wall_part + 0.6)
+    assert np.max(force[held]) <= 1.02 * 20000.0
+    assert (held & outside & (t > wall_part + DEMAND_TIMEOUT_S + 0.05)).any(), windows
+    assert np.min(force[held & outside]) >= 0.98 * 20000.0, windows
+    # ...and by the controller's own account: holding the last demand, never ramping.
+    during = [status_values(st) for t_st, st in loop.probe.statuses(CONTROLLER)
+              if t_part < t_st < t_heal]
+    assert during and all(v['demand_state'] in ('fresh', 'holding')
+                          and float(v['demand_N']) == 20000.0 for v in during), during

@@ -153,18 +153,24 @@ def lone_controller(ros, tmp_path):
     probe.wait_for(lambda: enc.get_subscription_count() > 0 and dem.get_subscription_count() > 0,
                    30, 'the controller')
     # The writers' side of the match is not the readers': the controller learns of the probe's
-    # writers from their own announcements, which can come an announcement period later. Samples
-    # it gets before then come back from the history, stale, and are refused, so that a test's
-    # stream would go unanswered (CI, 2026-12-14: still 'waiting for the encoder' after 0.55 s).
-    # Streamed until the controller answers: the tests start from a controller that has heard
-    # the probe.
+    # writers from their own announcements, which can come an announcement period later. What
+    # it gets before then comes back from the history, and what is older than its stamp window
+    # (1 s) is refused, so that a test's stream could go unanswered (CI, 2026-12-14: still
+    # 'waiting for the encoder' after 0.55 s). Streamed until the controller answers, and on
+    # until a status after that: its counters are the tests' baseline (a replay refused here is
+    # not a test's refusal).
     stream = EncoderStream(probe)
     deadline = time.monotonic() + 30
     while probe.count(ifc.MOTOR_VOLTAGE) == 0:
         assert time.monotonic() < deadline, ('the controller never answered the probe',
                                              ctrl.log()[-2000:])
         stream.run(0.05)
-    yield probe, ctrl
+    answered = time.monotonic()
+    while not (after := [st for t, st in probe.statuses(CONTROLLER) if t > answered]):
+        assert time.monotonic() < deadline, ('no status from the controller', ctrl.log()[-2000:])
+        stream.run(0.05)
+    base = {k: int(v) for k, v in status_values(after[-1]).items() if k.startswith('refused_')}
+    yield probe, ctrl, base
     code = ctrl.stop()
     probe.close()
     assert code == 0, ctrl.log()[-2000:]
@@ -173,10 +179,9 @@ def lone_controller(ros, tmp_path):
 def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, report):
     """ERROR within the timeout plus one period after the last *valid* sample; refused samples
     (NaN) arriving meanwhile do not hide the silence; recovery is reported and clears."""
-    probe, ctrl = lone_controller
+    probe, ctrl, base = lone_controller
     timeout, period = 0.05, 1e-3
     stream = EncoderStream(probe)
-    begun = time.monotonic()        # a gap after the fixture's stream is not this test's silence
     # The silence counts from the controller's receipt of this sample, never before its
     # publication: the moment run() returns is up to a period later.
     last_valid = stream.run(0.3)
@@ -187,7 +192,7 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
         probe.inject(ifc.ENCODER, enc(time.time_ns(), math.nan, 0.0))
         time.sleep(0.01)
     silent = [(t, st) for t, st in probe.statuses(CONTROLLER)
-              if t > begun and st.message.startswith('encoder silent')]
+              if t > last_valid and st.message.startswith('encoder silent')]
     assert silent, messages_of(probe, CONTROLLER)[-5:]
     t_err, st_err = silent[0]
     assert st_err.level == b'\x02'                                      # ERROR
@@ -201,7 +206,7 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
     assert timeout < silent_for <= timeout + period + 0.003
     # Seen from outside: the same, plus what DDS delivery to this probe can add when busy.
     assert timeout <= latency <= timeout + period + 0.010
-    assert int(status_values(st_err)['refused_encoder']) >= 1
+    assert int(status_values(st_err)['refused_encoder']) - base['refused_encoder'] >= 1
     # No command is sent while silent: the plant's driver owns the safe state.
     n_volts = probe.count(ifc.MOTOR_VOLTAGE)
     time.sleep(0.1)
@@ -229,7 +234,7 @@ def test_encoder_silence_counts_from_the_last_valid_sample(lone_controller, repo
 
 def test_bad_demands_and_measurements_are_refused_named_and_keep_the_last_valid(
         lone_controller):
-    probe, ctrl = lone_controller
+    probe, ctrl, base = lone_controller
     me = probe.node.get_fully_qualified_name()
     dem = cdr.WrenchWriter(me)
     stream = EncoderStream(probe, demand_N=15000.0)
@@ -243,8 +248,8 @@ def test_bad_demands_and_measurements_are_refused_named_and_keep_the_last_valid(
     stream.run(1.2)                      # the 1 Hz status carries the counters
     last = probe.statuses(CONTROLLER)[-1][1]
     values = status_values(last)
-    assert int(values['refused_demand']) == 4
-    assert int(values['refused_encoder']) >= 18
+    assert int(values['refused_demand']) - base['refused_demand'] == 4
+    assert int(values['refused_encoder']) - base['refused_encoder'] >= 18
     assert float(values['demand_N']) == 15000.0      # the last valid demand stays in force
     msgs = ' '.join(messages_of(probe, CONTROLLER))
     assert 'clamp_force_demand=nan' in msgs or 'clamp_force_demand=1000000000.0' in msgs

@@ -163,18 +163,19 @@ def _decoded(diagnostics: list[bytes]) -> list:
     return [deserialize_message(d, ifc.DiagnosticArray) for d in diagnostics]
 
 
-def _hear_every_writer(probe, topics: list[str], recorders: tuple[str, ...],
+def _hear_every_writer(probe, writers: dict[str, int], recorders: tuple[str, ...],
                        since: float = 0.0) -> bool:
     """Each of ``recorders`` reports (``writers:<topic>`` in a status received after
-    ``since``, probe time) as many writers on every one of ``topics`` as the graph shows."""
+    ``since``, probe time) at least the given number of writers on each topic - counts known
+    to the test, not the graph's (a writer the probe has not discovered yet, or a dead one not
+    yet expired, would change those)."""
     from ewb_runtime.node import WRITERS_PREFIX
     for name in recorders:
         seen = [(t, st) for t, st in probe.statuses(name) if t > since]
         if not seen:
             return False
         values = status_values(seen[-1][1])
-        if any(int(values.get(WRITERS_PREFIX + t, 0)) < probe.node.count_publishers(t)
-               for t in topics):
+        if any(int(values.get(WRITERS_PREFIX + t, 0)) < n for t, n in writers.items()):
             return False
     return True
 
@@ -272,7 +273,10 @@ def test_encoder_silence_in_a_realtime_run_gives_one_snapshot_equal_to_the_recor
         # ... and matched from the recorders' side too: a reader learns of a writer from the
         # writer's own announcement, which can come an announcement period after the graph
         # shows both. /diagnostics is volatile: what comes before the match is never kept.
-        probe.wait_for(lambda: _hear_every_writer(probe, [*topics, ifc.DIAGNOSTICS],
+        # One writer per topic; on /diagnostics the three nodes' and both recorders' (each
+        # hears its own).
+        writers = {**{t: 1 for t in topics}, ifc.DIAGNOSTICS: 5}
+        probe.wait_for(lambda: _hear_every_writer(probe, writers,
                                                   ('/ewb_snapshot_recorder', '/ewb_recorder')),
                        60, "the recorders' matches")
         time.sleep(1.0)
@@ -285,8 +289,8 @@ def test_encoder_silence_in_a_realtime_run_gives_one_snapshot_equal_to_the_recor
         # own clock, which leaves out the stalls of its own process (ewb_runtime.run_clock),
         # so on a loaded machine 0.25 s of it can take longer than 0.8 s of the wall's.
         frozen = time.monotonic()
-        probe.wait_for(lambda: any('encoder silent' in st.message
-                                   for _, st in probe.statuses('/ewb_controller')), 30,
+        probe.wait_for(lambda: any(t > frozen and 'encoder silent' in st.message
+                                   for t, st in probe.statuses('/ewb_controller')), 30,
                        "the controller's encoder-silence ERROR")
         time.sleep(max(0.0, frozen + 0.8 - time.monotonic()))
         os.kill(loop[0].proc.pid, signal.SIGCONT)
@@ -432,7 +436,7 @@ def test_service_snapshot_and_pause_resume(ros, tmp_path):
             'output': str(snaps), 'mode': 'snapshot', 'snapshot_s': 1.0,
             'topics': ENCODER}, tmp_path)
         probe.wait_for(lambda: pub.get_subscription_count() >= 2
-                       and _hear_every_writer(probe, [ENCODER], ('/ewb_recorder',)), 30,
+                       and _hear_every_writer(probe, {ENCODER: 1}, ('/ewb_recorder',)), 30,
                        'the recorder')
         time.sleep(0.3)
         _stream(pub, encode, 0, 2500)
@@ -455,7 +459,7 @@ def test_service_snapshot_and_pause_resume(ros, tmp_path):
         rec = NodeProcess('rec_continuous', 'ewb-recorder', {
             'output': str(bag), 'topics': ENCODER}, tmp_path)
         probe.wait_for(lambda: pub.get_subscription_count() >= 2
-                       and _hear_every_writer(probe, [ENCODER], ('/ewb_recorder',), started),
+                       and _hear_every_writer(probe, {ENCODER: 1}, ('/ewb_recorder',), started),
                        30, 'the recorder')
         time.sleep(0.3)
         reply = _call(node, '/ewb_recorder/snapshot')
