@@ -25,6 +25,9 @@ TOPICS = (ifc.ENCODER, ifc.CLAMP_FORCE, ifc.PLANT_MOTOR, ifc.MOTOR_VOLTAGE,
 PLANT, CONTROLLER, DEMAND = '/ewb_plant', '/ewb_controller', '/ewb_demand'
 #: SCHED_FIFO for the loop as ewb-bringup asks it (CI runs as root; elsewhere nodes warn).
 PRIORITY = 50
+#: A fail-safe window opens this long before the plant's entry stamp: the command that came
+#: too late was due a timeout earlier, and the force may start to fall with the sample before.
+FAILSAFE_LEAD_S = 0.02
 #: The probe's threads (its take loop and this process' DDS threads) run SCHED_FIFO too, below
 #: every thread of the nodes: an observer at normal priority on two cores shared with three
 #: SCHED_FIFO nodes fell 50-200 ms behind and lost samples (its socket buffers overflowed while
@@ -75,6 +78,14 @@ class Figures:
                 else f', stale command held {1e3 * self.stale_command_held_s:.1f} ms')
         return (f'{self.fault}: max clamp force {self.max_clamp_force_N / 1e3:.1f} kN, {err}'
                 f'{held}, all published values finite: {self.finite}')
+
+
+def outside_of(t: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
+    """Where the sample times ``t`` fall in none of ``windows``."""
+    out = np.ones(len(t), dtype=bool)
+    for a, b in windows:
+        out &= ~((t >= a) & (t <= b))
+    return out
 
 
 class Loop:
@@ -304,7 +315,7 @@ class Loop:
                 now = st.level == ERROR and 'no valid command' in st.message
                 if now and not active:
                     t0 = ifc.stamp_to_s(arr.header.stamp)
-                    out.append((t0 - 0.02, t0 + settle_s))
+                    out.append((t0 - FAILSAFE_LEAD_S, t0 + settle_s))
                 active = now
         return out
 
@@ -315,9 +326,7 @@ class Loop:
         that span; asserts at most ``max_releases`` of them and a deviation within ``tol``."""
         t, force = self.force()
         windows = [w for w in self.failsafe_windows() if w[1] > after_s]
-        keep = t >= after_s
-        for a, b in windows:
-            keep &= ~((t >= a) & (t <= b))
+        keep = (t >= after_s) & outside_of(t, windows)
         assert keep.sum() > 0.5 * (t >= after_s).sum(), (windows, 'too little left to judge')
         err = np.where(keep, np.abs(force - target_N), 0.0)
         i = int(np.argmax(err))

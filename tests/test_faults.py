@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from ewb_msgs_py import cdr, interface as ifc
-from fault_support import CONTROLLER, DEMAND, PLANT, Figures, Loop
+from fault_support import (CONTROLLER, DEMAND, FAILSAFE_LEAD_S, PLANT, Figures, Loop,
+                           outside_of)
 from ros_support import ros_processes_of_this_session, status_values
 
 #: Each test here is a realtime run of three SCHED_FIFO processes and an observer on a shared
@@ -91,17 +92,8 @@ def releases_judged_apart(loop: Loop, after_s: float, fault: str) -> list[tuple[
                 if st.message != last and fault in st.message:
                     changes.append(ifc.stamp_to_s(arr.header.stamp))
                 last = st.message
-    # (a window opens 20 ms before the plant's entry stamp)
     return [w for w in loop.failsafe_windows() if w[1] > after_s
-            and not any(0.0 <= w[0] + 0.02 - c <= 0.03 for c in changes)]
-
-
-def outside_of(t: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
-    """Where the sample times ``t`` fall in none of ``windows``."""
-    out = np.ones(len(t), dtype=bool)
-    for a, b in windows:
-        out &= ~((t >= a) & (t <= b))
-    return out
+            and not any(0.0 <= w[0] + FAILSAFE_LEAD_S - c <= 0.03 for c in changes)]
 
 
 def errors_of(loop: Loop, node: str, after: float) -> list[tuple[float, str]]:
@@ -394,7 +386,7 @@ def test_demand_player_dies(loop_factory, report):
     assert np.all(np.diff(force)[pairs] <= 1.0), windows  # only down
     if windows:
         report(f'  and a release on a late command, judged apart '
-               f'({windows[0][0] + 0.02 - wall_fault:+.3f} s from the fault)')
+               f'({windows[0][0] + FAILSAFE_LEAD_S - wall_fault:+.3f} s from the fault)')
 
 
 @pytest.mark.parametrize('rogue', ('0 V', '-12 V', 'spoofed 0 V'))
@@ -633,7 +625,8 @@ def test_the_demand_link_across_namespaces_loss_and_partition(ros, tmp_path, rep
     assert len(releases) <= 2, (releases, plant_timeline)
     if releases:
         report(f'  {len(releases)} release(s) on a late command, judged apart: '
-               f'{[round(a + 0.02 - wall_part, 3) for a, _ in releases]} s from the partition')
+               f'{[round(a + FAILSAFE_LEAD_S - wall_part, 3) for a, _ in releases]} s from the '
+               'partition')
     outside = outside_of(t, windows)
     # Never above the demand, those windows too. Below it only where the controller reported
     # the demand stale for long enough to start its ramp down (0.5 s): a reliable reader
