@@ -41,9 +41,15 @@ realtime
     share of late periods, the encoder -> command round trip measured by the plant (p50/p99/
     max) against the echo's, and the number of ERRORs on /diagnostics (none is expected),
     with the onsets that followed a machine stall, and the stalls of its own the plant left out
-    of its command timeout (``own_stalls``, ewb_runtime.run_clock). Then half as long with
-    ``--cpu-latency-us -1`` (``realtime_idle_cpus_halting``): the loops' latency request's
-    baseline.
+    of its command timeout (``own_stalls``, ewb_runtime.run_clock). From the run's bag, each
+    late period is found by the voltage the plant applied after it (``late_periods``; the
+    plant's own count beside it) and set beside the probes' wake-ups 0.2 ms late or more
+    (``near_stalls``): the late share without a stall of either CPU while the answer was due,
+    for stalls of 0.2 / 0.5 / 1 / 5 ms, next to the share of all periods that had one
+    (``late_near_stalls``); and the round trip as the recorder received the command, over
+    every period and over those without such a stall (``round_trips_apart``). Then half as
+    long with ``--cpu-latency-us -1`` (``realtime_idle_cpus_halting``): the loops' latency
+    request's baseline.
 four corners
     Lockstep with ``--corners fl,fr,rl,rr``: simulated seconds per wall second, also as a share
     of the four-corner pattern floor.
@@ -149,6 +155,8 @@ import textwrap
 import time
 from pathlib import Path
 from typing import Callable
+
+from ewb_msgs_py import names as ifc_names
 
 BIN = Path(sys.executable).parent
 OUT = Path(__file__).resolve().parents[1] / 'out' / 'bench'
@@ -314,9 +322,12 @@ def hiccup_probe(seconds: float) -> list[subprocess.Popen]:
             for cpu in sorted(os.sched_getaffinity(0))]
 
 
-def probe_result(probes: list[subprocess.Popen], stop: bool = False) -> dict:
+def probe_result(probes: list[subprocess.Popen], stop: bool = False,
+                 keep_wakes: bool = False) -> dict:
     """The probes' reports merged (``stop``: end them first): the worst CPU's figures, every
-    CPU's stalls in time order (each with its CPU), and each CPU's own report."""
+    CPU's stalls in time order (each with its CPU), each CPU's own report, and how many
+    wake-ups were 0.2 ms late or more (``keep_wakes``: also the list of them, each with its
+    CPU, in time order)."""
     per_cpu = []
     for p in probes:
         if stop:
@@ -328,6 +339,7 @@ def probe_result(probes: list[subprocess.Popen], stop: bool = False) -> dict:
         return {}
     events = sorted(({**e, 'cpu': m['cpu']} for m in per_cpu for e in m['events']),
                     key=lambda e: e['wall_s'])
+    wakes = sorted([*w, m['cpu']] for m in per_cpu for w in m.get('wakes', []))
     return {'fifo': all(m['fifo'] for m in per_cpu),
             'seconds': min(m['seconds'] for m in per_cpu),
             'p99_us': max(m['p99_us'] for m in per_cpu),
@@ -335,8 +347,10 @@ def probe_result(probes: list[subprocess.Popen], stop: bool = False) -> dict:
             'steal_ms': sum(m['steal_ms'] for m in per_cpu),
             'stalls_over_5ms': len(events),
             'stalls_over_20ms': sum(1 for e in events if e['late_ms'] >= 20.0),
-            'events': events,
-            'per_cpu': [{k: v for k, v in m.items() if k != 'events'} for m in per_cpu]}
+            'events': events, 'wakes_over_200us': len(wakes),
+            **({'wakes': wakes} if keep_wakes else {}),
+            'per_cpu': [{k: v for k, v in m.items() if k not in ('events', 'wakes')}
+                        for m in per_cpu]}
 
 
 def polling(measure: Callable[[], dict]) -> dict:
@@ -362,7 +376,81 @@ def stalls_at(errors_s: list[float], probe: dict, before_s: float = 0.3) -> int:
     return sum(1 for t in errors_s if any(0.0 <= t - s0 <= before_s for s0 in starts))
 
 
-def bringup(*args: str, duration: float, keep: bool = True) -> dict:
+def late_periods(samples_ns: list[int], command_V: dict[int, float],
+                 applied_V: dict[int, float], failsafe_ns: list[tuple[int, int]] = ()
+                 ) -> tuple[list[int], int]:
+    """The late periods of a realtime run, found in its bag: the stamps of the encoder samples
+    whose command the plant did not apply in the step after them (the step's applied voltage,
+    published with the next sample, is not that command, or no command answered the sample),
+    and how many consecutive pairs could be judged (both samples' motor topic recorded).
+
+    The plant counts a period late when the command answering its last sample has not
+    arrived at the next deadline; it then steps with the command it has, so the two agree
+    except where the driver changes a command (clipping, the over-force guard, the
+    fail-safe): samples inside ``failsafe_ns`` windows are not judged, and the bench reports
+    the plant's own count beside this one."""
+    late, judged = [], 0
+    for s0, s1 in zip(samples_ns, samples_ns[1:]):
+        if s1 not in applied_V or any(a <= s0 <= b for a, b in failsafe_ns):
+            continue
+        judged += 1
+        if command_V.get(s0) != applied_V[s1]:
+            late.append(s0)
+    return late, judged
+
+
+def near_stalls(t_s: list[float], wakes: list[list[float]], stall_ms: float,
+                before_s: float = 0.25e-3, after_s: float = 1.0e-3) -> list[bool]:
+    """For each sample time: had a CPU of the machine stalled at least ``stall_ms`` while its
+    answer was due? A probe wake-up (``hiccup.py``'s ``wakes``: deadline s, lateness us) that
+    late whose stall - from its deadline to its wake-up - overlaps [t - ``before_s``,
+    t + ``after_s``]."""
+    import numpy as np
+    t = np.asarray(t_s, dtype=float)
+    w = sorted((a, a + 1e-6 * us) for a, us, *_ in wakes if us >= 1e3 * stall_ms)
+    if not w or not len(t):
+        return [False] * len(t)
+    starts = np.array([a for a, _ in w])
+    ends_max = np.maximum.accumulate(np.array([e for _, e in w]))
+    i = np.searchsorted(starts, t + after_s, side='right')
+    return [bool(b) for b in (i > 0) & (ends_max[np.maximum(i - 1, 0)] >= t - before_s)]
+
+
+def late_near_stalls(late_s: list[float], periods_s: list[float], wakes: list[list[float]],
+                     thresholds_ms: tuple[float, ...] = (0.2, 0.5, 1.0, 5.0)) -> list[dict]:
+    """How many late periods had a CPU stalled while their answer was due (``near_stalls``),
+    for each stall length; beside it the share of all periods with such a stall: a stall near
+    a late period means something only where it is much rarer near the others."""
+    out = []
+    for thr in thresholds_ms:
+        n_late = sum(near_stalls(late_s, wakes, thr))
+        n_all = sum(near_stalls(periods_s, wakes, thr))
+        out.append({'stall_ms': thr, 'late_periods': len(late_s), 'late_with_stall': int(n_late),
+                    'late_share_without_stall': (len(late_s) - n_late) / max(1, len(periods_s)),
+                    'share_of_all_periods_with_stall': n_all / max(1, len(periods_s))})
+    return out
+
+
+def round_trips_apart(samples_s: list[float], rtt_s: list[float], wakes: list[list[float]],
+                      stall_ms: float = 0.2) -> dict:
+    """The round trip's percentiles (us) over every answered period and over those with no
+    CPU stalled ``stall_ms`` or more while the answer was due (``near_stalls``)."""
+    import numpy as np
+    r = np.asarray(rtt_s, dtype=float)
+    calm = ~np.asarray(near_stalls(samples_s, wakes, stall_ms), dtype=bool)
+
+    def q(x: np.ndarray) -> dict:
+        if not len(x):
+            return {'n': 0}
+        return {'n': int(len(x)), 'p50_us': 1e6 * float(np.percentile(x, 50)),
+                'p99_us': 1e6 * float(np.percentile(x, 99)), 'max_us': 1e6 * float(x.max())}
+    return {'stall_ms': stall_ms, 'every_period': q(r), 'no_stall': q(r[calm])}
+
+
+def bringup(*args: str, duration: float, keep: bool = True, periods: bool = False) -> dict:
+    """An ``ewb-bringup`` run with its bag read (``keep``): ERROR statuses and onsets, and
+    with ``periods`` the one corner's sample stamps, late periods and round trips (popped
+    by ``realtime_run``, not written to the report)."""
     with tempfile.TemporaryDirectory() as out:
         t0 = time.monotonic()
         r = subprocess.run([str(BIN / 'ewb-bringup'), *args, '--duration', str(duration),
@@ -375,10 +463,40 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
             p = run / f'{name}.json'
             res[name] = json.loads(p.read_text()) if p.exists() else {}
         errors, onsets, last, messages = 0, [], -1.0, []
+        samples: list[int] = []
+        command_V: dict[int, float] = {}
+        applied_V: dict[int, float] = {}
+        command_log_ns: dict[int, int] = {}
+        failsafe_ns: list[tuple[int, int]] = []
+        releasing = False
         if keep and (Path(out) / 'bag' / 'metadata.yaml').exists():
             from ewb_recorder.bag import read_messages
+
+            def stamp(m: object) -> int:
+                st = m.header.stamp                                   # type: ignore[attr-defined]
+                return int(st.sec) * 1_000_000_000 + int(st.nanosec)
             for topic, log_ns, _, arr in read_messages(Path(out) / 'bag'):
-                if topic == '/diagnostics':
+                # One corner's topics (no namespace): the late periods' moments.
+                if topic == f'/{ifc_names.ENCODER}':
+                    samples.append(stamp(arr))
+                elif topic == f'/{ifc_names.MOTOR_VOLTAGE}':
+                    command_V[stamp(arr)] = float(arr.vector.x)
+                    # The recorder's receive time: beside the plant's, as both readers
+                    # take the command from the same write.
+                    command_log_ns[stamp(arr)] = log_ns
+                elif topic == f'/{ifc_names.PLANT_MOTOR}':
+                    applied_V[stamp(arr)] = float(arr.vector.y)
+                elif topic == '/diagnostics':
+                    for st in arr.status:
+                        if st.name == '/ewb_plant':
+                            # A release: its periods apply the driver's voltage, not the
+                            # command (from 20 ms before the report to 20 ms after its end).
+                            now = st.level in (2, b'\x02') and 'no valid command' in st.message
+                            if now and not releasing:
+                                failsafe_ns.append((stamp(arr) - 20_000_000, 2**62))
+                            elif releasing and not now:
+                                failsafe_ns[-1] = (failsafe_ns[-1][0], stamp(arr) + 20_000_000)
+                            releasing = now
                     # (the bag reader gives the level as an int, rclpy as one byte)
                     bad = [st for st in arr.status if st.level in (2, b'\x02')]
                     n = len(bad)
@@ -394,6 +512,14 @@ def bringup(*args: str, duration: float, keep: bool = True) -> dict:
         res['error_statuses'] = errors
         res['error_onsets_wall_s'] = onsets
         res['error_messages'] = messages
+        if periods and samples:
+            samples.sort()
+            res['late_samples_ns'], res['late_judged_pairs'] = late_periods(
+                samples, command_V, applied_V, failsafe_ns)
+            res['failsafe_windows_ns'] = failsafe_ns
+            res['samples_ns'] = samples
+            res['round_trips_ns'] = [(s, command_log_ns[s] - s) for s in samples
+                                     if s in command_log_ns]
         if r.returncode != 0:
             res['stderr'] = r.stderr[-1500:]
     return res
@@ -403,10 +529,20 @@ def realtime_run(seconds: float, *args: str) -> dict:
     """A realtime ``ewb-bringup`` run with the probes beside it (``machine``) and the count
     of its ERROR onsets that followed a machine stall."""
     probe = hiccup_probe(seconds + 120.0)
-    res = bringup('--mode', 'realtime', '--mu', '0.35', *args, duration=seconds)
-    res['machine'] = probe_result(probe, stop=True)
+    res = bringup('--mode', 'realtime', '--mu', '0.35', *args, duration=seconds, periods=True)
+    res['machine'] = probe_result(probe, stop=True, keep_wakes=True)
     res['error_onsets_after_a_machine_stall'] = stalls_at(res['error_onsets_wall_s'],
                                                           res['machine'])
+    samples = res.pop('samples_ns', [])
+    late = res.pop('late_samples_ns', [])
+    wakes = res['machine'].pop('wakes', [])
+    trips = res.pop('round_trips_ns', [])
+    if samples:
+        res['late_in_bag'] = len(late)
+        res['late_near_stalls'] = late_near_stalls([1e-9 * s for s in late],
+                                                   [1e-9 * s for s in samples], wakes)
+        res['round_trip_at_the_recorder'] = round_trips_apart(
+            [1e-9 * s for s, _ in trips], [1e-9 * r for _, r in trips], wakes)
     return res
 
 
@@ -419,12 +555,34 @@ def _realtime(rt: dict, seconds: float) -> str:
             f'entries {t.get("failsafe_entries")}, the plant\'s own stalls {t.get("own_stalls")}')
 
 
+def _late_apart(rt: dict) -> str:
+    rows = rt.get('late_near_stalls')
+    if not rows:
+        return 'no bag'
+    return (f'{rt["late_in_bag"]} late periods in the bag ({rt["timing"].get("late")} by the '
+            'plant); without a CPU stall while the answer was due: ' + ', '.join(
+                f'{100 * r["late_share_without_stall"]:.2f} % (stalls >= {r["stall_ms"]:g} ms: '
+                f'{r["late_with_stall"]} late periods, '
+                f'{100 * r["share_of_all_periods_with_stall"]:.2f} % of all)' for r in rows))
+
+
+def _rtt_apart(rt: dict) -> str:
+    r = rt.get('round_trip_at_the_recorder')
+    if not r or not r['every_period'].get('n'):
+        return 'no bag'
+    a, c = r['every_period'], r['no_stall']
+    return (f'command at the recorder - sample stamp: p50 {a["p50_us"]:.0f} p99 {a["p99_us"]:.0f} '
+            f'max {a["max_us"]:.0f} us; {c["n"]} of {a["n"]} periods with no stall >= '
+            f'{r["stall_ms"]:g} ms: p99 {c["p99_us"]:.0f} max {c["max_us"]:.0f} us')
+
+
 def _stalls(m: dict) -> str:
     if not m:
         return 'no probe result'
     return (f'{m["seconds"]:.0f} s: max {m["max_ms"]:.1f} ms, {m["stalls_over_5ms"]} stalls '
             f'>= 5 ms, {m["stalls_over_20ms"]} >= 20 ms, on {len(m["per_cpu"])} CPUs; p99 '
-            f'{m["p99_us"]:.0f} us; steal {m["steal_ms"]:.0f} ms (FIFO: {m["fifo"]})')
+            f'{m["p99_us"]:.0f} us; {m.get("wakes_over_200us", 0) / max(m["seconds"], 1e-9):.1f} '
+            f'wake-ups >= 0.2 ms late per s; steal {m["steal_ms"]:.0f} ms (FIFO: {m["fifo"]})')
 
 
 def rt_throttling() -> dict:
@@ -554,6 +712,8 @@ def main() -> int:
          f'{rt["error_onsets_after_a_machine_stall"]} after a machine stall), '
          f'fail-safe entries {t.get("failsafe_entries")}, the plant\'s own stalls left out of '
          f'its timeout {t.get("own_stalls")}'),
+        ('realtime: late, no stall', _late_apart(rt)),
+        ('realtime: rtt, no stall', _rtt_apart(rt)),
         ('realtime, CPUs halting', _realtime(halt, rt_s / 2)),
         ('kernel RT throttling', _throttling(report['kernel_rt_throttling'])),
         ('machine stalls, idle', _stalls(report['machine_idle'])),

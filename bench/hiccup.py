@@ -23,6 +23,10 @@ import time
 
 #: A stall at least this late is an event (start, lateness), listed with its wall time.
 EVENT_S = 0.005
+#: A wake-up at least this late is listed as (deadline's wall time s, lateness us): the bench
+#: sets the nodes' late periods beside them, and a stall of the CPU under 1 ms is seen only
+#: in part (only a deadline inside it shows, and only the rest of it after that deadline).
+WAKE_S = 0.0002
 #: Periods between two readings of the CPU's steal time.
 STEAL_EVERY = 100
 #: /proc/stat counts in USER_HZ ticks (100 per second on Linux).
@@ -92,6 +96,8 @@ def main() -> None:
             k = j + 1
         else:
             k += 1
+    wakes = [[wall0 + (k + 1) * period, round(1e6 * late[k])]
+             for k in range(n) if late[k] >= WAKE_S]
     s = sorted(late)
     print(json.dumps({'fifo': fifo, 'cpu': cpu, 'seconds': n * period,
                       'p50_us': 1e6 * s[n // 2], 'p99_us': 1e6 * s[int(0.99 * n)],
@@ -99,7 +105,7 @@ def main() -> None:
                       'steal_ms': steal[last] - steal[0],
                       'stalls_over_5ms': len(events),
                       'stalls_over_20ms': sum(1 for e in events if e['late_ms'] >= 20.0),
-                      'events': events}))
+                      'events': events, 'wakes': wakes}))
 
 
 if __name__ == '__main__':

@@ -21,6 +21,11 @@ def test_the_hiccup_probe_measures_every_period_and_reports_on_sigterm():
     assert abs(out['seconds'] - 0.3) < 1e-9            # 300 periods of 1 ms, every one measured
     assert 0.0 <= out['p50_us'] <= out['p99_us'] <= out['p999_us'] <= 1e3 * out['max_ms']
     assert out['stalls_over_5ms'] == len(out['events']) >= out['stalls_over_20ms']
+    # Every wake-up 0.2 ms late or more, in time order, within the run (the bench's late
+    # periods are set beside them); the 5 ms stalls are among them.
+    wall = [w[0] for w in out['wakes']]
+    assert wall == sorted(wall) and all(w[1] >= 200 for w in out['wakes'])
+    assert len(out['wakes']) >= len(out['events'])
     # Pinned to a CPU: that CPU's figures, and its steal time beside them.
     cpu = min(os.sched_getaffinity(0))
     r = subprocess.run([sys.executable, str(BENCH / 'hiccup.py'), '0.3', '90', str(cpu)],
@@ -62,3 +67,48 @@ def test_the_pattern_floor_runs_the_lockstep_pattern_with_a_sink():
     # Two corners: one plant per corner, the slowest one's figures.
     two = bench_ros.pattern_floor(seconds=1.0, corners='fl,fr')
     assert two['periods'] > 50
+
+
+def _bench_ros():
+    sys.path.insert(0, str(BENCH))
+    try:
+        import bench_ros
+    finally:
+        sys.path.remove(str(BENCH))
+    return bench_ros
+
+
+def test_late_periods_are_found_in_the_bag_from_the_voltage_the_plant_applied():
+    b = _bench_ros()
+    ms = 1_000_000
+    samples = [0, ms, 2 * ms, 3 * ms, 4 * ms]
+    command = {0: 1.0, ms: 2.0, 3 * ms: 4.0}          # the sample at 2 ms never answered
+    # Applied in the step after each sample: on time, late (the old 1 V), the old 2 V
+    # (no answer), on time.
+    applied = {ms: 1.0, 2 * ms: 1.0, 3 * ms: 2.0, 4 * ms: 4.0}
+    assert b.late_periods(samples, command, applied) == ([ms, 2 * ms], 4)
+    # A release's periods apply the driver's voltage: not judged.
+    assert b.late_periods(samples, command, applied, [(ms - 1, ms + 1)]) == ([2 * ms], 3)
+    # A sample whose next motor sample was not recorded is not judged either.
+    del applied[3 * ms]
+    assert b.late_periods(samples, command, applied) == ([ms], 3)
+
+
+def test_periods_are_set_beside_the_probes_stalls():
+    b = _bench_ros()
+    # A 0.3 ms stall from 10.0 s and a 6 ms one from 10.0105 s (on another CPU).
+    wakes = [[10.0105, 6000, 1], [10.0, 300, 0]]
+    t = [9.9992, 9.9985, 10.0008, 10.0050, 10.0120]
+    # The answer is due within 1 ms of the sample; a stall up to 0.25 ms before it counts.
+    assert b.near_stalls(t, wakes, 0.2) == [True, False, False, False, True]
+    assert b.near_stalls(t, wakes, 1.0) == [False, False, False, False, True]
+    assert b.near_stalls(t, [], 0.2) == [False] * 5
+    rows = b.late_near_stalls([9.9992, 10.0050], t, wakes, (0.2, 1.0))
+    assert [r['late_with_stall'] for r in rows] == [1, 0]
+    assert [r['share_of_all_periods_with_stall'] for r in rows] == [0.4, 0.2]
+    assert [r['late_share_without_stall'] for r in rows] == [0.2, 0.4]
+    # The round trip's tail with the stalled periods left out.
+    rtt = [0.004, 0.0003, 0.0002, 0.0004, 0.009]
+    r = b.round_trips_apart(t, rtt, wakes)
+    assert r['every_period']['n'] == 5 and r['every_period']['max_us'] == 9000.0
+    assert r['no_stall']['n'] == 3 and r['no_stall']['max_us'] == 400.0
