@@ -140,6 +140,17 @@ bench runs after that change (2026-12-14 night, a slower machine): realtime late
 and 0.68 %, p99 round trip 668 and 708 us, ERROR onsets 0 and 2 (one of them with no machine
 stall of 5 ms or more beside it) - the steady run not distinguishable from before in two runs.
 
+The final code's two runs (2026-12-15, runs 7 and 8): late periods 0.46 and 0.74 %, of which
+0.21 and 0.32 % of all periods had no CPU stall of 0.2 ms or more while their answer was due;
+such stalls came in 0.49 and 0.95 % of all periods but in 54 and 49 % of the late ones. The
+probes' stalls are the host's, and mostly periodic: 77 of the 88 stalls of 5 ms or more
+beside run 8's realtime run, and 17 of 18 on the idle machine with CPUs polling, began within
+one 10 ms window of the wall clock's 0.1 s, ~9 ms long, one CPU at a time (``stall_phase``);
+with CPUs halting they are spread wider. 19 of the 20 releases of both runs came 75-81 ms into
+a wall-clock 0.1 s, the stall's end plus a round trip. The p99 round trip at the recorder is
+720 and 1133 us over every period, 693 and 961 us without those stalls: the p99 is the message
+pattern's, not the stalls'.
+
 Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """
 
@@ -348,9 +359,27 @@ def probe_result(probes: list[subprocess.Popen], stop: bool = False,
             'stalls_over_5ms': len(events),
             'stalls_over_20ms': sum(1 for e in events if e['late_ms'] >= 20.0),
             'events': events, 'wakes_over_200us': len(wakes),
+            'stall_phase': stall_phase([e['wall_s'] for e in events]),
             **({'wakes': wakes} if keep_wakes else {}),
             'per_cpu': [{k: v for k, v in m.items() if k not in ('events', 'wakes')}
                         for m in per_cpu]}
+
+
+def stall_phase(starts_s: list[float], period_s: float = 0.1, window_s: float = 0.01) -> dict:
+    """Where in a wall-clock period the stalls begin: the ``window_s`` (from ``phase_ms`` into
+    each ``period_s`` of the wall clock, circular) holding the most stall starts, and their
+    share. Starts spread evenly give about window / period (0.1); a host that stops its
+    vCPUs on its own schedule (CPU time accounted per period) puts most of them in one."""
+    if not starts_s:
+        return {'phase_ms': None, 'share': 0.0, 'stalls': 0}
+    ms = [int((t % period_s) * 1e3) for t in starts_s]
+    n_bins, w = int(round(period_s * 1e3)), int(round(window_s * 1e3))
+    count = [0] * n_bins
+    for m in ms:
+        count[m % n_bins] += 1
+    best = max(range(n_bins), key=lambda i: sum(count[(i + j) % n_bins] for j in range(w)))
+    inside = sum(count[(best + j) % n_bins] for j in range(w))
+    return {'phase_ms': best, 'share': inside / len(ms), 'stalls': len(ms)}
 
 
 def polling(measure: Callable[[], dict]) -> dict:
@@ -582,7 +611,10 @@ def _stalls(m: dict) -> str:
     return (f'{m["seconds"]:.0f} s: max {m["max_ms"]:.1f} ms, {m["stalls_over_5ms"]} stalls '
             f'>= 5 ms, {m["stalls_over_20ms"]} >= 20 ms, on {len(m["per_cpu"])} CPUs; p99 '
             f'{m["p99_us"]:.0f} us; {m.get("wakes_over_200us", 0) / max(m["seconds"], 1e-9):.1f} '
-            f'wake-ups >= 0.2 ms late per s; steal {m["steal_ms"]:.0f} ms (FIFO: {m["fifo"]})')
+            f'wake-ups >= 0.2 ms late per s; steal {m["steal_ms"]:.0f} ms (FIFO: {m["fifo"]}); '
+            f'{100 * m["stall_phase"]["share"]:.0f} % of the 5 ms stalls begin '
+            f'{m["stall_phase"]["phase_ms"]}-{(m["stall_phase"]["phase_ms"] or 0) + 10} ms into a '
+            'wall-clock 0.1 s')
 
 
 def rt_throttling() -> dict:

@@ -112,3 +112,14 @@ def test_periods_are_set_beside_the_probes_stalls():
     r = b.round_trips_apart(t, rtt, wakes)
     assert r['every_period']['n'] == 5 and r['every_period']['max_us'] == 9000.0
     assert r['no_stall']['n'] == 3 and r['no_stall']['max_us'] == 400.0
+
+
+def test_the_stalls_phase_in_the_wall_clock_period():
+    b = _bench_ros()
+    # Three stalls around the turn of a 0.1 s period: one 10 ms window holds all of them.
+    r = b.stall_phase([0.095, 10.1025, 1.0985])
+    assert r['share'] == 1.0 and r['stalls'] == 3 and r['phase_ms'] in range(89, 96)
+    # Spread evenly: each 10 ms window holds a tenth.
+    spread = b.stall_phase([k * 0.01 + 0.0055 + 7.0 * k for k in range(10)])
+    assert spread['share'] == 0.1 and spread['stalls'] == 10
+    assert b.stall_phase([]) == {'phase_ms': None, 'share': 0.0, 'stalls': 0}
