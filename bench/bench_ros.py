@@ -408,16 +408,18 @@ def stalls_at(errors_s: list[float], probe: dict, before_s: float = 0.3) -> int:
 def late_periods(samples_ns: list[int], command_V: dict[int, float],
                  applied_V: dict[int, float], failsafe_ns: list[tuple[int, int]] = ()
                  ) -> tuple[list[int], int]:
-    """The late periods of a realtime run, found in its bag: the stamps of the encoder samples
-    whose command the plant did not apply in the step after them (the step's applied voltage,
-    published with the next sample, is not that command, or no command answered the sample),
-    and how many consecutive pairs could be judged (both samples' motor topic recorded).
+    """The late periods of a realtime run as its bag shows them: the stamps of the samples
+    (sorted, each once) whose command the plant did not apply in the step after them (the
+    step's applied voltage, published with the next sample, is not that command, or no
+    command answered the sample), and how many consecutive pairs could be judged (the next
+    sample's motor topic recorded, the sample outside every ``failsafe_ns`` window).
 
-    The plant counts a period late when the command answering its last sample has not
-    arrived at the next deadline; it then steps with the command it has, so the two agree
-    except where the driver changes a command (clipping, the over-force guard, the
-    fail-safe): samples inside ``failsafe_ns`` windows are not judged, and the bench reports
-    the plant's own count beside this one."""
+    An estimate of the plant's own count, which the bench reports beside it: the plant
+    counts a period late when the answer to its last sample has not arrived at the next
+    deadline and steps with the command it has. A late period whose old command equals the
+    new one (a saturated law) is missed; a period on time whose command the driver changed
+    (clipping, the over-force guard, actuator effects - the bench runs have none - or a
+    release, hence the windows) would be counted."""
     late, judged = [], 0
     for s0, s1 in zip(samples_ns, samples_ns[1:]):
         if s1 not in applied_V or any(a <= s0 <= b for a, b in failsafe_ns):
@@ -497,7 +499,7 @@ def bringup(*args: str, duration: float, keep: bool = True, periods: bool = Fals
         applied_V: dict[int, float] = {}
         command_log_ns: dict[int, int] = {}
         failsafe_ns: list[tuple[int, int]] = []
-        releasing = False
+        releasing, entered = False, 0
         if keep and (Path(out) / 'bag' / 'metadata.yaml').exists():
             from ewb_recorder.bag import read_messages
 
@@ -510,8 +512,8 @@ def bringup(*args: str, duration: float, keep: bool = True, periods: bool = Fals
                     samples.append(stamp(arr))
                 elif topic == f'/{ifc_names.MOTOR_VOLTAGE}':
                     command_V[stamp(arr)] = float(arr.vector.x)
-                    # The recorder's receive time: beside the plant's, as both readers
-                    # take the command from the same write.
+                    # The recorder's receive time: not the plant's (the recorder's own
+                    # scheduling is in it), the only per-period one a bag has.
                     command_log_ns[stamp(arr)] = log_ns
                 elif topic == f'/{ifc_names.PLANT_MOTOR}':
                     applied_V[stamp(arr)] = float(arr.vector.y)
@@ -519,13 +521,18 @@ def bringup(*args: str, duration: float, keep: bool = True, periods: bool = Fals
                     for st in arr.status:
                         if st.name == '/ewb_plant':
                             # A release: its periods apply the driver's voltage, not the
-                            # command (from 20 ms before the report to 20 ms after its end).
+                            # command. The ERROR is published from the loop right after the
+                            # entry step (2 ms before it: the late periods that led to it
+                            # stay judged); the window ends 20 ms after a status without it,
+                            # stamped after the entry (not a summary taken before it).
                             now = st.level in (2, b'\x02') and 'no valid command' in st.message
                             if now and not releasing:
-                                failsafe_ns.append((stamp(arr) - 20_000_000, 2**62))
-                            elif releasing and not now:
+                                entered = stamp(arr)
+                                failsafe_ns.append((entered - 2_000_000, 2**62))
+                                releasing = True
+                            elif releasing and not now and stamp(arr) > entered:
                                 failsafe_ns[-1] = (failsafe_ns[-1][0], stamp(arr) + 20_000_000)
-                            releasing = now
+                                releasing = False
                     # (the bag reader gives the level as an int, rclpy as one byte)
                     bad = [st for st in arr.status if st.level in (2, b'\x02')]
                     n = len(bad)
@@ -542,7 +549,9 @@ def bringup(*args: str, duration: float, keep: bool = True, periods: bool = Fals
         res['error_onsets_wall_s'] = onsets
         res['error_messages'] = messages
         if periods and samples:
-            samples.sort()
+            # The end-of-run marker repeats the last stamp; a sample lost on one topic only
+            # is still a period (the pairs must be consecutive periods).
+            samples = sorted(set(samples) | set(applied_V))
             res['late_samples_ns'], res['late_judged_pairs'] = late_periods(
                 samples, command_V, applied_V, failsafe_ns)
             res['failsafe_windows_ns'] = failsafe_ns
@@ -588,8 +597,11 @@ def _late_apart(rt: dict) -> str:
     rows = rt.get('late_near_stalls')
     if not rows:
         return 'no bag'
-    return (f'{rt["late_in_bag"]} late periods in the bag ({rt["timing"].get("late")} by the '
-            'plant); without a CPU stall while the answer was due: ' + ', '.join(
+    t = rt['timing']
+    return (f'{rt["late_in_bag"]} late periods in the bag ({t.get("late")} by the plant, '
+            f'{len(rt.get("failsafe_windows_ns", []))} release windows left out; clipped '
+            f'{t.get("clipped_commands")}, guarded {t.get("guarded_periods")}); without a CPU '
+            'stall while the answer was due: ' + ', '.join(
                 f'{100 * r["late_share_without_stall"]:.2f} % (stalls >= {r["stall_ms"]:g} ms: '
                 f'{r["late_with_stall"]} late periods, '
                 f'{100 * r["share_of_all_periods_with_stall"]:.2f} % of all)' for r in rows))
@@ -608,13 +620,13 @@ def _rtt_apart(rt: dict) -> str:
 def _stalls(m: dict) -> str:
     if not m:
         return 'no probe result'
+    ph = m['stall_phase']
     return (f'{m["seconds"]:.0f} s: max {m["max_ms"]:.1f} ms, {m["stalls_over_5ms"]} stalls '
             f'>= 5 ms, {m["stalls_over_20ms"]} >= 20 ms, on {len(m["per_cpu"])} CPUs; p99 '
             f'{m["p99_us"]:.0f} us; {m.get("wakes_over_200us", 0) / max(m["seconds"], 1e-9):.1f} '
             f'wake-ups >= 0.2 ms late per s; steal {m["steal_ms"]:.0f} ms (FIFO: {m["fifo"]}); '
-            f'{100 * m["stall_phase"]["share"]:.0f} % of the 5 ms stalls begin '
-            f'{m["stall_phase"]["phase_ms"]}-{(m["stall_phase"]["phase_ms"] or 0) + 10} ms into a '
-            'wall-clock 0.1 s')
+            f'{100 * ph["share"]:.0f} % of the 5 ms stalls begin {ph["phase_ms"]}-'
+            f'{((ph["phase_ms"] or 0) + 10) % 100} ms into a wall-clock 0.1 s')
 
 
 def rt_throttling() -> dict:

@@ -15,8 +15,10 @@ BENCH = Path(__file__).resolve().parents[1] / 'bench'
 
 
 def test_the_hiccup_probe_measures_every_period_and_reports_on_sigterm():
+    before = time.time()
     r = subprocess.run([sys.executable, str(BENCH / 'hiccup.py'), '0.3'], capture_output=True,
                        text=True, timeout=60)
+    after = time.time()
     out = json.loads(r.stdout)
     assert abs(out['seconds'] - 0.3) < 1e-9            # 300 periods of 1 ms, every one measured
     assert 0.0 <= out['p50_us'] <= out['p99_us'] <= out['p999_us'] <= 1e3 * out['max_ms']
@@ -25,7 +27,8 @@ def test_the_hiccup_probe_measures_every_period_and_reports_on_sigterm():
     # periods are set beside them); the 5 ms stalls are among them.
     wall = [w[0] for w in out['wakes']]
     assert wall == sorted(wall) and all(w[1] >= 200 for w in out['wakes'])
-    assert len(out['wakes']) >= len(out['events'])
+    assert all(before < t < after for t in wall)
+    assert {e['wall_s'] for e in out['events']} <= set(wall)
     # Pinned to a CPU: that CPU's figures, and its steal time beside them.
     cpu = min(os.sched_getaffinity(0))
     r = subprocess.run([sys.executable, str(BENCH / 'hiccup.py'), '0.3', '90', str(cpu)],
@@ -92,6 +95,10 @@ def test_late_periods_are_found_in_the_bag_from_the_voltage_the_plant_applied():
     # A sample whose next motor sample was not recorded is not judged either.
     del applied[3 * ms]
     assert b.late_periods(samples, command, applied) == ([ms], 3)
+    # The pairs are consecutive samples: with one missing, the one after it is judged
+    # against the next one there is.
+    assert b.late_periods([0, 2 * ms, 4 * ms], {0: 1.0, 2 * ms: 3.0},
+                          {2 * ms: 1.0, 4 * ms: 3.0}) == ([], 2)
 
 
 def test_periods_are_set_beside_the_probes_stalls():
@@ -103,6 +110,11 @@ def test_periods_are_set_beside_the_probes_stalls():
     assert b.near_stalls(t, wakes, 0.2) == [True, False, False, False, True]
     assert b.near_stalls(t, wakes, 1.0) == [False, False, False, False, True]
     assert b.near_stalls(t, [], 0.2) == [False] * 5
+    # A long stall begun before a short one still covers a sample after the short one ended.
+    assert b.near_stalls([10.005], [[10.000, 9000, 0], [10.003, 300, 1]], 0.2) == [True]
+    # The window: from 0.25 ms before the sample to 1 ms after it (0.05 ms inside and out).
+    assert b.near_stalls([10.0012, 9.9991], [[10.0, 1000, 0]], 0.2) == [True, True]
+    assert b.near_stalls([10.0013, 9.9989], [[10.0, 1000, 0]], 0.2) == [False, False]
     rows = b.late_near_stalls([9.9992, 10.0050], t, wakes, (0.2, 1.0))
     assert [r['late_with_stall'] for r in rows] == [1, 0]
     assert [r['share_of_all_periods_with_stall'] for r in rows] == [0.4, 0.2]
@@ -118,7 +130,10 @@ def test_the_stalls_phase_in_the_wall_clock_period():
     b = _bench_ros()
     # Three stalls around the turn of a 0.1 s period: one 10 ms window holds all of them.
     r = b.stall_phase([0.095, 10.1025, 1.0985])
-    assert r['share'] == 1.0 and r['stalls'] == 3 and r['phase_ms'] in range(89, 96)
+    assert r == {'phase_ms': 93, 'share': 1.0, 'stalls': 3}
+    # The window is 10 ms wide: 9 ms apart fits, 11 ms apart does not.
+    assert b.stall_phase([0.0505, 0.0595])['share'] == 1.0
+    assert b.stall_phase([0.0505, 0.0615])['share'] == 0.5
     # Spread evenly: each 10 ms window holds a tenth.
     spread = b.stall_phase([k * 0.01 + 0.0055 + 7.0 * k for k in range(10)])
     assert spread['share'] == 0.1 and spread['stalls'] == 10
