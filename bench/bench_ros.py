@@ -140,16 +140,19 @@ bench runs after that change (2026-12-14 night, a slower machine): realtime late
 and 0.68 %, p99 round trip 668 and 708 us, ERROR onsets 0 and 2 (one of them with no machine
 stall of 5 ms or more beside it) - the steady run not distinguishable from before in two runs.
 
-The final code's two runs (2026-12-15, runs 7 and 8): late periods 0.46 and 0.74 %, of which
-0.21 and 0.32 % of all periods had no CPU stall of 0.2 ms or more while their answer was due;
-such stalls came in 0.49 and 0.95 % of all periods but in 54 and 49 % of the late ones. The
-probes' stalls are the host's, and mostly periodic: 77 of the 88 stalls of 5 ms or more
-beside run 8's realtime run, and 17 of 18 on the idle machine with CPUs polling, began within
-one 10 ms window of the wall clock's 0.1 s, ~9 ms long, one CPU at a time (``stall_phase``);
-with CPUs halting they are spread wider. 19 of the 20 releases of both runs came 75-81 ms into
-a wall-clock 0.1 s, the stall's end plus a round trip. The p99 round trip at the recorder is
-720 and 1133 us over every period, 693 and 961 us without those stalls: the p99 is the message
-pattern's, not the stalls'.
+The final code's three runs (2026-12-15, runs 7-9, on a host that slowed through the hour:
+the halting echo 5706, 3876, 2955 round trips/s): late periods 0.46, 0.74 and 2.08 %, of which
+0.21, 0.32 and 1.52 % of all periods had no CPU stall of 0.2 ms or more while their answer was
+due (an estimate: a probe sees a stall under 1 ms only when one of its deadlines falls in it).
+Such stalls came in 0.49-1.16 % of all periods but in 24-54 % of the late ones. The paced
+floor stayed at 0.11-0.12 % late throughout, so on the slow host it is the nodes' work per
+period that misses the deadline. The probes' stalls are mostly periodic: 77 of the 88 stalls
+of 5 ms or more beside run 8's realtime run (81 of 89 in run 9), and 17 of 18 on the idle
+machine with CPUs polling, began within one 10 ms window of the wall clock's 0.1 s, 5-10 ms
+long, mostly one CPU at a time (``stall_phase``); with CPUs halting they are spread wider.
+Every release followed one, about 10 ms after it began. The round trip at the recorder (its
+receive time, not the plant's) has a p99 of 720, 1133 and 1941 us over every period and 693,
+961 and 1818 us without those stalls: the stalls make a small part of it.
 
 Usage: python bench/bench_ros.py [--realtime-s S] [--quick]
 """
