@@ -483,8 +483,8 @@ def round_trips_apart(samples_s: list[float], rtt_s: list[float], wakes: list[li
 
 def bringup(*args: str, duration: float, keep: bool = True, periods: bool = False) -> dict:
     """An ``ewb-bringup`` run with its bag read (``keep``): ERROR statuses and onsets, and
-    with ``periods`` the one corner's sample stamps, late periods and round trips (popped
-    by ``realtime_run``, not written to the report)."""
+    with ``periods`` the one corner's sample stamps, late periods and round trips under
+    ``_periods`` (taken out by ``realtime_run``, not written to the report)."""
     with tempfile.TemporaryDirectory() as out:
         t0 = time.monotonic()
         r = subprocess.run([str(BIN / 'ewb-bringup'), *args, '--duration', str(duration),
@@ -504,25 +504,24 @@ def bringup(*args: str, duration: float, keep: bool = True, periods: bool = Fals
         failsafe_ns: list[tuple[int, int]] = []
         releasing, entered = False, 0
         if keep and (Path(out) / 'bag' / 'metadata.yaml').exists():
+            from ewb_msgs_py.interface import stamp_to_ns
             from ewb_recorder.bag import read_messages
-
-            def stamp(m: object) -> int:
-                st = m.header.stamp                                   # type: ignore[attr-defined]
-                return int(st.sec) * 1_000_000_000 + int(st.nanosec)
             for topic, log_ns, _, arr in read_messages(Path(out) / 'bag'):
                 # One corner's topics (no namespace): the late periods' moments.
-                if topic == f'/{ifc_names.ENCODER}':
-                    samples.append(stamp(arr))
-                elif topic == f'/{ifc_names.MOTOR_VOLTAGE}':
-                    command_V[stamp(arr)] = float(arr.vector.x)
+                if periods and topic == f'/{ifc_names.ENCODER}':
+                    samples.append(stamp_to_ns(arr.header.stamp))
+                elif periods and topic == f'/{ifc_names.MOTOR_VOLTAGE}':
+                    t_ns = stamp_to_ns(arr.header.stamp)
+                    command_V[t_ns] = float(arr.vector.x)
                     # The recorder's receive time: not the plant's (the recorder's own
                     # scheduling is in it), the only per-period one a bag has.
-                    command_log_ns[stamp(arr)] = log_ns
-                elif topic == f'/{ifc_names.PLANT_MOTOR}':
-                    applied_V[stamp(arr)] = float(arr.vector.y)
+                    command_log_ns[t_ns] = log_ns
+                elif periods and topic == f'/{ifc_names.PLANT_MOTOR}':
+                    applied_V[stamp_to_ns(arr.header.stamp)] = float(arr.vector.y)
                 elif topic == '/diagnostics':
+                    t_ns = stamp_to_ns(arr.header.stamp)
                     for st in arr.status:
-                        if st.name == '/ewb_plant':
+                        if periods and st.name == '/ewb_plant':
                             # A release: its periods apply the driver's voltage, not the
                             # command. The ERROR is published from the loop right after the
                             # entry step (2 ms before it: the late periods that led to it
@@ -530,11 +529,11 @@ def bringup(*args: str, duration: float, keep: bool = True, periods: bool = Fals
                             # stamped after the entry (not a summary taken before it).
                             now = st.level in (2, b'\x02') and 'no valid command' in st.message
                             if now and not releasing:
-                                entered = stamp(arr)
+                                entered = t_ns
                                 failsafe_ns.append((entered - 2_000_000, 2**62))
                                 releasing = True
-                            elif releasing and not now and stamp(arr) > entered:
-                                failsafe_ns[-1] = (failsafe_ns[-1][0], stamp(arr) + 20_000_000)
+                            elif releasing and not now and t_ns > entered:
+                                failsafe_ns[-1] = (failsafe_ns[-1][0], t_ns + 20_000_000)
                                 releasing = False
                     # (the bag reader gives the level as an int, rclpy as one byte)
                     bad = [st for st in arr.status if st.level in (2, b'\x02')]
@@ -555,12 +554,12 @@ def bringup(*args: str, duration: float, keep: bool = True, periods: bool = Fals
             # The end-of-run marker repeats the last stamp; a sample lost on one topic only
             # is still a period (the pairs must be consecutive periods).
             samples = sorted(set(samples) | set(applied_V))
-            res['late_samples_ns'], res['late_judged_pairs'] = late_periods(
-                samples, command_V, applied_V, failsafe_ns)
+            late, res['late_judged_pairs'] = late_periods(samples, command_V, applied_V,
+                                                          failsafe_ns)
             res['failsafe_windows_ns'] = failsafe_ns
-            res['samples_ns'] = samples
-            res['round_trips_ns'] = [(s, command_log_ns[s] - s) for s in samples
-                                     if s in command_log_ns]
+            res['_periods'] = {'samples_ns': samples, 'late_ns': late,
+                               'round_trips_ns': [(s, command_log_ns[s] - s) for s in samples
+                                                  if s in command_log_ns]}
         if r.returncode != 0:
             res['stderr'] = r.stderr[-1500:]
     return res
@@ -574,11 +573,10 @@ def realtime_run(seconds: float, *args: str) -> dict:
     res['machine'] = probe_result(probe, stop=True, keep_wakes=True)
     res['error_onsets_after_a_machine_stall'] = stalls_at(res['error_onsets_wall_s'],
                                                           res['machine'])
-    samples = res.pop('samples_ns', [])
-    late = res.pop('late_samples_ns', [])
     wakes = res['machine'].pop('wakes', [])
-    trips = res.pop('round_trips_ns', [])
-    if samples:
+    p = res.pop('_periods', None)
+    if p:
+        samples, late, trips = p['samples_ns'], p['late_ns'], p['round_trips_ns']
         res['late_in_bag'] = len(late)
         res['late_near_stalls'] = late_near_stalls([1e-9 * s for s in late],
                                                    [1e-9 * s for s in samples], wakes)
