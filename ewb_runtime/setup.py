@@ -18,7 +18,7 @@ setup(
     zip_safe=False,
     maintainer='EWB corner module team',
     maintainer_email='ewb-corner-module@example.com',
-    description=('EWB node plumbing: EwbNode base, take loop, parameters from '
-                 'dataclasses, diagnostics, process and realtime handling'),
+    description=('EWB node plumbing: node parts (status reporter, parameter binding, pacer), '
+                 'take loop, the fault schedule, process and realtime handling'),
     license='Apache-2.0',
 )

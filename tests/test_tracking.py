@@ -281,10 +281,12 @@ def test_the_trace_takes_demands_logged_out_of_stamp_order():
     from ewb_msgs_py import cdr
     from ewb_sim.trace import TraceAssembler
     enc, dem = cdr.EncoderWriter('/ewb_plant'), cdr.WrenchWriter('/ewb_demand')
+    force = cdr.WrenchWriter('ewb_pad')
     period = 1_000_000
     msgs = []
     for k in range(100):
         msgs.append(('/ewb/encoder', enc(k * period, 0.001 * k, 0.0)))
+        msgs.append(('/ewb/clamp_force', force(k * period, 10.0 * k)))
         if not 40 <= k < 65:                                   # lost, repaired below
             msgs.append(('/ewb/clamp_force_demand', dem(k * period, 100.0 * k)))
         if k == 80:

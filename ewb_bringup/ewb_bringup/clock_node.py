@@ -14,12 +14,16 @@ import dataclasses
 import time
 from typing import Any, Callable
 
-from ewb_msgs_py import cdr, interface as ifc
-from ewb_runtime.node import EwbNode
-from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
-from ewb_runtime.process import running
+from rclpy.node import Node
 
-__all__ = ['ClockConfig', 'ClockNode', 'main']
+from ewb_msgs_py import cdr, interface as ifc
+from ewb_runtime.config import CommonConfig, param
+from ewb_runtime.node import node_parts
+from ewb_runtime.parameters import ParamSpec, config_from_values, specs_of
+from ewb_runtime.process import running
+from ewb_runtime.take_loop import TakeLoop
+
+__all__ = ['ClockConfig', 'ClockNode', 'main', 'clock_specs']
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,56 +36,60 @@ class ClockConfig:
             raise ValueError(f'corners={self.corners!r}: name at least one corner')
 
 
-class ClockNode(EwbNode):
-    @classmethod
-    def parameter_specs(cls) -> list[ParamSpec]:
-        return specs_of(ClockConfig)
+def clock_specs() -> list[ParamSpec]:
+    return [*specs_of(CommonConfig), *specs_of(ClockConfig)]
 
+
+class ClockNode(Node):
     def __init__(self) -> None:
-        super().__init__('ewb_clock', self.parameter_specs())
-        cfg = config_from_values(ClockConfig, self.values)
+        super().__init__('ewb_clock')
+        self.params, self.status, _ = node_parts(
+            self, clock_specs(), self._ok_message, self._values,
+            lambda v: config_from_values(ClockConfig, v))
+        cfg: ClockConfig = self.params.config(ClockConfig)
         self.corners = [c.strip() for c in cfg.corners.split(',') if c.strip()]
         self.times: dict[str, int] = {}
         self.published_ns = -1
-        self.counts['published'] = 0
-        self.pub = self.create_publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
+        self.published = 0
+        self.loop = TakeLoop(self)
+        self.pub = self.status.publisher(ifc.Clock, ifc.CLOCK, ifc.CLOCK_PUBLISH_QOS)
         for c in self.corners:
-            self.subscribe_hot(ifc.Clock, ifc.topic_in(c, ifc.CORNER_CLOCK), ifc.CLOCK_QOS,
-                               self._handler(c))
+            self.loop.subscribe(ifc.Clock, ifc.topic_in(c, ifc.CORNER_CLOCK), ifc.CLOCK_QOS,
+                                self._handler(c))
 
     def _handler(self, corner: str) -> Callable[[bytes, dict[str, Any]], None]:
         def on_clock(data: bytes, info: dict[str, Any]) -> None:
-            self.on_corner(corner, data)
+            try:
+                self.times[corner] = max(self.times.get(corner, -1), cdr.decode_clock(data))
+            except ValueError:
+                pass
         return on_clock
 
-    def validate(self, v: dict[str, Any]) -> None:
-        config_from_values(ClockConfig, v)
-
-    def on_corner(self, corner: str, data: bytes) -> None:
-        try:
-            self.times[corner] = max(self.times.get(corner, -1), cdr.decode_clock(data))
-        except ValueError:
-            pass
-
-    def ok_message(self) -> str:
+    def _ok_message(self) -> str:
         return f'/clock at {max(self.published_ns, 0) * 1e-9:.3f} s'
 
-    def status_values(self) -> dict[str, Any]:
-        return {f'{c}_s': self.times.get(c, -1) * 1e-9 for c in self.corners}
+    def _values(self) -> dict[str, Any]:
+        return {'published': self.published,
+                **{f'{c}_s': self.times.get(c, -1) * 1e-9 for c in self.corners}}
 
-    def serve(self) -> None:
-        last = time.monotonic()
-        while running():
-            self.loop.spin_once(0.05)
-            if len(self.times) < len(self.corners):
-                continue
-            now_ns = min(self.times.values())
-            # Say it again now and then: /clock readers are best effort.
-            if now_ns > self.published_ns or time.monotonic() - last > 0.05:
-                self.pub.publish(cdr.encode_clock(now_ns))
-                self.published_ns = now_ns
-                self.counts['published'] += 1
-                last = time.monotonic()
+    def run(self) -> None:
+        failed = True
+        try:
+            last = time.monotonic()
+            while running():
+                self.loop.spin_once(0.05)
+                if len(self.times) < len(self.corners):
+                    continue
+                now_ns = min(self.times.values())
+                # Say it again now and then: /clock readers are best effort.
+                if now_ns > self.published_ns or time.monotonic() - last > 0.05:
+                    self.pub.publish(cdr.encode_clock(now_ns))
+                    self.published_ns = now_ns
+                    self.published += 1
+                    last = time.monotonic()
+            failed = False
+        finally:
+            self.status.finish('stopped', failed)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -115,7 +115,7 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
             **_params_file(spec, out_dir, f'{tag}plant', True), **prio,
             'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
             'rate_hz': float(spec.rate_hz), 'mode': sc.mode,
-            'duration_s': float(spec.duration_s), 'autostart': False,
+            'duration_s': float(spec.duration_s), 'autostart': False, 'linger': True,
             'clock': 'corner' if several else 'global'})]
         out[f'{tag}controller'] = [str(find_executable('ewb_controller', 'controller')),
                                    *_ros_args(ns, {

@@ -1,11 +1,9 @@
-"""The controller's inputs besides the encoder: alignment by stamp, and demand supervision.
+"""The controller's inputs besides the encoder, and demand supervision.
 
-Plain Python (no ROS): the controller node feeds them, tests drive them directly.
+Plain Python (no ROS): the controller's core feeds them, tests drive them directly.
 
-* :class:`InputAligner` - lockstep determinism. Each auxiliary input (the demand; the PI
-  baseline's force sensor; a measured supply) is a series of ``(stamp, value)``; an encoder
-  sample at ``t`` is answered once every series has reached ``t``, with the value in force at
-  ``t`` (the newest sample stamped ``<= t``), exactly what the offline runner uses.
+* :class:`StampedInput` - one such input: what is in force at a time, and (for a lockstep
+  pacer) how far its stream has reached.
 * :class:`DemandWatch` - what the controller does when the demand goes stale: a valid demand
   holds for ``demand_timeout_s``; after that the last valid demand is held ``demand_hold_s``
   longer, then ramped to ``demand_safe_N`` at ``demand_ramp_N_per_s``. Documented policy: a
@@ -16,66 +14,59 @@ Plain Python (no ROS): the controller node feeds them, tests drive them directly
 
 from __future__ import annotations
 
-import bisect
 import collections
 import dataclasses
 import enum
 import math
 
-__all__ = ['InputAligner', 'DemandWatch', 'DemandState', 'DemandPolicy']
+__all__ = ['StampedInput', 'DemandWatch', 'DemandState', 'DemandPolicy']
 
 
-class _Series:
-    """(stamp ns, value) in stamp order, bounded: what can no longer be asked for is dropped."""
+class StampedInput:
+    """One input besides the encoder (the demand; the PI baseline's force sensor; a measured
+    supply): the valid samples, each with the time it takes effect, and how far the stream has
+    reached.
 
-    def __init__(self, maxlen: int) -> None:
-        self.stamps: collections.deque[int] = collections.deque()
-        self.values: collections.deque[float] = collections.deque()
-        self.maxlen = maxlen
+    * :meth:`arrived` notes every sample of the bound writer whose stamp passed the stamp rules,
+      valid value or not: a lockstep reader answers t_k once the stream has reached t_k (a
+      refused value proves the writer spoke for that time as much as a good one);
+    * :meth:`add` keeps a valid sample with its effective time (the node's time base decides:
+      simulated time takes ``max(stamp, now)``, realtime the arrival); a sample whose stamp is
+      not newer than the newest kept is a repeat and changes nothing - a writer stuck on its
+      last sample does not keep its input fresh;
+    * :meth:`in_force` is the newest sample in effect at ``now_s``; what is older can no longer
+      be asked for and is dropped (bounded memory).
+    """
+
+    def __init__(self, name: str, maxlen: int = 20000) -> None:
+        self.name = name
         self.reached_ns = -1
+        self.maxlen = maxlen
+        self._samples: collections.deque[tuple[float, int, float]] = collections.deque()
+        self._newest_ns = -1
+        self._in_force: tuple[float, int, float] | None = None
 
-    def add(self, t_ns: int, value: float) -> None:
-        if self.stamps and t_ns < self.stamps[-1]:
-            return                      # out of order: the validated stream never does this
-        self.stamps.append(t_ns)
-        self.values.append(value)
-        self.reached_ns = max(self.reached_ns, t_ns)
-        while len(self.stamps) > self.maxlen:
-            self.stamps.popleft()
-            self.values.popleft()
+    def arrived(self, stamp_ns: int) -> None:
+        self.reached_ns = max(self.reached_ns, stamp_ns)
 
-    def at(self, t_ns: int, default: float) -> float:
-        i = bisect.bisect_right(self.stamps, t_ns) - 1
-        if i < 0:
-            return default
-        value = self.values[i]
-        for _ in range(i):               # older samples can no longer be asked for
-            self.stamps.popleft()
-            self.values.popleft()
-        return value
+    def add(self, stamp_ns: int, value: float, effective_s: float) -> None:
+        if stamp_ns <= self._newest_ns:
+            return
+        self._newest_ns = stamp_ns
+        self._samples.append((effective_s, stamp_ns, float(value)))
+        while len(self._samples) > self.maxlen:
+            self._samples.popleft()
 
-
-class InputAligner:
-    """Lockstep alignment of auxiliary inputs to encoder stamps (see the module docstring)."""
-
-    def __init__(self, names: tuple[str, ...], maxlen: int = 20000) -> None:
-        self._series = {n: _Series(maxlen) for n in names}
-        self._last = {n: math.nan for n in names}
-
-    def add(self, name: str, t_ns: int, value: float) -> None:
-        """A valid sample of ``name`` (refused samples are never added: they prove nothing)."""
-        self._series[name].add(t_ns, value)
-
-    def ready(self, t_ns: int) -> bool:
-        return all(s.reached_ns >= t_ns for s in self._series.values())
-
-    def missing(self, t_ns: int) -> list[str]:
-        return [n for n, s in self._series.items() if s.reached_ns < t_ns]
-
-    def at(self, name: str, t_ns: int) -> float:
-        """The value of ``name`` in force at ``t_ns`` (NaN before its first sample)."""
-        self._last[name] = self._series[name].at(t_ns, self._last[name])
-        return self._last[name]
+    def in_force(self, now_s: float) -> tuple[float, float | None, int]:
+        """(value, effective time, stamp) of the newest sample in effect at ``now_s``;
+        ``(nan, None, -1)`` before the first."""
+        samples = self._samples
+        while samples and samples[0][0] <= now_s:
+            self._in_force = samples.popleft()
+        if self._in_force is None:
+            return math.nan, None, -1
+        eff, stamp, value = self._in_force
+        return value, eff, stamp
 
 
 class DemandState(enum.Enum):

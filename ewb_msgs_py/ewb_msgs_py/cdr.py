@@ -17,7 +17,8 @@ import struct
 from typing import Any
 
 __all__ = ['END_OF_RUN', 'encode_end_of_run', 'encode_encoder', 'decode_encoder', 'encode_vector3',
-           'decode_vector3', 'encode_wrench', 'decode_wrench', 'encode_clock', 'decode_clock',
+           'decode_vector3', 'encode_wrench', 'decode_wrench', 'decode_wrench_force',
+           'encode_clock', 'decode_clock',
            'decode_header', 'Vector3Writer', 'WrenchWriter', 'EncoderWriter']
 
 _LE_HEADER = b'\x00\x01\x00\x00'        # CDR_LE encapsulation, options 0
@@ -157,9 +158,10 @@ class WrenchWriter(_Writer):
             lay.var('d', 8)
         super().__init__(lay)
 
-    def __call__(self, t_ns: int, normal_N: float, tangential_N: float = 0.0) -> bytes:
+    def __call__(self, t_ns: int, normal_N: float, tangential_N: float = 0.0,
+                 lateral_N: float = 0.0) -> bytes:
         return self._pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000,
-                          float(tangential_N), 0.0, float(normal_N), 0.0, 0.0, 0.0)
+                          float(tangential_N), float(lateral_N), float(normal_N), 0.0, 0.0, 0.0)
 
 
 _CLOCK = struct.Struct('<4siI')
@@ -231,6 +233,16 @@ def decode_wrench(data: bytes | memoryview) -> tuple[int, str, float, float]:
         raise ValueError('CDR WrenchStamped is truncated')
     fx, _, fz = struct.unpack_from(e + '3d', data, off)
     return t_ns, frame, fz, fx
+
+
+def decode_wrench_force(data: bytes | memoryview) -> tuple[int, str, float, float, float]:
+    """(stamp ns, frame_id, force.x, force.y, force.z) of a serialized WrenchStamped."""
+    t_ns, frame, off, e = decode_header(data)
+    off = _align(off, 8)
+    if off + 48 > len(data):
+        raise ValueError('CDR WrenchStamped is truncated')
+    fx, fy, fz = struct.unpack_from(e + '3d', data, off)
+    return t_ns, frame, fx, fy, fz
 
 
 def decode_clock(data: bytes | memoryview) -> int:

@@ -18,12 +18,14 @@ ewb/plant/motor              geometry_msgs/Vector3Stamped x motor current A, y a
                                                           z input energy of the step J
 ewb/supply_voltage           geometry_msgs/Vector3Stamped x measured supply voltage V, y current
                                                           limit A (0: none)
-ewb/motor_voltage            geometry_msgs/Vector3Stamped x voltage command V
+ewb/motor_voltage            geometry_msgs/Vector3Stamped x voltage command V, y 1 marks a
+                                                          decline (see below)
 ewb/clamp_force_demand       geometry_msgs/WrenchStamped  force.z demanded clamp force N
 ewb/pad_mu_estimate          geometry_msgs/Vector3Stamped x mu-hat, y q-hat 1/s^2,
                                                           z sliding variable s rad/s
 ewb/clamp_force_estimate     geometry_msgs/WrenchStamped  force.z encoder-only F_N-hat N,
-                                                          force.x brake force mu-hat*F_N-hat N
+                                                          force.x brake force mu-hat*F_N-hat N,
+                                                          force.y the demand tracked N
 ewb/clock                    rosgraph_msgs/Clock          a corner plant's simulated time
                                                           (lockstep with several corners)
 /diagnostics                 diagnostic_msgs/DiagnosticArray
@@ -36,6 +38,15 @@ encoder, command and demand carries the fully qualified name of the node that wr
 (its *source tag*): a reader binds to one writer and drops the samples of any other (rclpy 7.1
 does not give the publisher of a sample, so the writer says who it is; a second writer on the
 graph is detected by name as well).
+
+A controller answers every encoder sample of its plant: with a command, or with a *decline*
+(``vector.y`` = 1, ``x`` = 0) when it has no command to give - it refused the sample (NaN, out
+of range, a bad stamp) or holds no valid state. The plant's driver takes a decline for no
+command at all (its watchdog runs on, it releases after its timeout); a lockstep plant steps on
+it instead of waiting for an answer that will not come. A controller that sends nothing instead
+is equally safe; in lockstep the plant then waits ``lockstep_timeout_s`` of wall time.
+``ewb/clamp_force_estimate``'s ``force.y`` is the demand the law tracked (after the controller's
+stale-demand policy).
 """
 
 from __future__ import annotations
@@ -58,7 +69,8 @@ from ewb_msgs_py.names import (ENCODER, CLAMP_FORCE, PAD_MU, PLANT_MOTOR, SUPPLY
                                CLAMP_FORCE_ESTIMATE, CORNER_CLOCK, DIAGNOSTICS, CLOCK,
                                EWB_TOPICS, CORNER_TOPICS, PLANT_TOPICS, MOTOR_JOINT, PAD_FRAME,
                                CORNERS, MODES, Mode, START_SERVICE, CLEAR_FAILSAFE_SERVICE,
-                               topic_in, corner_of_topic, relative_topic)
+                               topic_in, corner_of_topic, relative_topic, DECLINE_FLAG,
+                               is_decline)
 
 __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 'MOTOR_VOLTAGE',
     'CLAMP_FORCE_DEMAND', 'PAD_MU_ESTIMATE', 'CLAMP_FORCE_ESTIMATE', 'CORNER_CLOCK',
@@ -69,7 +81,7 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
     'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
     'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
     'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
-    'message_class_of_type', 'qos_for', 'qos_for_writer']
+    'message_class_of_type', 'qos_for', 'qos_for_writer', 'DECLINE_FLAG', 'is_decline']
 
 #: The control loop: every sample matters (lockstep depends on it, bags must be complete), so
 #: reliable and 5 s deep at 1 kHz: a reliable keep-last writer overwrites what a stalled reader

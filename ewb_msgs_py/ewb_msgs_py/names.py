@@ -12,8 +12,18 @@ __all__ = [
     'CLAMP_FORCE_DEMAND', 'PAD_MU_ESTIMATE', 'CLAMP_FORCE_ESTIMATE', 'CORNER_CLOCK',
     'DIAGNOSTICS', 'CLOCK', 'EWB_TOPICS', 'CORNER_TOPICS', 'PLANT_TOPICS', 'MOTOR_JOINT',
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
-    'topic_in', 'corner_of_topic', 'relative_topic',
+    'topic_in', 'corner_of_topic', 'relative_topic', 'DECLINE_FLAG', 'is_decline',
 ]
+
+#: ``vector.y`` of a *decline* on ``ewb/motor_voltage``: the controller answers an encoder sample
+#: without a command (it refused the sample, or holds no valid state). The driver takes it for
+#: no command; a lockstep plant steps on it.
+DECLINE_FLAG = 1.0
+
+
+def is_decline(y: float) -> bool:
+    """Whether a command sample's ``vector.y`` marks a decline."""
+    return y == DECLINE_FLAG
 
 ENCODER = 'ewb/encoder'
 CLAMP_FORCE = 'ewb/clamp_force'

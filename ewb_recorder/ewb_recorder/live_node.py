@@ -43,11 +43,15 @@ from foxglove.websocket import Capability, ServerListener
 from ewb_msgs_py import cdr, interface as ifc
 from ewb_recorder.bag import message_definition, stamp_of_cdr
 from ewb_recorder.recorder_node import reader_qos, recorded_topics
-from ewb_runtime.node import EwbNode
-from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
-from ewb_runtime.process import StartupRefused, running
+from rclpy.node import Node
 
-__all__ = ['LiveConfig', 'LiveNode', 'SUBPROTOCOL', 'main']
+from ewb_runtime.config import CommonConfig, param
+from ewb_runtime.node import enter_loop, node_parts
+from ewb_runtime.parameters import ParamSpec, config_from_values, specs_of
+from ewb_runtime.process import StartupRefused, running
+from ewb_runtime.take_loop import TakeLoop
+
+__all__ = ['LiveConfig', 'LiveNode', 'SUBPROTOCOL', 'main', 'live_specs']
 
 #: The WebSocket subprotocol of the foxglove-sdk server.
 SUBPROTOCOL = 'foxglove.sdk.v1'
@@ -92,14 +96,26 @@ class _Listener(ServerListener):
             self._node.client_subscriptions -= 1
 
 
-class LiveNode(EwbNode):
-    @classmethod
-    def parameter_specs(cls) -> list[ParamSpec]:
-        return specs_of(LiveConfig)
+def live_specs() -> list[ParamSpec]:
+    return [*specs_of(CommonConfig), *specs_of(LiveConfig)]
 
+
+def _check(v: dict[str, Any]) -> None:
+    config_from_values(LiveConfig, v)
+    for topic in (t.strip() for t in v['topics'].split(',') if t.strip()):
+        try:
+            ifc.relative_topic(topic)
+        except KeyError:
+            raise ValueError(f'topics: {topic!r} is not an EWB topic') from None
+
+
+class LiveNode(Node):
     def __init__(self) -> None:
-        super().__init__('ewb_live', self.parameter_specs())
-        self.cfg: LiveConfig = config_from_values(LiveConfig, self.values)
+        super().__init__('ewb_live')
+        self.params, self.status, self.common = node_parts(
+            self, live_specs(), self._ok_message, self._values, _check)
+        self.cfg: LiveConfig = self.params.config(LiveConfig)
+        self.loop = TakeLoop(self)
         self.lockstep = self.cfg.mode == 'lockstep'
         self.lock = threading.Lock()
         self.client_subscriptions = 0
@@ -134,19 +150,11 @@ class LiveNode(EwbNode):
             else:
                 stamped = rel != ifc.DIAGNOSTICS
                 handler = self._handler(topic, stamped)
-            self.subscribe_hot(msg_type, topic, reader_qos(topic), handler)
+            self.loop.subscribe(msg_type, topic, reader_qos(topic), handler)
         # The port is the one fact a user needs: say it whatever the log level.
         print(f'ewb-live: Foxglove WebSocket server on ws://{self.cfg.host}:{self.port} '
               f'({SUBPROTOCOL}), {len(self.channels)} topics, {self.cfg.mode} time',
               file=sys.stderr, flush=True)
-
-    def validate(self, v: dict[str, Any]) -> None:
-        config_from_values(LiveConfig, v)
-        for topic in (t.strip() for t in v['topics'].split(',') if t.strip()):
-            try:
-                ifc.relative_topic(topic)
-            except KeyError:
-                raise ValueError(f'topics: {topic!r} is not an EWB topic') from None
 
     # -- the hot path ---------------------------------------------------------------------------
     def _handler(self, topic: str, stamped: bool) -> Callable[[bytes, dict[str, Any]], None]:
@@ -184,30 +192,33 @@ class LiveNode(EwbNode):
         return on_clock
 
     # -- status, loop ---------------------------------------------------------------------------
-    def ok_message(self) -> str:
+    def _ok_message(self) -> str:
         return (f'serving ws://{self.cfg.host}:{self.port}: {sum(self.forwarded.values())} '
                 f'messages, {self.client_subscriptions} client subscriptions')
 
-    def status_values(self) -> dict[str, Any]:
+    def _values(self) -> dict[str, Any]:
         return {'port': self.port, 'client_subscriptions': self.client_subscriptions,
                 **self.forwarded}
 
-    def serve(self) -> None:
-        self.enter_loop(True)
+    def run(self) -> None:
+        enter_loop(self, self.common, True)
         period = self.cfg.time_period_s
         next_time = time.monotonic()
-        while running():
-            if not self.lockstep:
-                now = time.monotonic()
-                if now >= next_time:
-                    self.server.broadcast_time(time.time_ns())
-                    next_time = now + period
-                self.loop.spin_once(max(0.0, min(0.1, next_time - time.monotonic())))
-            else:
-                self.loop.spin_once(0.1)
-
-    def stop_message(self) -> str:
-        return f'stopped: {sum(self.forwarded.values())} messages served'
+        failed = True
+        try:
+            while running():
+                if not self.lockstep:
+                    now = time.monotonic()
+                    if now >= next_time:
+                        self.server.broadcast_time(time.time_ns())
+                        next_time = now + period
+                    self.loop.spin_once(max(0.0, min(0.1, next_time - time.monotonic())))
+                else:
+                    self.loop.spin_once(0.1)
+            failed = False
+        finally:
+            self.status.finish(f'stopped: {sum(self.forwarded.values())} messages served',
+                               failed)
 
     def close(self) -> None:
         self.server.stop()

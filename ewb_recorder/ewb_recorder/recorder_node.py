@@ -55,12 +55,18 @@ from ewb_recorder.bag import (BagError, BagWriter, free_bytes, message_definitio
                               stamp_of_cdr)
 from ewb_recorder.snapshot import (LEVEL_NAMES, LevelTrigger, Snapshot, Snapshotter,
                                    parse_levels, parse_names)
-from ewb_runtime.node import EwbNode, Level
-from ewb_runtime.parameters import ParamSpec, config_from_values, param, specs_of
+from rclpy.node import Node
+
+from ewb_runtime.config import CommonConfig, param
+from ewb_runtime.node import enter_loop, node_parts
+from ewb_runtime.parameters import ParamSpec, config_from_values, specs_of
 from ewb_runtime.process import running
 from ewb_runtime.signals import STOP
+from ewb_runtime.status import Level
+from ewb_runtime.take_loop import TakeLoop
 
-__all__ = ['RecorderConfig', 'RecorderNode', 'main', 'recorded_topics', 'reader_qos']
+__all__ = ['RecorderConfig', 'RecorderNode', 'main', 'recorded_topics', 'reader_qos',
+           'recorder_specs']
 
 #: Diagnostics period, s.
 STATUS_PERIOD_S = 1.0
@@ -207,158 +213,107 @@ class _Request:
     error: str = ''
 
 
-class RecorderNode(EwbNode):
-    @classmethod
-    def parameter_specs(cls) -> list[ParamSpec]:
-        return specs_of(RecorderConfig)
+def recorder_specs() -> list[ParamSpec]:
+    return [*specs_of(CommonConfig), *specs_of(RecorderConfig)]
 
-    def __init__(self) -> None:
-        super().__init__('ewb_recorder', self.parameter_specs())
-        v = self.values
-        self.cfg: RecorderConfig = config_from_values(RecorderConfig, v)
-        self.snapshot_mode = self.cfg.mode == 'snapshot'
-        self.writer: BagWriter | None = None
-        self.snapper: Snapshotter | None = None
-        self.output = Path(self.cfg.output)
-        if self.snapshot_mode:
-            self._prepare_snapshot_dir()
-            self.snapper = Snapshotter(self.cfg.snapshot_s, self.cfg.snapshot_max_bytes,
-                                       self.cfg.post_event_s)
-            levels = parse_levels(self.cfg.trigger_levels) if self.cfg.trigger_levels.strip() \
-                else frozenset()
-            self.trigger = LevelTrigger(levels, parse_names(self.cfg.trigger_names),
-                                        ignore={self.identity})
-        else:
-            self.writer = BagWriter(self.output, v['compression'], v['chunk_size_bytes'],
-                                    v['split_size_bytes'], v['split_duration_s'],
-                                    v['min_free_bytes'])
-        self.failed = False
-        self.paused = bool(self.cfg.start_paused)
-        self.paused_messages = 0
+
+def check_recorder_values(v: dict[str, Any]) -> None:
+    config_from_values(RecorderConfig, v)
+    if not v['output']:
+        raise ValueError("output='': a bag directory is required")
+    for topic in (t.strip() for t in v['topics'].split(',') if t.strip()):
+        try:
+            ifc.relative_topic(topic)
+        except KeyError:
+            raise ValueError(f'topics: {topic!r} is not an EWB topic (use topic_regex '
+                             'for others)') from None
+    if v['topic_regex']:
+        try:
+            re.compile(v['topic_regex'])
+        except re.error as exc:
+            raise ValueError(f'topic_regex={v["topic_regex"]!r}: {exc}') from None
+    # The ring's own checks (one line naming the field); rclpy's ranges catch most first.
+    Snapshotter(v['snapshot_s'], v['snapshot_max_bytes'], v['post_event_s'])
+    if v['trigger_levels'].strip():
+        parse_levels(v['trigger_levels'])
+
+
+def prepare_snapshot_dir(out: Path, min_free_bytes: int) -> None:
+    """The directory that receives the snapshots: created, writable, with room (BagError)."""
+    if out.exists() and not out.is_dir():
+        raise BagError(f'{out}: exists and is not a directory (snapshot mode writes one '
+                       'bag directory per snapshot into it)')
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        free = free_bytes(out)
+    except OSError as exc:
+        raise BagError(f'{out}: cannot create the snapshot directory: {exc.strerror}') \
+            from None
+    probe = out / f'.ewb_recorder_write_test_{time.time_ns()}'
+    try:
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as exc:
+        raise BagError(f'{out}: cannot write snapshots there: {exc.strerror}') from None
+    if free < min_free_bytes:
+        raise BagError(f'{out}: only {free} bytes free on its file system, '
+                       f'{min_free_bytes} needed to start')
+
+
+def discover(node: Node, regex: re.Pattern[str], known: set[str] | dict[str, Any],
+             unrecordable: set[str]) -> list[tuple[str, str, QoSProfile]]:
+    """Topics matching ``regex`` that appeared in the graph: (topic, type, QoS to read it)."""
+    found = []
+    for topic, types in node.get_topic_names_and_types():
+        if (topic in known or topic in unrecordable or len(types) != 1
+                or not regex.search(topic)):
+            continue
+        offered = [info.qos_profile for info in node.get_publishers_info_by_topic(topic)]
+        if not offered:
+            continue
+        # As rosbag2 adapts: the strongest QoS that every publisher offers.
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DISCOVERED_DEPTH,
+                         reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                      else ReliabilityPolicy.BEST_EFFORT),
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                     else DurabilityPolicy.VOLATILE))
+        try:
+            message_definition(types[0])          # the bag's schema needs the .msg text
+        except (ValueError, BagError) as exc:
+            node.get_logger().warn(f'not recording {topic}: {exc}')
+            unrecordable.add(topic)
+            continue
+        found.append((topic, types[0], qos))
+    return found
+
+
+class SnapshotService:
+    """Snapshot mode: the ring, the diagnostics trigger, ``~/snapshot`` calls, and writing
+    each snapshot as its own bag (the loop thread writes; service calls wait for it)."""
+
+    def __init__(self, node: 'RecorderNode', cfg: RecorderConfig) -> None:
+        self.node = node
+        self.cfg = cfg
+        self.output = Path(cfg.output)
+        prepare_snapshot_dir(self.output, cfg.min_free_bytes)
+        self.snapper = Snapshotter(cfg.snapshot_s, cfg.snapshot_max_bytes, cfg.post_event_s)
+        levels = parse_levels(cfg.trigger_levels) if cfg.trigger_levels.strip() \
+            else frozenset()
+        self.trigger = LevelTrigger(levels, parse_names(cfg.trigger_names),
+                                    ignore={node.get_fully_qualified_name()})
         self.snapshots: list[str] = []
         self._requests: queue.SimpleQueue[_Request] = queue.SimpleQueue()
         self._waiting: list[_Request] = []
-        self.types: dict[str, str] = {}
-        self.stamped: dict[str, bool] = {}
-        self.recorded: dict[str, int] = {}
-        self.qos_seen: dict[str, list[dict[str, Any]]] = {}
-        self.unrecordable: set[str] = set()    # matched topic_regex, type not installed
-        self.regex = re.compile(v['topic_regex']) if v['topic_regex'] else None
-        if self.regex is None:
-            for topic in recorded_topics(v['corners'], v['topics']):
-                rel = ifc.relative_topic(topic)
-                type_name = ('rosgraph_msgs/msg/Clock' if rel == ifc.CORNER_CLOCK
-                             else ifc.EWB_TOPICS[rel])
-                self._subscribe(topic, type_name, reader_qos(topic))
-        self.create_service(Trigger, '~/pause', self._on_pause)
-        self.create_service(Trigger, '~/resume', self._on_resume)
-        self.create_service(Trigger, '~/snapshot', self._on_snapshot)
-        what = (f'topics matching {v["topic_regex"]!r}' if self.regex
-                else f'{len(self.types)} topics')
-        where = (f'snapshots of the last {self.cfg.snapshot_s:g} s into {self.output}'
-                 if self.snapshot_mode else str(self.output))
-        self.get_logger().info(f'recording {what} to {where}'
-                               f'{" (paused)" if self.paused else ""}')
 
-    # -- parameters -----------------------------------------------------------------------------
-    def validate(self, v: dict[str, Any]) -> None:
-        config_from_values(RecorderConfig, v)
-        if not v['output']:
-            raise ValueError("output='': a bag directory is required")
-        for topic in (t.strip() for t in v['topics'].split(',') if t.strip()):
-            try:
-                ifc.relative_topic(topic)
-            except KeyError:
-                raise ValueError(f'topics: {topic!r} is not an EWB topic (use topic_regex '
-                                 'for others)') from None
-        if v['topic_regex']:
-            try:
-                re.compile(v['topic_regex'])
-            except re.error as exc:
-                raise ValueError(f'topic_regex={v["topic_regex"]!r}: {exc}') from None
-        # The ring's own checks (one line naming the field); rclpy's ranges catch most first.
-        Snapshotter(v['snapshot_s'], v['snapshot_max_bytes'], v['post_event_s'])
-        if v['trigger_levels'].strip():
-            parse_levels(v['trigger_levels'])
-
-    def _prepare_snapshot_dir(self) -> None:
-        out = self.output
-        if out.exists() and not out.is_dir():
-            raise BagError(f'{out}: exists and is not a directory (snapshot mode writes one '
-                           'bag directory per snapshot into it)')
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            free = free_bytes(out)
-        except OSError as exc:
-            raise BagError(f'{out}: cannot create the snapshot directory: {exc.strerror}') \
-                from None
-        probe = out / f'.ewb_recorder_write_test_{time.time_ns()}'
-        try:
-            probe.mkdir()
-            probe.rmdir()
-        except OSError as exc:
-            raise BagError(f'{out}: cannot write snapshots there: {exc.strerror}') from None
-        if free < self.cfg.min_free_bytes:
-            raise BagError(f'{out}: only {free} bytes free on its file system, '
-                           f'{self.cfg.min_free_bytes} needed to start')
-
-    # -- subscriptions and the hot path ---------------------------------------------------------
-    def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
-        msg_type = ifc.message_class_of_type(type_name)
-        self.types[topic] = type_name
-        self.stamped[topic] = _starts_with_stamp(msg_type)
-        self.recorded[topic] = 0
-        if self.snapshot_mode and topic == ifc.DIAGNOSTICS:
-            handler = self._diagnostics_handler(topic)
-        elif self.snapshot_mode:
-            handler = self._ring_handler(topic)
-        else:
-            handler = self._bag_handler(topic)
-        self.subscribe_hot(msg_type, topic, qos, handler)
-
-    def _first_message(self, topic: str) -> None:
-        """Once per topic: the publishers' offered QoS, and the bag's channel."""
-        self.qos_seen[topic] = self.offered_qos(topic)
-        if self.writer is not None and not self.writer.has_topic(topic):
-            self.writer.add_topic(topic, self.types[topic], self.qos_seen[topic])
-
-    def _bag_handler(self, topic: str) -> Callable[[bytes, dict[str, Any]], None]:
-        assert self.writer is not None
-        return self._storing_handler(topic, self.writer.write)
-
-    def _ring_handler(self, topic: str) -> Callable[[bytes, dict[str, Any]], None]:
-        assert self.snapper is not None
-        append = self.snapper.ring.append
-        return self._storing_handler(
-            topic, lambda t, data, log_ns, pub_ns: append(log_ns, pub_ns, t, data))
-
-    def _storing_handler(self, topic: str, store: Callable[[str, bytes, int, int], None]
-                         ) -> Callable[[bytes, dict[str, Any]], None]:
-        """Every message of ``topic`` to ``store(topic, data, log_ns, publish_ns)``: the log
-        time is when DDS received it, the publish time the message's own stamp."""
-        recorded = self.recorded
-        stamped = self.stamped[topic]
-        first = [True]
-
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
-            if self.paused:
-                self.paused_messages += 1
-                return
-            if first[0]:
-                self._first_message(topic)
-                first[0] = False
-            now = info.get('received_timestamp') or time.time_ns()
-            store(topic, data, now, stamp_of_cdr(data) if stamped else now)
-            recorded[topic] += 1
-        return on_message
-
-    def _diagnostics_handler(self, topic: str) -> Callable[[bytes, dict[str, Any]], None]:
+    def diagnostics_handler(self, into_ring: Callable[[bytes, dict[str, Any]], None]
+                            ) -> Callable[[bytes, dict[str, Any]], None]:
         from rclpy.serialization import deserialize_message
-        into_ring = self._ring_handler(topic)
 
         def on_diagnostics(data: bytes, info: dict[str, Any]) -> None:
             into_ring(data, info)
-            if self.paused:
+            if self.node.paused:
                 return
             now = info.get('received_timestamp') or time.time_ns()
             for st in deserialize_message(data, ifc.DiagnosticArray).status:
@@ -370,37 +325,13 @@ class RecorderNode(EwbNode):
         return on_diagnostics
 
     def _event(self, now_ns: int, cause: str) -> None:
-        assert self.snapper is not None
         joined = self.snapper.pending is not None
         self.snapper.event(now_ns, cause)
-        self.get_logger().warn(f'snapshot {"joined by" if joined else "triggered by"} {cause}'
-                               + ('' if joined else
-                                  f'; written in {self.cfg.post_event_s:g} s'))
+        self.node.get_logger().warn(f'snapshot {"joined by" if joined else "triggered by"} '
+                                    f'{cause}' + ('' if joined else
+                                                  f'; written in {self.cfg.post_event_s:g} s'))
 
-    # -- services (executor thread; the loop thread does the work) ------------------------------
-    def _on_pause(self, request: Any, response: Any) -> Any:
-        was = self.paused
-        self.paused = True
-        response.success = True
-        response.message = 'already paused' if was else 'paused'
-        if not was:
-            self.get_logger().info('recording paused')
-        return response
-
-    def _on_resume(self, request: Any, response: Any) -> Any:
-        was = self.paused
-        self.paused = False
-        response.success = True
-        response.message = 'resumed' if was else 'not paused'
-        if was:
-            self.get_logger().info('recording resumed')
-        return response
-
-    def _on_snapshot(self, request: Any, response: Any) -> Any:
-        if not self.snapshot_mode:
-            response.success = False
-            response.message = 'mode is continuous: ~/snapshot needs mode:=snapshot'
-            return response
+    def on_service(self, request: Any, response: Any) -> Any:
         req = _Request()
         self._requests.put(req)
         wait = SERVICE_WAIT_S + self.cfg.post_event_s
@@ -412,10 +343,8 @@ class RecorderNode(EwbNode):
             response.success, response.message = True, req.path
         return response
 
-    # -- snapshots (loop thread) ----------------------------------------------------------------
-    def _serve_snapshots(self) -> float:
+    def serve(self) -> float:
         """Start requested snapshots, write due ones; returns how long the loop may wait."""
-        assert self.snapper is not None
         snapper = self.snapper
         while True:
             try:
@@ -429,14 +358,14 @@ class RecorderNode(EwbNode):
         now = time.time_ns() - int(SNAPSHOT_GRACE_S * 1e9)
         snap = snapper.due(now)
         if snap is not None:
-            self._write_snapshot(snap, complete=True)
+            self.write(snap, complete=True)
         pending = snapper.pending
         if pending is None:
             return 0.1
         return max(0.0, min(0.1, (pending.end_ns - now) * 1e-9))
 
-    def _write_snapshot(self, snap: Snapshot, complete: bool) -> None:
-        cfg = self.cfg
+    def write(self, snap: Snapshot, complete: bool) -> None:
+        cfg, node = self.cfg, self.node
         base = path = self.output / snapshot_dir_name(snap.event_ns, snap.cause.split(':')[0])
         n = 1
         while path.exists():
@@ -460,7 +389,7 @@ class RecorderNode(EwbNode):
                                min_free_bytes=cfg.min_free_bytes, custom_data=custom)
             try:
                 for topic in dict.fromkeys(e[2] for e in snap.entries):
-                    writer.add_topic(topic, self.types[topic], self.qos_seen.get(topic, []))
+                    writer.add_topic(topic, node.types[topic], node.qos_seen.get(topic, []))
                 write = writer.write
                 for log_ns, publish_ns, topic, data in snap.entries:
                     write(topic, data, log_ns, publish_ns)
@@ -469,98 +398,194 @@ class RecorderNode(EwbNode):
         except (OSError, BagError) as exc:
             reason = getattr(exc, 'strerror', None) or str(exc)
             error = f'snapshot {path} failed: {reason} ({snap.cause})'
-            self.set_state('snapshot', Level.ERROR, error)
+            node.status.set_state('snapshot', Level.ERROR, error)
         else:
             self.snapshots.append(str(path))
-            self.resolve_state('snapshot', f'snapshot {path} written')
+            node.status.resolve_state('snapshot', f'snapshot {path} written')
             cut = ', truncated by snapshot_max_bytes' if snap.truncated else ''
-            self.get_logger().warn(f'snapshot written: {path} ({len(snap.entries)} messages, '
+            node.get_logger().warn(f'snapshot written: {path} ({len(snap.entries)} messages, '
                                    f'{snap.cause}{cut})')
         for req in [r for r in self._waiting if r.snapshot is snap]:
             req.path, req.error = str(path), error
             req.done.set()
             self._waiting.remove(req)
 
-    # -- graph discovery, status ----------------------------------------------------------------
-    def discover(self) -> None:
-        """Subscribe to topics matching ``topic_regex`` that have appeared since the last call."""
-        assert self.regex is not None
-        for topic, types in self.get_topic_names_and_types():
-            if (topic in self.types or topic in self.unrecordable or len(types) != 1
-                    or not self.regex.search(topic)):
-                continue
-            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
-            if not offered:
-                continue
-            # As rosbag2 adapts: the strongest QoS that every publisher offers.
-            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DISCOVERED_DEPTH,
-                             reliability=(ReliabilityPolicy.RELIABLE if reliable
-                                          else ReliabilityPolicy.BEST_EFFORT),
-                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                         else DurabilityPolicy.VOLATILE))
-            try:
-                message_definition(types[0])          # the bag's schema needs the .msg text
-                self._subscribe(topic, types[0], qos)
-            except (ValueError, BagError) as exc:
-                self.get_logger().warn(f'not recording {topic}: {exc}')
-                self.unrecordable.add(topic)
-                continue
-            self.get_logger().info(f'recording {topic} ({types[0]})')
+    def flush(self) -> None:
+        """At the stop: a snapshot still collecting its post-event seconds is written with
+        what it has (``ewb_snapshot_complete: false``); waiting callers get their answer."""
+        pending = self.snapper.pending
+        if pending is not None:
+            pending.end_ns = min(pending.end_ns, time.time_ns())
+            snap = self.snapper.due(pending.end_ns)
+            if snap is not None:
+                self.write(snap, complete=snap.trigger == 'service')
+        for req in self._waiting:
+            req.error = 'the recorder stopped'
+            req.done.set()
 
-    def offered_qos(self, topic: str) -> list[dict[str, Any]]:
-        return [qos_to_dict(info.qos_profile)
-                for info in self.get_publishers_info_by_topic(topic)]
+    def values(self) -> dict[str, Any]:
+        ring = self.snapper.ring
+        return dict(ring_messages=len(ring), ring_bytes=ring.bytes,
+                    ring_peak_bytes=ring.peak_bytes, ring_max_bytes=ring.max_bytes,
+                    ring_evicted_for_bytes=ring.evicted_for_bytes,
+                    snapshots=len(self.snapshots))
 
-    def ok_message(self) -> str:
-        total = sum(self.recorded.values())
-        if self.snapper is not None:
-            ring = self.snapper.ring
+
+class RecorderNode(Node):
+    def __init__(self) -> None:
+        super().__init__('ewb_recorder')
+        self.params, self.status, self.common = node_parts(
+            self, recorder_specs(), self._ok_message, self._values, check_recorder_values)
+        v = self.params.values
+        self.cfg: RecorderConfig = self.params.config(RecorderConfig)
+        self.loop = TakeLoop(self)
+        self.writer: BagWriter | None = None
+        self.snaps = SnapshotService(self, self.cfg) if self.cfg.mode == 'snapshot' else None
+        if self.snaps is None:
+            self.writer = BagWriter(Path(self.cfg.output), v['compression'],
+                                    v['chunk_size_bytes'], v['split_size_bytes'],
+                                    v['split_duration_s'], v['min_free_bytes'])
+        self.failed = False
+        self.paused = bool(self.cfg.start_paused)
+        self.paused_messages = 0
+        self.types: dict[str, str] = {}
+        self.stamped: dict[str, bool] = {}
+        self.recorded: dict[str, int] = {}
+        self.qos_seen: dict[str, list[dict[str, Any]]] = {}
+        self.unrecordable: set[str] = set()    # matched topic_regex, type not installed
+        self.regex = re.compile(v['topic_regex']) if v['topic_regex'] else None
+        if self.regex is None:
+            for topic in recorded_topics(v['corners'], v['topics']):
+                rel = ifc.relative_topic(topic)
+                type_name = ('rosgraph_msgs/msg/Clock' if rel == ifc.CORNER_CLOCK
+                             else ifc.EWB_TOPICS[rel])
+                self._subscribe(topic, type_name, reader_qos(topic))
+        self.create_service(Trigger, '~/pause', self._on_pause)
+        self.create_service(Trigger, '~/resume', self._on_resume)
+        self.create_service(Trigger, '~/snapshot', self._on_snapshot)
+        what = (f'topics matching {v["topic_regex"]!r}' if self.regex
+                else f'{len(self.types)} topics')
+        where = (f'snapshots of the last {self.cfg.snapshot_s:g} s into {self.cfg.output}'
+                 if self.snaps else self.cfg.output)
+        self.get_logger().info(f'recording {what} to {where}'
+                               f'{" (paused)" if self.paused else ""}')
+
+    # -- subscriptions and the hot path ---------------------------------------------------------
+    def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
+        msg_type = ifc.message_class_of_type(type_name)
+        self.types[topic] = type_name
+        self.stamped[topic] = _starts_with_stamp(msg_type)
+        self.recorded[topic] = 0
+        if self.snaps is not None:
+            append = self.snaps.snapper.ring.append
+            handler = self._storing_handler(
+                topic, lambda t, data, log_ns, pub_ns: append(log_ns, pub_ns, t, data))
+            if topic == ifc.DIAGNOSTICS:
+                handler = self.snaps.diagnostics_handler(handler)
+        else:
+            assert self.writer is not None
+            handler = self._storing_handler(topic, self.writer.write)
+        self.loop.subscribe(msg_type, topic, qos, handler)
+
+    def _first_message(self, topic: str) -> None:
+        """Once per topic: the publishers' offered QoS, and the bag's channel."""
+        self.qos_seen[topic] = [qos_to_dict(info.qos_profile)
+                                for info in self.get_publishers_info_by_topic(topic)]
+        if self.writer is not None and not self.writer.has_topic(topic):
+            self.writer.add_topic(topic, self.types[topic], self.qos_seen[topic])
+
+    def _storing_handler(self, topic: str, store: Callable[[str, bytes, int, int], None]
+                         ) -> Callable[[bytes, dict[str, Any]], None]:
+        """Every message of ``topic`` to ``store(topic, data, log_ns, publish_ns)``: the log
+        time is when DDS received it, the publish time the message's own stamp."""
+        recorded = self.recorded
+        stamped = self.stamped[topic]
+        first = [True]
+
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            if self.paused:
+                self.paused_messages += 1
+                return
+            if first[0]:
+                self._first_message(topic)
+                first[0] = False
+            now = info.get('received_timestamp') or time.time_ns()
+            store(topic, data, now, stamp_of_cdr(data) if stamped else now)
+            recorded[topic] += 1
+        return on_message
+
+    # -- services (executor thread; the loop thread does the work) ------------------------------
+    def _on_pause(self, request: Any, response: Any) -> Any:
+        was, self.paused = self.paused, True
+        response.success, response.message = True, 'already paused' if was else 'paused'
+        if not was:
+            self.get_logger().info('recording paused')
+        return response
+
+    def _on_resume(self, request: Any, response: Any) -> Any:
+        was, self.paused = self.paused, False
+        response.success, response.message = True, 'resumed' if was else 'not paused'
+        if was:
+            self.get_logger().info('recording resumed')
+        return response
+
+    def _on_snapshot(self, request: Any, response: Any) -> Any:
+        if self.snaps is None:
+            response.success = False
+            response.message = 'mode is continuous: ~/snapshot needs mode:=snapshot'
+            return response
+        return self.snaps.on_service(request, response)
+
+    # -- status ---------------------------------------------------------------------------------
+    def _ok_message(self) -> str:
+        if self.snaps is not None:
+            ring = self.snaps.snapper.ring
             return (f'{"paused, " if self.paused else ""}snapshot ring: {len(ring)} messages, '
-                    f'{ring.bytes} bytes; {len(self.snapshots)} snapshots written')
+                    f'{ring.bytes} bytes; {len(self.snaps.snapshots)} snapshots written')
+        total = sum(self.recorded.values())
         return f'{"paused: " if self.paused else "recording: "}{total} messages'
 
-    def status_values(self) -> dict[str, Any]:
+    def _values(self) -> dict[str, Any]:
         out: dict[str, Any] = dict(self.recorded)
-        out['paused'] = self.paused
-        out['paused_messages'] = self.paused_messages
-        if self.snapper is not None:
-            ring = self.snapper.ring
-            out.update(ring_messages=len(ring), ring_bytes=ring.bytes,
-                       ring_peak_bytes=ring.peak_bytes, ring_max_bytes=ring.max_bytes,
-                       ring_evicted_for_bytes=ring.evicted_for_bytes,
-                       snapshots=len(self.snapshots))
+        out.update(paused=self.paused, paused_messages=self.paused_messages)
+        if self.snaps is not None:
+            out.update(self.snaps.values())
         return out
 
     def check_space(self) -> None:
-        where = self.writer.path if self.writer is not None else self.output
+        where = self.writer.path if self.writer is not None else Path(self.cfg.output)
         free = free_bytes(where)
-        self.counts['free_bytes'] = free
-        if free < self.values['warn_free_bytes']:
+        self.status.counts['free_bytes'] = free
+        if free < self.cfg.warn_free_bytes:
             total = sum(self.recorded.values())
-            self.set_state('space', Level.WARN,
-                           f'{where}: only {free} bytes free ({total} messages recorded)')
+            self.status.set_state('space', Level.WARN,
+                                  f'{where}: only {free} bytes free ({total} messages '
+                                  'recorded)')
         else:
-            self.resolve_state('space', f'{where}: {free} bytes free again')
+            self.status.resolve_state('space', f'{where}: {free} bytes free again')
 
     # -- the loop -------------------------------------------------------------------------------
-    def serve(self) -> None:
-        self.enter_loop(True)
+    def run(self) -> None:
+        enter_loop(self, self.common, True)
         next_discovery = next_space = time.monotonic()
+        failed = True
         try:
             while running():
                 now_mono = time.monotonic()
                 if self.regex is not None and now_mono >= next_discovery:
-                    self.discover()
-                    next_discovery = now_mono + self.values['discovery_period_s']
+                    for topic, type_name, qos in discover(self, self.regex, self.types,
+                                                          self.unrecordable):
+                        self._subscribe(topic, type_name, qos)
+                        self.get_logger().info(f'recording {topic} ({type_name})')
+                    next_discovery = now_mono + self.params['discovery_period_s']
                 if now_mono >= next_space:
                     self.check_space()
                     next_space = now_mono + STATUS_PERIOD_S
-                wait = self._serve_snapshots() if self.snapper is not None else 0.1
-                self.poll_writers()          # ewb-bringup starts a run once we hear every writer
-                if self.loop.spin_once(min(wait, 0.05)) and self.values['take_batch_s'] > 0:
-                    STOP.wait(self.values['take_batch_s'])
+                wait = self.snaps.serve() if self.snaps is not None else 0.1
+                self.status.poll_writers()   # ewb-bringup starts a run once we hear every writer
+                if self.loop.spin_once(min(wait, 0.05)) and self.params['take_batch_s'] > 0:
+                    STOP.wait(self.params['take_batch_s'])
+            failed = False
         except (OSError, BagError) as exc:
             if self.writer is None:
                 raise
@@ -569,7 +594,7 @@ class RecorderNode(EwbNode):
             msg = (f'recording to {self.writer.path} failed: {reason}; the completed chunks '
                    f'are on disk, `ewb-bag repair {self.writer.path}` restores the bag')
             self.get_logger().error(msg)
-            self.publish_status(Level.ERROR, msg)
+            self.status.publish(Level.ERROR, msg)
             print(f'ewb-recorder: {msg}', file=sys.stderr)
             raise SystemExit(1) from None
         finally:
@@ -578,26 +603,14 @@ class RecorderNode(EwbNode):
                     self.writer.custom_data['ewb_paused_messages'] = str(self.paused_messages)
                 self.writer.close()
                 self.get_logger().info(f'bag closed: {sum(self.recorded.values())} messages')
-            if self.snapper is not None:
-                self._flush_pending()
+            if self.snaps is not None:
+                self.snaps.flush()
+            if not self.failed:
+                self.status.finish(self._stop_message(), failed)
 
-    def _flush_pending(self) -> None:
-        """At the stop: a snapshot still collecting its post-event seconds is written with
-        what it has (``ewb_snapshot_complete: false``); waiting callers get their answer."""
-        assert self.snapper is not None
-        pending = self.snapper.pending
-        if pending is not None:
-            pending.end_ns = min(pending.end_ns, time.time_ns())
-            snap = self.snapper.due(pending.end_ns)
-            if snap is not None:
-                self._write_snapshot(snap, complete=snap.trigger == 'service')
-        for req in self._waiting:
-            req.error = 'the recorder stopped'
-            req.done.set()
-
-    def stop_message(self) -> str:
-        if self.snapper is not None:
-            return f'stopped: {len(self.snapshots)} snapshots written'
+    def _stop_message(self) -> str:
+        if self.snaps is not None:
+            return f'stopped: {len(self.snaps.snapshots)} snapshots written'
         return f'stopped: {sum(self.recorded.values())} messages recorded'
 
 

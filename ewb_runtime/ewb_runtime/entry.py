@@ -48,13 +48,15 @@ def run(module: str, node_class: str) -> None:
     single_threaded_blas()
     if '--help' in own or '-h' in own:
         # Without starting anything: the node class knows its parameters.
+        # Without starting anything: the node module knows its parameters.
+        from ewb_runtime.parameters import help_text
         mod = importlib.import_module(module)
-        cls = getattr(mod, node_class)
+        specs = getattr(mod, f'{module.rsplit(".", 1)[1].removesuffix("_node")}_specs')
         about = ' '.join((mod.__doc__ or prog).strip().split('\n\n')[0].split())
         print(f'usage: {prog} [--version] [--help] [--ros-args -p NAME:=VALUE ...]\n\n'
               f'{about}\n\n'
               f'parameters (-p NAME:=VALUE, or a params_file / --params-file):\n'
-              f'{cls.parameter_help()}')
+              f'{help_text(specs())}')
         return
     if own:
         print(f'{prog}: unknown argument {own[0]!r} (node options go after --ros-args; '

@@ -103,12 +103,15 @@ class StampGate:
         self.max_lead_ns = max_lead_ns
         self.strict = strictly_increasing
         self.last_ns: int | None = None
+        #: After a restart: the stamp may go back (a restarted writer), never repeat.
+        self._restarted_ns: int | None = None
 
     def check(self, stamp_ns: int, now_ns: int | None = None) -> str | None:
         """None if the stamp is plausible (and it becomes the previous one), else the reason."""
         why = self._why(stamp_ns, now_ns)
         if why is None:
             self.last_ns = stamp_ns
+            self._restarted_ns = None
             return None
         return f'{self.what} stamped {stamp_ns * 1e-9:.9f} s refused: {why}'
 
@@ -125,6 +128,9 @@ class StampGate:
                 return (f'{(stamp_ns - now_ns) * 1e-9:.6f} s in the future (more than '
                         f'{self.max_lead_ns * 1e-9:g} s)')
         last = self.last_ns
+        if last is None and self._restarted_ns is not None and stamp_ns == self._restarted_ns \
+                and self.strict:
+            return 'repeats the stamp before the silence (a stuck writer, not a restart)'
         if last is not None:
             if stamp_ns == last and self.strict:
                 return 'repeats the previous stamp'
@@ -136,5 +142,9 @@ class StampGate:
         return None
 
     def restart(self) -> None:
-        """Forget the previous stamp (after a silence: the writer may have restarted)."""
+        """Forget the previous stamp (after a silence: the writer may have restarted and
+        begin a new sequence), but go on refusing that very stamp again: a writer stuck on
+        its last sample is no restart."""
+        if self.last_ns is not None:
+            self._restarted_ns = self.last_ns
         self.last_ns = None

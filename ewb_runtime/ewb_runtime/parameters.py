@@ -22,15 +22,10 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 
 __all__ = ['param', 'ParamSpec', 'specs_of', 'declare_parameters', 'config_from_values',
-           'fmt_value']
+           'fmt_value', 'ParameterBinding', 'check_overrides', 'help_text']
 
 
-def param(doc: str, *, range: tuple[float, float] | None = None,
-          choices: tuple[str, ...] | None = None, runtime: bool = False,
-          number_or_string: bool = False) -> dict[str, Any]:
-    """Metadata of a configuration field that is also a ROS parameter."""
-    return {'doc': doc, 'range': range, 'choices': choices, 'runtime': runtime,
-            'number_or_string': number_or_string}
+from ewb_runtime.config import param  # noqa: E402 - re-exported: the nodes' one import
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +112,65 @@ def config_from_values(cls: type, values: Mapping[str, Any], **extra: Any) -> An
     return cls(**kwargs)
 
 
+#: Parameters rclpy declares itself on every node.
+_RCLPY_OWN = ('use_sim_time', 'start_type_description_service')
+
+
+def check_overrides(node: Node, specs: Iterable[ParamSpec]) -> None:
+    """Judge the node's ``-p`` overrides before anything is declared, in the suite's words.
+
+    A name the node does not declare is refused naming the closest declared one (rclpy would
+    ignore it silently: a misspelled gain would run with its default); an integer literal for a
+    float parameter is taken as that float (``-p lambda_per_s:=50``); a value of another type,
+    out of range or not one of the choices is refused naming the parameter and the value.
+    Raises ValueError (the process turns it into one line and exit code 2).
+    """
+    import difflib
+    from rclpy.parameter import Parameter
+    by_name = {s.name: s for s in specs}
+    overrides = getattr(node, '_parameter_overrides', {})
+    for name, override in list(overrides.items()):
+        spec = by_name.get(name)
+        if spec is None:
+            if name in _RCLPY_OWN:
+                continue
+            close = difflib.get_close_matches(name, [*by_name, *_RCLPY_OWN], n=1, cutoff=0.5)
+            hint = f'; did you mean {close[0]!r}?' if close else ''
+            raise ValueError(f'-p {name}: not a parameter of this node{hint} (--help lists '
+                             'them)')
+        value = override.value
+        if (isinstance(spec.default, float) and isinstance(value, int)
+                and not isinstance(value, bool)):
+            value = float(value)
+            overrides[name] = Parameter(name, value=value)
+        if spec.number_or_string:
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                raise ValueError(f'-p {name}:={value!r}: expected a number or a string')
+            continue
+        kind = type(spec.default)
+        if not (isinstance(value, kind) and isinstance(value, bool) == isinstance(
+                spec.default, bool)):
+            raise ValueError(f'-p {name}:={value!r}: expected {_kind_name(spec.default)} '
+                             f'(the default is {fmt_value(spec.default) or repr("")})')
+        spec.check(spec.normalise(value))
+        if spec.range is not None and not isinstance(value, bool):
+            lo, hi = spec.range
+            if not lo <= value <= hi:
+                raise ValueError(f'{name}={value!r}: must lie in [{lo:g}, {hi:g}]')
+
+
+def _kind_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true or false'
+    if isinstance(value, int):
+        return 'an integer'
+    if isinstance(value, float):
+        return 'a number'
+    if isinstance(value, str):
+        return 'a string'
+    return type(value).__name__
+
+
 def declare_parameters(node: Node, specs: Iterable[ParamSpec],
                        validate: Callable[[dict[str, Any]], None],
                        apply: Callable[[dict[str, Any], dict[str, Any]], None] | None = None
@@ -129,6 +183,7 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec],
     """
     specs = list(specs)
     by_name = {s.name: s for s in specs}
+    check_overrides(node, specs)
     for s in specs:
         node.declare_parameter(s.name, s.default, s.descriptor())
     values = {s.name: s.normalise(node.get_parameter(s.name).value) for s in specs}
@@ -163,6 +218,58 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec],
 
     node.add_on_set_parameters_callback(on_set)
     return values
+
+
+class ParameterBinding:
+    """A node's parameters bound to its configuration dataclasses (declared once from them;
+    see the module docstring).
+
+    Parameters
+    ----------
+    node : Node
+        The node.
+    specs : iterable of ParamSpec
+        Every parameter (:func:`specs_of` of the configurations).
+    validate : callable
+        ``validate(candidate)`` raises ValueError to refuse a set of values.
+    apply : callable, optional
+        ``apply(candidate, changed)`` for an accepted runtime change.
+    """
+
+    def __init__(self, node: Node, specs: Iterable[ParamSpec],
+                 validate: Callable[[dict[str, Any]], None] | None = None,
+                 apply: Callable[[dict[str, Any], dict[str, Any]], None] | None = None) -> None:
+        self.specs = list(specs)
+        self._apply = apply
+        self.values = declare_parameters(node, self.specs, validate or (lambda v: None),
+                                         self._changed)
+        self._node = node
+
+    def _changed(self, candidate: dict[str, Any], changed: dict[str, Any]) -> None:
+        self.values.update(changed)
+        if self._apply is not None:
+            self._apply(candidate, changed)
+        self._node.get_logger().info(f'parameters changed: {changed}')
+
+    def config(self, cls: type, **extra: Any) -> Any:
+        """The configuration ``cls`` built from the current values."""
+        return config_from_values(cls, self.values, **extra)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+
+def help_text(specs: Iterable[ParamSpec]) -> str:
+    """Every parameter with its default, range and description (a node's ``--help``)."""
+    lines = []
+    for spec in specs:
+        limits = (f' [{spec.range[0]:.12g}, {spec.range[1]:.12g}]' if spec.range
+                  else f' {{{", ".join(spec.choices)}}}' if spec.choices else '')
+        when = 'at start' if spec.read_only else 'also at runtime'
+        default = fmt_value(spec.default) or "''"
+        lines.append(f'  {spec.name} (default {default}{limits}; {when})\n'
+                     f'      {spec.description}')
+    return '\n'.join(lines)
 
 
 def _refuse(node: Node, reason: str) -> SetParametersResult:

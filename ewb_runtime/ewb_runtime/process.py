@@ -133,7 +133,9 @@ def _spin(node: Any) -> None:
         run = getattr(node, 'run', None)
         if run is not None:
             run()
-        while running():
+        # A node whose run has ended exits by itself, unless it stays to serve late readers.
+        keep = getattr(node, 'keep_running', None)
+        while running() and (keep is None or keep()):
             STOP.wait(0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

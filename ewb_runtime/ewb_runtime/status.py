@@ -9,14 +9,22 @@ publishes :meth:`StatusBoard.summary`.
   once resolved it is reported as recovered (WARN) for ``clear_after_s``, then cleared.
 
 Cumulative counters are kept by the node, apart from this: they never clear.
+
+The supervision cores (the plant's, the controller's) report through :class:`EventSink`: the
+node's status reporter on ROS, :class:`EventLog` offline. Every report carries ``at_s``, the
+time of the node's own supervision (simulated time in lockstep and offline): the first time a
+condition reached ERROR is kept as its *onset* (:attr:`StatusBoard.onsets`), the figure a fault
+test compares between an offline run and a lockstep one.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import math
+from typing import Protocol
 
-__all__ = ['Level', 'Condition', 'StatusBoard']
+__all__ = ['Level', 'Condition', 'StatusBoard', 'EventSink', 'EventLog', 'Report']
 
 
 class Level(enum.IntEnum):
@@ -40,6 +48,7 @@ class Condition:
     last_s: float
     state: bool                 #: a state (held until resolved) rather than an event
     resolved_s: float | None = None
+    at_s: float = math.nan      #: when it began, in the node's supervision time
 
 
 class StatusBoard:
@@ -50,28 +59,40 @@ class StatusBoard:
             raise ValueError(f'clear_after_s={clear_after_s!r}: must be >= 0')
         self.clear_after_s = float(clear_after_s)
         self._conditions: dict[str, Condition] = {}
+        #: The first time (supervision time) each key reached ERROR; never cleared.
+        self.onsets: dict[str, float] = {}
 
-    def event(self, key: str, level: Level, message: str, now_s: float) -> bool:
+    def _onset(self, key: str, level: Level, at_s: float) -> None:
+        if level >= Level.ERROR and key not in self.onsets and math.isfinite(at_s):
+            self.onsets[key] = at_s
+
+    def event(self, key: str, level: Level, message: str, now_s: float,
+              at_s: float = math.nan) -> bool:
         """Something bad happened now. True when it must be published now: the node's
         summary level rose, or an ERROR of a new kind began (a second fault while the first is
         still reported is news too)."""
+        self._onset(key, level, at_s)
         before = self.level(now_s)
         c = self._conditions.get(key)
         # (level() above dropped the expired conditions)
         new = c is None or c.resolved_s is not None or c.level < Level.ERROR
         if c is None or c.resolved_s is not None:
-            self._conditions[key] = Condition(key, level, message, now_s, now_s, False)
+            self._conditions[key] = Condition(key, level, message, now_s, now_s, False,
+                                              at_s=at_s)
         else:
             c.level, c.message, c.last_s = max(c.level, level), message, now_s
         return self.level(now_s) > before or (new and level >= Level.ERROR)
 
-    def set(self, key: str, level: Level, message: str, now_s: float) -> bool:
+    def set(self, key: str, level: Level, message: str, now_s: float,
+            at_s: float = math.nan) -> bool:
         """A state holds from now until :meth:`resolve`. True when the level or message changed."""
+        self._onset(key, level, at_s)
         c = self._conditions.get(key)
         changed = c is None or c.resolved_s is not None or c.level != level \
             or c.message != message
         if c is None or c.resolved_s is not None:
-            self._conditions[key] = Condition(key, level, message, now_s, now_s, True)
+            self._conditions[key] = Condition(key, level, message, now_s, now_s, True,
+                                              at_s=at_s)
         else:
             c.level, c.message, c.last_s = level, message, now_s
         return changed
@@ -113,3 +134,74 @@ class StatusBoard:
         if len(act) > 1:
             msg += ' | ' + ' | '.join(c.message for c in act[1:])
         return act[0].level, msg
+
+
+class EventSink(Protocol):
+    """Where a supervision core reports (see the module docstring)."""
+
+    def event(self, key: str, level: Level, message: str, counter: str | None = None,
+              at_s: float = math.nan) -> None:
+        """Something happened (a refused sample...); ``counter`` counted too."""
+        ...
+
+    def set_state(self, key: str, level: Level, message: str, at_s: float = math.nan) -> None:
+        """A condition that holds until :meth:`resolve_state`."""
+        ...
+
+    def resolve_state(self, key: str, message: str, at_s: float = math.nan) -> None:
+        ...
+
+    def count(self, key: str, n: int = 1) -> None:
+        ...
+
+
+@dataclasses.dataclass(frozen=True)
+class Report:
+    """One report to an :class:`EventLog`."""
+
+    at_s: float
+    kind: str                  #: 'event', 'state' or 'resolved'
+    key: str
+    level: Level
+    message: str
+
+
+class EventLog:
+    """An :class:`EventSink` that keeps everything (the offline runner's)."""
+
+    def __init__(self) -> None:
+        self.reports: list[Report] = []
+        self.counts: dict[str, int] = {}
+        self.onsets: dict[str, float] = {}
+        self._states: set[str] = set()
+
+    def _keep(self, report: Report) -> None:
+        self.reports.append(report)
+        if report.level >= Level.ERROR and report.key not in self.onsets \
+                and math.isfinite(report.at_s):
+            self.onsets[report.key] = report.at_s
+
+    def event(self, key: str, level: Level, message: str, counter: str | None = None,
+              at_s: float = math.nan) -> None:
+        if counter:
+            self.count(counter)
+        self._keep(Report(at_s, 'event', key, level, message))
+
+    def set_state(self, key: str, level: Level, message: str, at_s: float = math.nan) -> None:
+        self._states.add(key)
+        self._keep(Report(at_s, 'state', key, level, message))
+
+    def resolve_state(self, key: str, message: str, at_s: float = math.nan) -> None:
+        if key in self._states:
+            self._states.discard(key)
+            self._keep(Report(at_s, 'resolved', key, Level.WARN, message))
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counts[key] = self.counts.get(key, 0) + n
+
+    def first(self, key: str, kind: str | None = None) -> Report | None:
+        """The first report of ``key`` (of that kind)."""
+        for r in self.reports:
+            if r.key == key and (kind is None or r.kind == kind):
+                return r
+        return None

@@ -67,6 +67,8 @@ class TakeLoop:
         # A stop request wakes the wait at once (ewb_runtime.signals.on_stop).
         self._stop_guard = node.create_guard_condition(_noop_guard, callback_group=self.group)
         on_stop(self._stop_guard.trigger)
+        # Another thread (a parameter change, a service) wakes the wait to be seen at once.
+        self._wake_guard = node.create_guard_condition(_noop_guard, callback_group=self.group)
         #: Where the last spin_once spent its time (monotonic): entered, woke, returned - for
         #: the loops' overrun reports.
         self.last_spin = (0.0, 0.0, 0.0)
@@ -83,6 +85,10 @@ class TakeLoop:
         self._wait_set = None
         return sub
 
+    def wake(self) -> None:
+        """End the current wait now (from any thread)."""
+        self._wake_guard.trigger()
+
     @property
     def subscriptions(self) -> list[Subscription]:
         return [s for s, _, _ in self._subs]
@@ -96,12 +102,13 @@ class TakeLoop:
             return 0
         ws = self._wait_set
         if ws is None:
-            ws = self._wait_set = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0,
+            ws = self._wait_set = _rclpy.WaitSet(len(self._subs), 2, 0, 0, 0, 0,
                                                  self._node.context.handle)
         ws.clear_entities()
         for sub, _, _ in self._subs:
             ws.add_subscription(sub.handle)
         ws.add_guard_condition(self._stop_guard.handle)
+        ws.add_guard_condition(self._wake_guard.handle)
         entered = time.monotonic()
         ws.wait(max(0, int(timeout_s * 1e9)))
         woke = time.monotonic()

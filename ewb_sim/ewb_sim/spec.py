@@ -59,6 +59,10 @@ class RunSpec:
     demand: str | None = None
     #: The SMC's sliding law (``--sliding-law``): the paper's, or the time-optimal one.
     sliding_law: str = 'paper'
+    #: The fault schedule (``--fault``, :mod:`ewb_runtime.faults`), one string per fault.
+    faults: tuple[str, ...] = ()
+    #: Seed of the schedule's random losses (``--fault-seed``).
+    fault_seed: int = 0
 
     @property
     def demand_profile(self) -> str:
@@ -153,7 +157,22 @@ def validate(spec: RunSpec) -> RunSpec:
         raise SpecError(f'--sliding-law={spec.sliding_law!r}: expected one of '
                         f'{", ".join(SLIDING_LAWS)}')
     _check_demand(spec, params.max_clamp_force_N)
+    _check_faults(spec)
     return spec
+
+
+def _check_faults(spec: RunSpec) -> None:
+    from ewb_runtime.faults import FaultError, parse_faults
+    try:
+        faults = parse_faults(spec.faults)
+    except FaultError as exc:
+        raise SpecError(f'--fault: {exc}') from None
+    if faults and (spec.controller in OPEN_LOOP_LAWS or spec.voltage_profile is not None):
+        raise SpecError(f'--fault: a fault schedule needs the supervised loop; '
+                        f'{spec.controller if spec.voltage_profile is None else "open loop"} '
+                        'runs without it')
+    if spec.fault_seed < 0:
+        raise SpecError(f'--fault-seed={spec.fault_seed!r}: must be >= 0')
 
 
 def _check_demand(spec: RunSpec, max_force_N: float) -> None:
@@ -240,6 +259,13 @@ def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False)
                         help='parameter file overriding the shipped nominal set')
     parser.add_argument('--supply-limit', type=float, default=None, metavar='V',
                         help='override the supply limit U_max of the parameter file')
+    parser.add_argument('--fault', action='append', default=None, metavar='SPEC',
+                        help='inject a fault at a simulated instant, e.g. kill:controller@0.1, '
+                        'stop:controller@0.1+0.2, lie:controller:+12@0.2, drop:demand@0.3+0.5, '
+                        'loss:demand:30%%@0.3, nan-encoder@0.3+0.1 (docs/failsafe.md lists '
+                        'every kind); repeatable')
+    parser.add_argument('--fault-seed', type=int, default=0, metavar='N',
+                        help="seed of the fault schedule's random losses [%(default)s]")
 
 
 def parse_set_option(text: str) -> tuple[str, Any]:
@@ -278,19 +304,46 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
                                          for t in getattr(args, 'set', None) or ()),
                    plant_caliper_stiffness_N_m=getattr(args, 'kc', None),
                    demand=getattr(args, 'demand', None),
-                   sliding_law=getattr(args, 'sliding_law', None) or d.sliding_law)
+                   sliding_law=getattr(args, 'sliding_law', None) or d.sliding_law,
+                   faults=tuple(getattr(args, 'fault', None) or ()),
+                   fault_seed=getattr(args, 'fault_seed', None) or 0)
     return validate(spec)
 
 
-def run_spec(spec: RunSpec) -> Trace:
-    """Simulate the scenario offline (closed loop, or open loop with a voltage profile)."""
+#: Laws that run without the supervised corner loop: the full-model SMC reads the plant's whole
+#: state, which no topic carries (offline only, the paper's plant as it stands).
+OPEN_LOOP_LAWS = ('full-smc',)
+
+
+def run_corner(spec: RunSpec) -> Any:
+    """The scenario through the supervised corner loop (:mod:`ewb_sim.corner`): the plant,
+    driver and law as the nodes run them, and the fault schedule. Returns the CornerRun."""
+    from ewb_runtime.faults import parse_faults
+    from ewb_sim.corner import CornerLoop
     params = spec.params()
-    plant = spec.make_plant(params)
+    loop = CornerLoop(spec.plant_params(params), params, spec.make_controller(params),
+                      spec.friction(), spec.eta, parse_demand_profile(spec.demand_profile),
+                      1.0 / spec.rate_hz, parse_faults(spec.faults), spec.fault_seed,
+                      supply_measurement=_supply_measured(params))
+    return loop.run(spec.scenario().steps)
+
+
+def _supply_measured(params: EWBParams) -> bool:
+    """A modelled supply is measured, and the law saturates at it."""
+    return params.supply_emf_V > 0 or bool(params.supply_emf_profile)
+
+
+def run_spec(spec: RunSpec) -> Trace:
+    """Simulate the scenario offline: the supervised corner loop, or (open loop with a voltage
+    profile, or a law that reads the full state) the paper's plant alone."""
+    params = spec.params()
     if spec.voltage_profile is not None:
-        return simulate_open_loop(plant, load_voltage_profile(spec.voltage_profile),
-                                  spec.scenario())
-    return simulate(plant, spec.make_controller(params),
-                    parse_demand_profile(spec.demand_profile), spec.scenario())
+        return simulate_open_loop(spec.make_plant(params),
+                                  load_voltage_profile(spec.voltage_profile), spec.scenario())
+    if spec.controller in OPEN_LOOP_LAWS:
+        return simulate(spec.make_plant(params), spec.make_controller(params),
+                        parse_demand_profile(spec.demand_profile), spec.scenario())
+    return run_corner(spec).trace
 
 
 def out_dir_ok(path: str) -> Path:

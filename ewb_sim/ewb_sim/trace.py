@@ -1,8 +1,12 @@
 """A run's trace from the messages a ROS run leaves (a bag, or what a collector took).
 
-Row k of a corner pairs the encoder sample at t_k with the command answering it and with the
-plant's report of the step that followed (applied voltage, its energy, the mu it used), exactly
-as :func:`ewb_sim.runner.simulate` records it. Input is serialized CDR per resolved topic name,
+Row k of a corner pairs the plant's ground truth at t_k (``ewb/clamp_force``, stamped with the
+sample's true time whatever the encoder's stamp says under a fault) with the encoder sample of
+that stamp, the controller's answer to it, and the plant's report of the step that followed
+(applied voltage, its energy, the mu it used), exactly as the offline runner records it
+(:mod:`ewb_sim.corner`). The demand column is the demand the controller tracked
+(``ewb/clamp_force_estimate``'s ``force.y``), or where it gave no estimate the player's demand
+in force. Input is serialized CDR per resolved topic name,
 in the order a recorder logged it - which is not causal order: a recorder starved of CPU logs
 each topic's samples when its own DDS thread gets to them (seen: a command logged 274 ms after
 the sample that followed it, four corners on two cores). Rows are therefore paired by stamp and
@@ -22,8 +26,10 @@ from typing import Iterable
 import numpy as np
 
 from ewb_msgs_py import cdr
-from ewb_msgs_py.names import (CLAMP_FORCE, CLAMP_FORCE_DEMAND, ENCODER, MOTOR_VOLTAGE, PAD_MU,
-                               PAD_MU_ESTIMATE, PLANT_MOTOR, corner_of_topic, relative_topic)
+from ewb_msgs_py.names import (CLAMP_FORCE, CLAMP_FORCE_DEMAND, CLAMP_FORCE_ESTIMATE, ENCODER,
+                               MOTOR_VOLTAGE, PAD_MU, PAD_MU_ESTIMATE, PLANT_MOTOR,
+                               corner_of_topic, relative_topic)
+from ewb_msgs_py.names import is_decline
 from ewb_sim.metrics import TRACE_COLUMNS, Trace
 
 __all__ = ['TraceAssembler', 'traces_from_messages', 'WINDOW', 'MemorySink', 'SpoolSink']
@@ -106,6 +112,7 @@ class _Corner:
         self.motor: dict[int, tuple[float, float, float]] = {}
         self.volt: dict[int, float] = {}
         self.mu_hat: dict[int, float] = {}
+        self.tracked: dict[int, float] = {}
         self.demands: collections.deque[tuple[int, float]] = collections.deque()
         self.order: collections.deque[int] = collections.deque()   # stamps not yet rows
         self.t0: int | None = None
@@ -114,15 +121,17 @@ class _Corner:
         self.answered = 0
 
     def row(self, k_stamp: int, next_stamp: int) -> None:
-        theta, omega = self.encoder.pop(k_stamp)
+        theta, omega = self.encoder.pop(k_stamp, (math.nan, math.nan))
         while self.demands and self.demands[0][0] <= k_stamp:
             self.demand = self.demands.popleft()[1]
+        tracked = self.tracked.pop(k_stamp, math.nan)
         current, _, _ = self.motor.pop(k_stamp, _NAN3)
         _, applied, step_energy = self.motor.get(next_stamp, _NAN3)
         volt = self.volt.pop(k_stamp, math.nan)
         self.answered += math.isfinite(volt)
         t0 = self.t0 if self.t0 is not None else k_stamp
-        self.sink.append(((k_stamp - t0) * 1e-9, self.demand,
+        self.sink.append(((k_stamp - t0) * 1e-9,
+                          tracked if math.isfinite(tracked) else self.demand,
                           self.force.pop(k_stamp, math.nan),
                           applied if math.isfinite(applied) else volt, theta, omega, current,
                           self.mu.get(next_stamp, math.nan), self.mu_hat.pop(k_stamp, math.nan)),
@@ -157,17 +166,21 @@ class TraceAssembler:
             c = self.corners[name] = _Corner(self._sink(name))
         if rel == ENCODER:
             t, _, names, pos, vel = cdr.decode_encoder(data)
-            if not pos or not vel or t in c.encoder:
-                return                                  # the end-of-run marker, a repeat
+            if pos and vel:
+                c.encoder.setdefault(t, (pos[0], vel[0]))   # not the end marker, nor a repeat
+        elif rel == CLAMP_FORCE:
+            t, _, fz, _ = cdr.decode_wrench(data)
+            if t in c.force:
+                return
             if c.t0 is None:
                 c.t0 = t
-            c.encoder[t] = (pos[0], vel[0])
+            c.force[t] = fz
             c.order.append(t)
             while len(c.order) > self.window + 1:
                 c.row(c.order.popleft(), c.order[0])
-        elif rel == CLAMP_FORCE:
-            t, _, fz, _ = cdr.decode_wrench(data)
-            c.force[t] = fz
+        elif rel == CLAMP_FORCE_ESTIMATE:
+            t, _, _, tracked, _ = cdr.decode_wrench_force(data)
+            c.tracked[t] = tracked
         elif rel == PAD_MU:
             t, _, x, _, _ = cdr.decode_vector3(data)
             c.mu[t] = x
@@ -175,8 +188,9 @@ class TraceAssembler:
             t, _, x, y, z = cdr.decode_vector3(data)
             c.motor[t] = (x, y, z)
         elif rel == MOTOR_VOLTAGE:
-            t, _, x, _, _ = cdr.decode_vector3(data)
-            c.volt.setdefault(t, x)                     # the answer, not a later repeat
+            t, _, x, y, _ = cdr.decode_vector3(data)
+            if not is_decline(y):
+                c.volt.setdefault(t, x)                 # the answer, not a later repeat
         elif rel == PAD_MU_ESTIMATE:
             t, _, x, _, _ = cdr.decode_vector3(data)
             c.mu_hat[t] = x
