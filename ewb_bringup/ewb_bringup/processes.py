@@ -83,6 +83,31 @@ class NodeProcesses:
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
 
+    def signal(self, name: str, sig: int) -> None:
+        """``sig`` to the node's process group (a fault the launcher injects)."""
+        try:
+            os.killpg(self.procs[name].pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def wait(self, name: str, timeout_s: float) -> int:
+        return self.procs[name].wait(timeout_s)
+
+    def wait_stopped(self, name: str, timeout_s: float) -> None:
+        """Until the node's process is stopped (its state in /proc), or gone."""
+        pid = self.procs[name].pid
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+            except OSError:
+                return
+            if state in ('T', 't'):
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{name} did not stop within {timeout_s:g} s')
+            time.sleep(0.001)
+
     def stop(self, groups: list[list[str]]) -> dict[str, int | None]:
         """Stop the named groups in order (SIGINT, SIGTERM, SIGKILL), then everything left."""
         done: set[str] = set()

@@ -55,10 +55,15 @@ class Scenario:
 
     def __init__(self, specs: dict[str, RunSpec], mode: str, demand: dict[str, str],
                  cpu_latency_us: int | None = None) -> None:
+        from ewb_runtime.faults import parse_faults
         self.specs = specs
         self.mode = mode
         self.demand = demand          #: per corner: the demand player's profile spec
         self.corners = list(specs)
+        first = specs[self.corners[0]]
+        #: The fault schedule (every corner's spec carries the same one).
+        self.faults = parse_faults(first.faults)
+        self.fault_seed = first.fault_seed
         #: The loops' CPU latency request (their cpu_latency_us; -1: none). By default 0 in
         #: realtime, where the deadlines are; none in lockstep, where it would only buy speed
         #: with CPUs that spin (system-wide) for every test run.
@@ -97,8 +102,16 @@ def _params_file(spec: RunSpec, out_dir: Path, name: str, plant: bool) -> dict[s
     return {'params_file': str(path)}
 
 
+#: Lockstep under the launcher: a period waits this long of wall time before it goes on without
+#: what it awaits. The launcher itself tells the nodes what no longer comes (a peer it killed),
+#: and stops the run when a node dies unplanned: a wait is never cut short by the wall clock.
+LOCKSTEP_PATIENCE_S = 120.0
+
+
 def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
-                  out_dir: Path | None = None) -> dict[str, list[str]]:
+                  out_dir: Path | None = None,
+                  drivers: dict[str, Any] | None = None) -> dict[str, list[str]]:
+    from ewb_bringup.faults import node_faults
     rt = sc.mode == 'realtime'
     several = len(sc.corners) > 1
     out: dict[str, list[str]] = {}
@@ -108,15 +121,29 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
         tag = f'{ns}_' if ns else ''
         # The loops: SCHED_FIFO in realtime, and idle CPUs kept polling while they run where
         # asked (a halted vCPU here wakes late: see Scenario.cpu_latency_us).
-        prio = {'realtime_priority': REALTIME_PRIORITY} if rt else {}
+        prio: dict[str, Any] = {'realtime_priority': REALTIME_PRIORITY} if rt else \
+            {'lockstep_timeout_s': LOCKSTEP_PATIENCE_S}
         if sc.cpu_latency_us >= 0:
             prio['cpu_latency_us'] = sc.cpu_latency_us
+        own = node_faults(sc.faults, ns)
+        driver = drivers.get(ns) if drivers else None
+
+        def faults(node: str) -> dict[str, Any]:
+            f: dict[str, Any] = {}
+            if own.get(node):
+                f['faults'] = own[node]
+                if node != 'controller':
+                    f['fault_seed'] = sc.fault_seed
+            holds = driver.holds(node) if driver is not None else ''
+            if holds:
+                f['lockstep_holds_s'] = holds
+            return f
         out[f'{tag}plant'] = [str(find_executable('ewb_plant', 'plant')), *_ros_args(ns, {
             **_params_file(spec, out_dir, f'{tag}plant', True), **prio,
             'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
             'rate_hz': float(spec.rate_hz), 'mode': sc.mode,
             'duration_s': float(spec.duration_s), 'autostart': False, 'linger': True,
-            'clock': 'corner' if several else 'global'})]
+            'clock': 'corner' if several else 'global', **faults('plant')})]
         out[f'{tag}controller'] = [str(find_executable('ewb_controller', 'controller')),
                                    *_ros_args(ns, {
                                        **_params_file(spec, out_dir, f'{tag}controller', False),
@@ -126,7 +153,8 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
                                        'supply_measurement': spec.params().supply_emf_V > 0
                                        or bool(spec.params().supply_emf_profile),
                                        'reference': spec.reference, 'mode': sc.mode,
-                                       'rate_hz': float(spec.rate_hz)})]
+                                       'rate_hz': float(spec.rate_hz),
+                                       **faults('controller')})]
         out[f'{tag}demand'] = [str(find_executable('ewb_controller', 'demand')),
                                *_ros_args(ns, {
                                    'profile': sc.demand[ns], 'mode': sc.mode,
@@ -137,7 +165,10 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
                                    **({'realtime_priority': REALTIME_PRIORITY - 5}
                                       if rt else {}),
                                    **({'lookahead_s': CORNERS_LOOKAHEAD_S}
-                                      if several and not rt else {})})]
+                                      if several and not rt else {}),
+                                   **({} if rt else {'lockstep_timeout_s':
+                                                     LOCKSTEP_PATIENCE_S}),
+                                   **faults('demand')})]
     if several and not rt:
         out['clock'] = [str(find_executable('ewb_bringup', 'clock')),
                         *_ros_args('', {'corners': ','.join(sc.corners)})]
@@ -223,9 +254,17 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     watch = None
     codes: dict[str, Any] = {}
+    drivers: dict[str, Any] = {}
     try:
         watch = GraphWatch()
-        commands = node_commands(sc, bag, live_port, out)
+        from ewb_bringup.faults import FaultDriver
+        for ns in sc.corners:
+            spec = sc.specs[ns]
+            drivers[ns] = FaultDriver(sc.faults, ns, sc.mode, procs, watch,
+                                      f'{ns}_' if ns else '', 1.0 / spec.rate_hz,
+                                      spec.duration_s, say)
+            drivers[ns].prepare()
+        commands = node_commands(sc, bag, live_port, out, drivers)
         for name, argv in commands.items():
             procs.start(name, argv)
         mark('started_processes_s')
@@ -237,15 +276,20 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
             watch.start(ifc.topic_in(ns, 'ewb_plant'))
         mark('run_started_s')
         t_run = time.monotonic()
-        plants = [ifc.topic_in(ns, 'ewb_plant') for ns in sc.corners]
-        while not all(_said(watch, p, 'finished') for p in plants):
+        plants = {ns: ifc.topic_in(ns, 'ewb_plant') for ns in sc.corners}
+
+        def done(ns: str) -> bool:
+            return _said(watch, plants[ns], 'finished') or drivers[ns].finished()
+        while not all(done(ns) for ns in sc.corners):
             signals.check()
-            watch.poll(0.02)
-            _check_dead(procs, 'during the run')
+            watch.poll(0.02 if sc.mode == 'realtime' else 0.002)
+            for d in drivers.values():
+                d.poll()
+            _check_dead(procs, 'during the run', drivers)
             if time.monotonic() > deadline:
                 raise _Failure(f'timed out after {timeout_s:g} s')
             progress({'wall_s': time.monotonic() - t_run, 'plants': {
-                p: watch.latest[p].values for p in plants if p in watch.latest}})
+                p: watch.latest[p].values for p in plants.values() if p in watch.latest}})
     except _Failure as exc:
         say(str(exc))
         status, died = 1, True
@@ -262,6 +306,8 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         # Every node at once, the recorder last: stopping together, plant and controller still
         # hear each other while they flush what they wrote (a reader already gone never
         # acknowledges, its writer would wait out its flush timeout).
+        for d in drivers.values():
+            d.release()
         codes = procs.stop([[n for n in procs.procs if n != 'recorder']])
         mark('stopped_s')
         finals = dict(watch.latest) if watch is not None else {}
@@ -274,13 +320,14 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
             # Its outputs were flushed and its files closed: nothing is lost, said and kept.
             say(f"node {n}: the middleware's teardown stalled after its outputs were flushed; "
                 f'ended by its SIGALRM (stacks in {procs.log_path(n)})')
-    bad = {n: c for n, c in codes.items() if c not in (0, -2, TEARDOWN_STALLED_EXIT)}
+    bad = {n: c for n, c in codes.items() if c not in (0, -2, TEARDOWN_STALLED_EXIT)
+           and not any(d.expected_death(n) for d in drivers.values())}
     if bad and not died:
         for n, c in bad.items():
             say(f'node {n} ended abnormally: {describe_exit(c)} (log: {procs.log_path(n)})')
         status = 1
     if (bag / 'metadata.yaml').is_file():
-        _write_outputs(sc, bag, out, finals, say)
+        _write_outputs(sc, bag, out, finals, say, drivers)
     elif status == 0:
         say(f'no bag was written at {bag} (recorder log: {procs.log_path("recorder")})')
         status = 1
@@ -302,8 +349,10 @@ def _said(watch: Any, node: str, message: str) -> bool:
     return st is not None and st.message == message
 
 
-def _check_dead(procs: NodeProcesses, when: str) -> None:
-    dead = procs.dead()
+def _check_dead(procs: NodeProcesses, when: str, drivers: dict[str, Any] | None = None
+                ) -> None:
+    dead = [(n, c) for n, c in procs.dead()
+            if not any(d.expected_death(n) for d in (drivers or {}).values())]
     if dead:
         raise _Failure('; '.join(
             f'node {n} died {when}: {describe_exit(c)} (log: {procs.log_path(n)})'
@@ -392,16 +441,23 @@ def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: fl
 
 
 def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
-                   say: Callable[[str], None]) -> None:
+                   say: Callable[[str], None], drivers: dict[str, Any] | None = None) -> None:
+    from rclpy.serialization import deserialize_message
     from ewb_recorder.bag import read_raw
     from ewb_sim.io import write_metrics_json, write_trace_csv
     from ewb_sim.metrics import compute_metrics
     from ewb_sim.trace import TraceAssembler
     # Rows go to a spool file per corner, not to memory: a run of any length.
     asm = TraceAssembler(spool_dir=out)
+    recorded: dict[str, dict[str, str]] = {}     # every node's last status in the bag
     # File order: the assembler waits WINDOW periods for a row, far more than a take batch.
     for topic, _, data in read_raw(bag, log_time_order=False):
-        asm.add(topic, data)
+        if topic == ifc.DIAGNOSTICS:
+            for st in deserialize_message(data, ifc.DiagnosticArray).status:
+                recorded[st.name] = {kv.key: kv.value for kv in st.values}
+        else:
+            asm.add(topic, data)
+    traces: dict[str, Any] = {}
     steps = {ns: sc.specs[ns].scenario().steps for ns in sc.corners}
     metrics_all, timing_all = {}, {}
     several = len(sc.corners) > 1
@@ -417,6 +473,7 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
         if trace is None or not len(trace.t):
             say(f'{ns or "corner"}: no complete control period in the bag')
             continue
+        traces[ns] = trace
         metrics = compute_metrics(trace)
         n = len(trace.t)
         answered = int(sum(math.isfinite(v) for v in trace.voltage_V))
@@ -444,6 +501,36 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
         (out / 'timing.json').write_text(json.dumps(timing_all[sc.corners[0]], indent=2) + '\n')
     if metrics_all:
         print(f'metrics: {out / "metrics.json"}')
+    if sc.faults:
+        _write_fault_figures(sc, out, traces, recorded, drivers or {})
     sys.stdout.flush()
     for spool in out.glob('.trace_*.f64'):
         spool.unlink()
+
+
+def _write_fault_figures(sc: Scenario, out: Path, traces: dict[str, Any],
+                         recorded: dict[str, dict[str, str]], drivers: dict[str, Any]) -> None:
+    """faults.json from every node's last recorded status, as the offline run writes it."""
+    from ewb_sim.faultfig import ROLES, fault_figures, write_fault_figures
+    from ewb_runtime.reporter import ONSET_PREFIX
+    several = len(sc.corners) > 1
+    onsets: dict[str, float] = {}
+    counts: dict[str, dict[str, int]] = {}
+    killed: list[str] = []
+    for ns in sc.corners:
+        prefix = f'{ns}/' if several else ''
+        for role in ROLES:
+            values = recorded.get(ifc.topic_in(ns, f'ewb_{role}'))
+            if values is None:
+                continue
+            for key, value in values.items():
+                if key.startswith(ONSET_PREFIX):
+                    onsets[f'{prefix}{role}:{key[len(ONSET_PREFIX):]}'] = float(value)
+            counts[f'{prefix}{role}'] = {k: int(float(v)) for k, v in values.items()
+                                         if v.lstrip('-').replace('.', '', 1).isdigit()}
+        d = drivers.get(ns)
+        if d is not None:
+            killed += [f'{prefix}{n}' for n in sorted(d.dead)]
+    spec = sc.specs[sc.corners[0]]
+    write_fault_figures(out / 'faults.json', fault_figures(
+        spec.faults, spec.fault_seed, traces, onsets, counts, killed))

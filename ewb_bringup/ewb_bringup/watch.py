@@ -72,21 +72,45 @@ class GraphWatch:
             out.add(f'{ns.rstrip("/")}/{name}')
         return out
 
-    def start(self, plant_fqn: str, timeout_s: float = 10.0) -> None:
-        """Call the plant's ~/start service (std_srvs/Trigger)."""
-        client = self._clients.get(plant_fqn)
+    def _call(self, kind: Any, service: str, request: Any, timeout_s: float) -> Any:
+        client = self._clients.get(service)
         if client is None:
-            client = self._clients[plant_fqn] = self.node.create_client(
-                Trigger, f'{plant_fqn}/start')
+            client = self._clients[service] = self.node.create_client(kind, service)
         if not client.wait_for_service(timeout_sec=timeout_s):
-            raise RuntimeError(f'{plant_fqn}/start did not appear')
-        future = client.call_async(Trigger.Request())
+            raise RuntimeError(f'{service} did not appear')
+        future = client.call_async(request)
         deadline = time.monotonic() + timeout_s
         # The diagnostics subscription is served by the take loop, not by this spin.
         while not future.done() and time.monotonic() < deadline:
             rclpy.spin_once(self.node, timeout_sec=0.01)
-        if not future.done() or not future.result().success:
-            raise RuntimeError(f'{plant_fqn} did not start')
+        if not future.done():
+            raise RuntimeError(f'{service} did not answer within {timeout_s:g} s')
+        return future.result()
+
+    def trigger(self, fqn: str, service: str, timeout_s: float = 10.0) -> str:
+        """Call ``<fqn>/<service>`` (std_srvs/Trigger); its message (RuntimeError if it
+        refuses)."""
+        result = self._call(Trigger, f'{fqn}/{service}', Trigger.Request(), timeout_s)
+        if not result.success:
+            raise RuntimeError(f'{fqn}/{service}: {result.message}')
+        return str(result.message)
+
+    def start(self, plant_fqn: str, timeout_s: float = 10.0) -> None:
+        """Call the plant's ~/start service."""
+        self.trigger(plant_fqn, 'start', timeout_s)
+
+    def set_parameters(self, fqn: str, values: dict[str, Any], timeout_s: float = 10.0) -> None:
+        """Set parameters of node ``fqn`` and wait for its answer (RuntimeError naming a
+        refusal)."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        request = SetParameters.Request()
+        request.parameters = [Parameter(k, value=v).to_parameter_msg()
+                              for k, v in values.items()]
+        result = self._call(SetParameters, f'{fqn}/set_parameters', request, timeout_s)
+        for name, r in zip(values, result.results):
+            if not r.successful:
+                raise RuntimeError(f'{fqn}: {name} refused: {r.reason}')
 
     def close(self) -> None:
         self.node.destroy_node()

@@ -117,11 +117,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ewb_sim.io import write_metrics_json, write_trace_csv
     from ewb_sim.metrics import compute_metrics
     from ewb_sim.bound import bound_for_spec
-    trace = run_spec(spec)
+    if spec.faults:
+        from ewb_sim.faultfig import fault_figures, write_fault_figures
+        from ewb_sim.spec import run_corner
+        run = run_corner(spec)
+        trace = run.trace
+        figures = fault_figures(spec.faults, spec.fault_seed, {'': trace}, run.onsets(),
+                                run.role_counts(), run.killed())
+    else:
+        trace = run_spec(spec)
     metrics = compute_metrics(trace, bound_for_spec(spec))
     out.mkdir(parents=True, exist_ok=True)
     write_metrics_json(out / 'metrics.json', metrics)
     write_trace_csv(out / 'trace.csv', trace)
+    if spec.faults:
+        write_fault_figures(out / 'faults.json', figures)
     print(f'ewb-sim run: controller={spec.controller} reference={spec.reference} '
           f'demand={spec.demand_profile} mu={spec.mu_profile} eta={spec.eta:g}'
           + (f' sliding_law={spec.sliding_law}' if spec.sliding_law != 'paper' else ''))

@@ -61,11 +61,21 @@ class CornerRun:
     controller_counts: dict[str, int]
     steps: int                        #: plant steps taken (a killed plant stops early)
 
+    demand_counts: dict[str, int] = dataclasses.field(default_factory=dict)
+    killed_nodes: list[str] = dataclasses.field(default_factory=list)
+
     def onsets(self) -> dict[str, float]:
         """First ERROR time of every condition, keyed ``plant:<key>`` / ``controller:<key>``."""
         out = {f'plant:{k}': v for k, v in self.plant.onsets.items()}
         out.update({f'controller:{k}': v for k, v in self.controller.onsets.items()})
         return out
+
+    def role_counts(self) -> dict[str, dict[str, int]]:
+        return {'plant': self.plant_counts, 'controller': self.controller_counts,
+                'demand': self.demand_counts}
+
+    def killed(self) -> list[str]:
+        return list(self.killed_nodes)
 
 
 def _windows(faults: Iterable[Fault], node: str) -> tuple[int | None, list[tuple[int, int]]]:
@@ -222,6 +232,7 @@ class CornerLoop:
             answer = self.controller.process(item, self._advance)
             if answer is None:
                 continue
+            self.controller.published()
             if answer.output is not None:
                 row = self._rows_by_stamp.get(answer.stamp_ns)
                 if row is not None:
@@ -294,6 +305,19 @@ class CornerLoop:
             plant_steps += 1
             self.rows[-1].update(voltage_V=sample.voltage_applied_V,
                                  energy_J=sample.step_energy_J, mu_true=sample.pad_mu)
+        if killed_at is None and plant_steps == steps:
+            # The plant's last sample after its last step: published and answered, no row.
+            t_ns = steps * self.period_ns
+            self._publish_demands(t_ns)
+            out = plant.outputs()
+            for e in out.encoder:
+                self._seq['encoder'] += 1
+                self._to_controller(t_ns, ('encoder', e, self._seq['encoder']))
+            for a in self._run_controller(t_ns):
+                self._seq['command'] += 1
+                plant.on_command(a.stamp_ns, self.names[1], self._seq['command'],
+                                 0.0 if a.voltage_V is None else a.voltage_V,
+                                 a.voltage_V is None, plant.t_s)
         # The last sample of a killed plant has no following report (its step's voltage and
         # energy went out with the sample it never published): no row, as in its bag.
         rows = plant_steps - 1 if killed_at is not None and plant_steps else plant_steps
@@ -333,4 +357,5 @@ class CornerLoop:
                       motor_rate_rad_s=col['motor_rate_rad_s'], current_A=col['current_A'],
                       mu_true=col['mu_true'], mu_hat=col['mu_hat'], energy_J=col['energy_J'])
         return CornerRun(trace, self.plant_log, self.controller_log, dict(self.plant.counts),
-                         dict(self.controller.counts), steps)
+                         dict(self.controller.counts), steps, dict(self.player.counts),
+                         sorted(n for n, k in self.kill.items() if k is not None))
