@@ -5,7 +5,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-complete
-PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ewb_bringup
+PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ewb_bringup ewb_testing
 # Regular (non-editable) installs: an editable install of an ament_python package follows its
 # setup.cfg and hides the console scripts under .venv/lib/<pkg>/. Any source change reinstalls.
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \

@@ -167,7 +167,8 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
                                    **({'lookahead_s': CORNERS_LOOKAHEAD_S}
                                       if several and not rt else {}),
                                    **({} if rt else {'lockstep_timeout_s':
-                                                     LOCKSTEP_PATIENCE_S}),
+                                                     LOCKSTEP_PATIENCE_S,
+                                                     'clock_reliable': True}),
                                    **faults('demand')})]
     if several and not rt:
         out['clock'] = [str(find_executable('ewb_bringup', 'clock')),

@@ -49,6 +49,10 @@ class DemandConfig:
     max_catch_up_s: float = dataclasses.field(default=1.0, metadata=param(
         'Lockstep: a /clock jump ahead of more than this is skipped, not played, s.',
         range=(0.0, 3600.0)))
+    clock_reliable: bool = dataclasses.field(default=False, metadata=param(
+        'Lockstep: read /clock reliably and in full (every sample in order) instead of the '
+        "standard clock QoS (best effort, the newest only): a launcher's runs are exact then "
+        'even across a /clock jump; a best-effort clock source (a bag player) is not matched.'))
     faults: str = dataclasses.field(default='', metadata=param(
         'Fault schedule, faults separated by ";" (the player acts on its own: drop, loss, '
         'stale-stamp, bad-stamp of the demand, bad-demand).'))

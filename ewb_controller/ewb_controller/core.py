@@ -34,6 +34,7 @@ from typing import Any, Callable, Iterable
 from ewb_controller.base import NEEDS_CLAMP_FORCE, ControlOutput, Controller, Measurement
 from ewb_controller.inputs import DemandPolicy, DemandState, DemandWatch, StampedInput
 from ewb_msgs_py.cdr import END_OF_RUN
+from ewb_plant.driver import TIME_RESOLUTION_S
 from ewb_plant.model import measurement_limits
 from ewb_plant.params import EWBParams
 from ewb_runtime.faults import Fault
@@ -323,7 +324,7 @@ class ControllerCore:
                 or self.last_valid_s is None):
             return
         silent_for = now - self.last_valid_s
-        if silent_for <= self.encoder_timeout_s:
+        if silent_for <= self.encoder_timeout_s + TIME_RESOLUTION_S:
             return
         self.silent = True
         self.silent_for_s = silent_for

@@ -78,6 +78,7 @@ class DemandNode(Node):
 
     def _values(self) -> dict[str, Any]:
         return {'published': self.published, **self.player.counts, **self.pacer.values(),
+                **self.status.counts,
                 'profile': self.params['profile']}
 
     def publish_period(self, t_ns: int, wire_ns: int) -> None:
@@ -86,7 +87,7 @@ class DemandNode(Node):
             self.published += 1
 
     def _on_jump(self, direction: str, skipped: int) -> None:
-        self.status.count('clock_jumps')
+        self.player.counts['clock_jumps'] += 1
         if direction == 'back':
             self.status.event('clock', Level.WARN, '/clock went back: playing on from there')
         else:
@@ -98,7 +99,8 @@ class DemandNode(Node):
         failed = True
         try:
             self.pacer.run_follower(self, self.cfg.lookahead_s, self.cfg.max_catch_up_s,
-                                    self._on_jump)
+                                    self._on_jump,
+                                    ifc.CLOCK_RELIABLE_QOS if self.cfg.clock_reliable else None)
             failed = False
         finally:
             self.status.finish('stopped', failed)

@@ -19,6 +19,8 @@ import dataclasses
 import enum
 import math
 
+from ewb_plant.driver import TIME_RESOLUTION_S
+
 __all__ = ['StampedInput', 'DemandWatch', 'DemandState', 'DemandPolicy']
 
 
@@ -120,10 +122,10 @@ class DemandWatch:
         if self.last_valid_s is None:
             return 0.0, DemandState.NONE
         age = now_s - self.last_valid_s
-        if age <= p.demand_timeout_s:
+        if age <= p.demand_timeout_s + TIME_RESOLUTION_S:
             return self.value_N, DemandState.FRESH
         held = age - p.demand_timeout_s - p.demand_hold_s
-        if held <= 0:
+        if held <= TIME_RESOLUTION_S:
             return self.value_N, DemandState.HOLDING
         step = p.demand_ramp_N_per_s * held
         gap = p.demand_safe_N - self.value_N

@@ -40,7 +40,7 @@ class DemandPlayer:
         self._stuck: tuple[int, float] | None = None
         #: What the port did: samples not sent, sent again, with a bad value, extra.
         self.counts = {'dropped_samples': 0, 'repeated_samples': 0, 'bad_samples': 0,
-                       'extra_samples': 0}
+                       'extra_samples': 0, 'clock_jumps': 0}
 
     def samples(self, t_ns: int, wire_ns: int | None = None) -> list[tuple[int, float]]:
         """``(wire stamp ns, demand N)`` to send for the period at grid time ``t_ns``; a normal

@@ -78,7 +78,7 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
     'topic_in', 'corner_of_topic', 'relative_topic', 'CONTROL_QOS', 'LATCHED_QOS',
     'DEEP_DEMAND_QOS', 'demand_qos', 'REALTIME_CONTROL_QOS', 'control_qos',
-    'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
+    'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_RELIABLE_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
     'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
     'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
     'message_class_of_type', 'qos_for', 'qos_for_writer', 'DECLINE_FLAG', 'is_decline']
@@ -144,6 +144,11 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
+#: How a lockstep player under a launcher reads /clock: every sample, in order (reliable, deep);
+#: only the suite's own (reliable) clock writers match it.
+CLOCK_RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.VOLATILE)
 #: How the suite's clock writers publish: reliable matches every reader (best-effort readers
 #: get best effort); volatile, since an old time is of no use to a late joiner.
 CLOCK_PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,

@@ -41,7 +41,13 @@ import math
 from ewb_plant.model import k_drive, motor_angle_for_clamp_force, reduced_coefficients
 from ewb_plant.params import EWBParams
 
-__all__ = ['DriverConfig', 'DriverMode', 'MotorDriver', 'DriverStep']
+__all__ = ['DriverConfig', 'DriverMode', 'MotorDriver', 'DriverStep', 'TIME_RESOLUTION_S']
+
+#: Supervision times are stamps, resolved to the nanosecond: an age within this of a timeout is
+#: *at* the timeout, not past it. Why: ages on the period grid are differences of floats
+#: (0.399 - 0.299 is 0.10000000000000003), and a decision must not fall a period earlier on
+#: the rounding of one subtraction.
+TIME_RESOLUTION_S = 1e-9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,7 +184,8 @@ class MotorDriver:
         """A valid command from the bound controller arrived at ``now_s`` (plausible, finite)."""
         if not self.plausible(voltage_V):
             raise ValueError(f'voltage={voltage_V!r}: not a plausible command')
-        if self._command_s < now_s - self.config.command_timeout_s or self._valid_since_s is None:
+        if self._command_s < now_s - self.config.command_timeout_s - TIME_RESOLUTION_S \
+                or self._valid_since_s is None:
             self._valid_since_s = now_s       # commands (re)start flowing
         self._command_V = float(voltage_V)
         self._command_s = now_s
@@ -200,7 +207,7 @@ class MotorDriver:
         """The voltage to apply over the period starting at ``now_s``, given the encoder."""
         cfg = self.config
         age = now_s - self._command_s
-        stale = age > cfg.command_timeout_s
+        stale = age > cfg.command_timeout_s + TIME_RESOLUTION_S
         entered = left = False
         if self.mode is DriverMode.NORMAL and stale:
             self.mode, entered = DriverMode.FAILSAFE, True
@@ -212,7 +219,7 @@ class MotorDriver:
             self.mode = DriverMode.NORMAL
         elif (self.mode is DriverMode.FAILSAFE and not stale and not self._latched
               and self._valid_since_s is not None
-              and now_s - self._valid_since_s >= cfg.command_recovery_s):
+              and now_s - self._valid_since_s >= cfg.command_recovery_s - TIME_RESOLUTION_S):
             self.mode, left = DriverMode.NORMAL, True
 
         clipped = guarded = False

@@ -189,8 +189,9 @@ def _parse_one(spec: str) -> Fault:
         if target not in ('encoder', 'demand'):
             raise FaultError(f'fault {spec!r}: link {target!r} is not one of encoder, demand')
         value = _number(args[1], 'stamp', spec)
-        if not (math.isfinite(value) and value >= 0.0):
-            raise FaultError(f'fault {spec!r}: a stamp is a finite time >= 0 s')
+        if not (math.isfinite(value) and 0.0 <= value < 2**31):
+            raise FaultError(f'fault {spec!r}: a stamp is a time in [0, 2^31) s (its '
+                             'seconds are a 32-bit integer)')
         if duration is not None:
             raise FaultError(f'fault {spec!r}: a bad stamp is one sample (no +D)')
     elif kind == 'clock-jump':

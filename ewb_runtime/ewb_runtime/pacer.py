@@ -44,7 +44,8 @@ from ewb_runtime.process import running
 from ewb_runtime.reporter import StatusReporter
 from ewb_runtime.status import Level
 from ewb_runtime.take_loop import Handler, TakeLoop
-from ewb_runtime.timebase import RunTime, SimTime, STAMP_TOLERANCE_S, STAMP_WINDOW_S
+from ewb_runtime.timebase import (ClockFollower, RunTime, SimTime, STAMP_TOLERANCE_S,
+                                  STAMP_WINDOW_S)
 
 __all__ = ['PacerConfig', 'Pacer', 'LockstepPacer', 'RealtimePacer', 'make_pacer', 'Source',
            'Responder', 'Follower', 'RESUME_SERVICE', 'ALL']
@@ -372,37 +373,29 @@ class LockstepPacer(Pacer):
 
     # -- a follower -----------------------------------------------------------------------------
     def run_follower(self, fol: Follower, lookahead_s: float, max_catch_up_s: float,
-                     on_jump: Callable[[str, int], None]) -> None:
+                     on_jump: Callable[[str, int], None], clock_qos: Any = None) -> None:
         """Publish every period up to ``/clock + lookahead``; a jump ahead of more than
         ``max_catch_up_s`` skips the gap (``on_jump('ahead', skipped)``), a jump back plays on
-        from the new time (``on_jump('back', 0)``)."""
-        self.loop.subscribe(ifc.Clock, ifc.CLOCK, ifc.CLOCK_QOS, self._on_any_clock)
+        from the new time (``on_jump('back', 0)``). Every /clock sample taken is acted on in
+        order (``clock_qos``: how /clock is read; the standard clock QoS by default)."""
+        self._clocks: list[int] = []
+        self.loop.subscribe(ifc.Clock, ifc.CLOCK, clock_qos or ifc.CLOCK_QOS,
+                            self._on_any_clock)
         self.enter_loop()
-        ahead = int(round(lookahead_s * 1e9))
-        catch_up = int(round(max_catch_up_s * 1e9))
-        period = self.period_ns
-        j = 0
-        seen = -1
+        follower = ClockFollower(self.period_ns, int(round(lookahead_s * 1e9)),
+                                 int(round(max_catch_up_s * 1e9)))
         while running():
             self.spin(0.1)
-            if not self._clock_new:
-                continue
-            self._clock_new = False
-            now = self._clock_ns
-            if now < seen:
-                on_jump('back', 0)
-                j = -(-now // period)
-            elif now - j * period > catch_up:
-                skip_to = now // period
-                on_jump('ahead', skip_to - j)
-                j = skip_to
-            seen = now
-            self.time.advance(now * 1e-9)
-            while j * period <= now + ahead and running():
-                if not self.hold_if_due(j * period):
-                    return
-                fol.publish_period(j * period, j * period)
-                j += 1
+            clocks, self._clocks = self._clocks, []
+            for now in clocks:
+                periods, jump, skipped = follower.advance(now)
+                if jump is not None:
+                    on_jump(jump, skipped)
+                self.time.advance(now * 1e-9)
+                for t_ns in periods:
+                    if not self.hold_if_due(t_ns):
+                        return
+                    fol.publish_period(t_ns, t_ns)
 
     def _on_any_clock(self, data: bytes, info: dict[str, Any]) -> None:
         try:
@@ -411,7 +404,7 @@ class LockstepPacer(Pacer):
             return
         if t_ns != self._clock_ns:
             self._clock_ns = t_ns
-            self._clock_new = True
+            self._clocks.append(t_ns)
 
 
 class RealtimePacer(Pacer):
@@ -522,7 +515,7 @@ class RealtimePacer(Pacer):
 
     # -- a follower -----------------------------------------------------------------------------
     def run_follower(self, fol: Follower, lookahead_s: float, max_catch_up_s: float,
-                     on_jump: Callable[[str, int], None]) -> None:
+                     on_jump: Callable[[str, int], None], clock_qos: Any = None) -> None:
         """Publish every period stamped with the wall clock; periods not sent on time are
         counted (``late_samples``) and never sent in a burst; the latest wake-up is reported."""
         self.enter_loop()

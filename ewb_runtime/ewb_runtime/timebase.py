@@ -24,7 +24,8 @@ from typing import Callable, Protocol
 
 from ewb_runtime.guards import StampGate
 
-__all__ = ['TimeBase', 'SimTime', 'RunTime', 'STAMP_TOLERANCE_S', 'STAMP_WINDOW_S']
+__all__ = ['TimeBase', 'SimTime', 'RunTime', 'ClockFollower', 'STAMP_TOLERANCE_S',
+           'STAMP_WINDOW_S']
 
 #: Defaults of the realtime stamp window: how far a stamp may lead this host's clock (clock
 #: offset between hosts), and how old it may be.
@@ -132,3 +133,39 @@ class RunTime:
 
     def reference_ns(self) -> int | None:
         return self._wall_ns()
+
+
+class ClockFollower:
+    """Which periods a player publishes as ``/clock`` moves (plain Python): every period up to
+    ``clock + lookahead``, once each; a jump ahead of more than ``catch_up`` skips the gap, a
+    jump back plays on from the new time. The lockstep pacer and the offline runner both ask
+    it, so a player's samples go out at the same simulated moments in both."""
+
+    def __init__(self, period_ns: int, lookahead_ns: int, catch_up_ns: int) -> None:
+        self.period_ns = int(period_ns)
+        self.lookahead_ns = int(lookahead_ns)
+        self.catch_up_ns = int(catch_up_ns)
+        self.next_j = 0                  # the next period to publish
+        self.seen_ns = -1
+        self.jumps = 0
+        self.skipped = 0
+
+    def advance(self, clock_ns: int) -> tuple[list[int], str | None, int]:
+        """``(periods to publish, in ns; 'ahead', 'back' or None; periods skipped)``."""
+        period = self.period_ns
+        jump, skipped = None, 0
+        if clock_ns < self.seen_ns:
+            jump = 'back'
+            self.next_j = -(-clock_ns // period)
+        elif clock_ns - self.next_j * period > self.catch_up_ns:
+            jump, skipped = 'ahead', clock_ns // period - self.next_j
+            self.next_j = clock_ns // period
+            self.skipped += skipped
+        if jump:
+            self.jumps += 1
+        self.seen_ns = clock_ns
+        out = []
+        while self.next_j * period <= clock_ns + self.lookahead_ns:
+            out.append(self.next_j * period)
+            self.next_j += 1
+        return out, jump, skipped

@@ -38,7 +38,7 @@ from ewb_plant.friction import FrictionProfile
 from ewb_plant.params import EWBParams
 from ewb_runtime.faults import Fault, clock_driven_windows, in_windows
 from ewb_runtime.status import EventLog
-from ewb_runtime.timebase import SimTime
+from ewb_runtime.timebase import ClockFollower, SimTime
 from ewb_sim.metrics import Trace
 
 __all__ = ['CornerLoop', 'CornerRun', 'PLANT_NAME', 'CONTROLLER_NAME', 'DEMAND_NAME',
@@ -130,7 +130,8 @@ class CornerLoop:
                  faults: Iterable[Fault] = (), seed: int = 0,
                  driver: DriverConfig | None = None, policy: DemandPolicy | None = None,
                  encoder_timeout_s: float = 0.05, supply_measurement: bool = False,
-                 lookahead_s: float = 0.02,
+                 lookahead_s: float = 0.02, max_catch_up_s: float = 1.0,
+                 clock_period_s: float = 0.005,
                  names: tuple[str, str, str] = (PLANT_NAME, CONTROLLER_NAME, DEMAND_NAME)
                  ) -> None:
         self.faults = list(faults)
@@ -139,19 +140,24 @@ class CornerLoop:
         self.period_ns = int(round(self.period_s * 1e9))
         self.plant_log, self.controller_log = EventLog(), EventLog()
         self.plant = PlantCore(plant_params, driver or DriverConfig(), pad_mu, screw_efficiency,
-                               self.period_s, self.plant_log, names[1], self.faults, seed)
+                               self.period_s, self.plant_log, names[1], self.faults, seed,
+                               clock_period_s)
+        self.clock_step_ns = int(round(clock_period_s * 1e9))
         self.time = SimTime(self.period_s)
         self.controller = ControllerCore(
             law, design_params, self.time, self.controller_log, self.period_s, names[0],
             names[2], policy, encoder_timeout_s, supply_measurement, self.faults)
         self.player = DemandPlayer(demand, self.period_s, self.faults, seed)
-        self.lookahead_ns = int(round(lookahead_s * 1e9))
+        self.follower = ClockFollower(self.period_ns, int(round(lookahead_s * 1e9)),
+                                      int(round(max_catch_up_s * 1e9)))
+        #: Periods the player has to publish but has not yet (it holds, or is stopped).
+        self._player_due: list[int] = []
         self.kill = {n: _windows(self.faults, n)[0] for n in ('plant', 'controller', 'demand')}
         self.stops = {n: _windows(self.faults, n)[1] for n in ('plant', 'controller', 'demand')}
-        self._player_next = 0                      # grid index of the next demand period
         #: What reached the controller and waits for it to run: ('demand', stamp, seq, value)
         #: or ('encoder', EncoderIn), in arrival order.
         self._inbox: list[tuple[Any, ...]] = []
+        self._late_clocks: list[int] = []
         self._ticked_ns = -self.period_ns
         self._seq = {'encoder': 0, 'command': 0, 'demand': 0}
         self._rogue_seq = {'command': 0, 'demand': 0}
@@ -185,17 +191,27 @@ class CornerLoop:
             self.controller.tick()
 
     # -- links ----------------------------------------------------------------------------------
+    def _clock(self, clock_ns: int, now_ns: int) -> None:
+        """A /clock sample reaches the player (which runs ``lookahead`` ahead of it)."""
+        if self._killed('demand', now_ns) or self._stopped('demand', now_ns):
+            self._late_clocks.append(clock_ns)
+            return
+        for c in [*self._late_clocks, clock_ns]:
+            periods, jump, _ = self.follower.advance(c)
+            if jump is not None:
+                self.player.counts['clock_jumps'] = self.follower.jumps
+            self._player_due.extend(periods)
+        self._late_clocks = []
+        self._publish_demands(now_ns)
+
     def _publish_demands(self, now_ns: int) -> None:
-        """The player publishes its periods up to ``now + lookahead`` (it runs ahead)."""
-        until = now_ns + self.lookahead_ns
-        while self._player_next * self.period_ns <= until:
-            t = self._player_next * self.period_ns
-            if self._killed('demand', t):
-                self._player_next += 1
-                continue
-            if self._held('demand', t, now_ns):
+        """The player publishes what it is due, but nothing from the instant it holds at (to
+        be stopped or killed there) until the run has got past its stop."""
+        while self._player_due:
+            t = self._player_due[0]
+            if self._killed('demand', t) or self._held('demand', t, now_ns):
                 return
-            self._player_next += 1
+            self._player_due.pop(0)
             for stamp, value in self.player.samples(t):
                 self._seq['demand'] += 1
                 self.demand_published.append((stamp, value))
@@ -272,8 +288,13 @@ class CornerLoop:
         for k in range(steps):
             t_ns = k * self.period_ns
             if self._killed('plant', t_ns):
-                # No plant: simulated time goes on for the controller (the launcher's /clock).
-                killed_at = killed_at if killed_at is not None else k
+                # No plant: simulated time goes on for the controller (the launcher's /clock,
+                # a step at a time from the plant's death).
+                if killed_at is None:
+                    killed_at = k
+                    kill_ns = t_ns
+                if t_ns > kill_ns and (t_ns - kill_ns) % self.clock_step_ns == 0:
+                    self._clock(t_ns, t_ns)
                 self._publish_demands(t_ns)
                 self._run_controller(t_ns)
                 if not self._killed('controller', t_ns) and \
@@ -284,6 +305,8 @@ class CornerLoop:
             self._rogues(t_ns)
             out = plant.outputs()
             self._row(out)
+            if out.clock_ns is not None:
+                self._clock(out.clock_ns, t_ns)
             for e in out.encoder:
                 self._seq['encoder'] += 1
                 self._to_controller(t_ns, ('encoder', e, self._seq['encoder']))
@@ -310,6 +333,8 @@ class CornerLoop:
             t_ns = steps * self.period_ns
             self._publish_demands(t_ns)
             out = plant.outputs()
+            if out.clock_ns is not None:
+                self._clock(out.clock_ns, t_ns)
             for e in out.encoder:
                 self._seq['encoder'] += 1
                 self._to_controller(t_ns, ('encoder', e, self._seq['encoder']))

@@ -26,7 +26,8 @@ __all__ = ['fault_figures', 'write_fault_figures', 'ROLES', 'COUNTERS']
 ROLES = ('plant', 'controller', 'demand')
 #: The counters compared between runs, per role (the cores' own).
 COUNTERS = {'plant': PLANT_COUNTERS, 'controller': CONTROLLER_COUNTERS,
-            'demand': ('dropped_samples', 'repeated_samples', 'bad_samples', 'extra_samples')}
+            'demand': ('dropped_samples', 'repeated_samples', 'bad_samples', 'extra_samples',
+                       'clock_jumps')}
 
 
 def fault_figures(faults: tuple[str, ...] | list[str], seed: int, traces: Mapping[str, Trace],
