@@ -231,10 +231,15 @@ def format_faults(faults: Iterable[Fault]) -> str:
                 'clock-jump': [f'{f.value:+}']}[f.kind]
         if f.spoof:
             args.append('spoof')
-        when = f'{f.start_ns * 1e-9!r}' + ('' if f.duration_ns is None
-                                            else f'+{f.duration_ns * 1e-9!r}')
+        when = _fmt_s(f.start_ns) + ('' if f.duration_ns is None
+                                     else f'+{_fmt_s(f.duration_ns)}')
         out.append(f'{f.corner + "/" if f.corner else ""}{":".join([f.kind, *args])}@{when}')
     return ';'.join(out)
+
+
+def _fmt_s(t_ns: int) -> str:
+    """Nanoseconds as seconds, as short as they read back exactly."""
+    return f'{t_ns // 10**9}.{t_ns % 10**9:09d}'.rstrip('0').rstrip('.')
 
 
 def for_corner(faults: Iterable[Fault], corner: str) -> list[Fault]:
