@@ -199,23 +199,25 @@ class FaultDriver:
     def _name(self, node: str) -> str:
         return f'{self.tag}{node}'
 
-    def _note(self, what: str) -> None:
-        self.log.append((time.monotonic(), what))
+    def _note(self, what: str, at: float | None = None) -> None:
+        self.log.append((time.time() if at is None else at, what))
 
     def _kill(self, node: str, awaits: tuple[str, str] | None = None) -> None:
+        at = time.time()
         self.procs.signal(self._name(node), signal.SIGKILL)
         self.procs.wait(self._name(node), 10.0)
         self.dead.add(node)
-        self._note(f'{node} killed')
+        self._note(f'{node} killed', at)
         if awaits is not None:
             self._set_awaits(*awaits)
 
     def _stop(self, node: str, awaits: tuple[str, str]) -> None:
         name = self._name(node)
+        at = time.time()
         self.procs.signal(name, signal.SIGSTOP)
         self.procs.wait_stopped(name, 10.0)
         self.frozen.add(node)
-        self._note(f'{node} stopped')
+        self._note(f'{node} stopped', at)
         self._set_awaits(*awaits)
 
     def _cont(self, node: str, awaits: tuple[str, str] | None = None) -> None:

@@ -451,11 +451,17 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     # Rows go to a spool file per corner, not to memory: a run of any length.
     asm = TraceAssembler(spool_dir=out)
     recorded: dict[str, dict[str, str]] = {}     # every node's last status in the bag
+    first_errors: dict[str, tuple[int, str]] = {}  # (log time ns, message) of each node
     # File order: the assembler waits WINDOW periods for a row, far more than a take batch.
-    for topic, _, data in read_raw(bag, log_time_order=False):
+    for topic, log_ns, data in read_raw(bag, log_time_order=False):
         if topic == ifc.DIAGNOSTICS:
             for st in deserialize_message(data, ifc.DiagnosticArray).status:
                 recorded[st.name] = {kv.key: kv.value for kv in st.values}
+                level = st.level[0] if isinstance(st.level, (bytes, bytearray)) \
+                    else int(st.level)
+                if level >= 2 and (st.name not in first_errors
+                                   or log_ns < first_errors[st.name][0]):
+                    first_errors[st.name] = (int(log_ns), st.message)
         else:
             asm.add(topic, data)
     traces: dict[str, Any] = {}
@@ -503,14 +509,15 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     if metrics_all:
         print(f'metrics: {out / "metrics.json"}')
     if sc.faults:
-        _write_fault_figures(sc, out, traces, recorded, drivers or {})
+        _write_fault_figures(sc, out, traces, recorded, drivers or {}, first_errors)
     sys.stdout.flush()
     for spool in out.glob('.trace_*.f64'):
         spool.unlink()
 
 
 def _write_fault_figures(sc: Scenario, out: Path, traces: dict[str, Any],
-                         recorded: dict[str, dict[str, str]], drivers: dict[str, Any]) -> None:
+                         recorded: dict[str, dict[str, str]], drivers: dict[str, Any],
+                         first_errors: dict[str, tuple[int, str]]) -> None:
     """faults.json from every node's last recorded status, as the offline run writes it."""
     from ewb_sim.faultfig import ROLES, fault_figures, write_fault_figures
     from ewb_runtime.reporter import ONSET_PREFIX
@@ -533,5 +540,15 @@ def _write_fault_figures(sc: Scenario, out: Path, traces: dict[str, Any],
         if d is not None:
             killed += [f'{prefix}{n}' for n in sorted(d.dead)]
     spec = sc.specs[sc.corners[0]]
-    write_fault_figures(out / 'faults.json', fault_figures(
-        spec.faults, spec.fault_seed, traces, onsets, counts, killed))
+    figures = fault_figures(spec.faults, spec.fault_seed, traces, onsets, counts, killed)
+    # What only the wall clock can tell (a realtime run): when the launcher acted, and when each
+    # node's first ERROR was recorded, both from the first fault action's time.
+    actions = sorted((t, f'{ns + "/" if ns else ""}{what}') for ns, d in drivers.items()
+                     for t, what in d.log)
+    if actions:
+        t0 = actions[0][0]
+        figures['wall'] = {
+            'actions_s': [[round(t - t0, 6), what] for t, what in actions],
+            'first_errors_s': {name: [round(ns * 1e-9 - t0, 6), message]
+                               for name, (ns, message) in sorted(first_errors.items())}}
+    write_fault_figures(out / 'faults.json', figures)

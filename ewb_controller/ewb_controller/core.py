@@ -334,8 +334,9 @@ class ControllerCore:
         # A restarted plant starts a new stamp sequence and a new DDS sequence.
         self.encoder_stamps.restart()
         self.encoder_gate.restart()
+        peer = self.encoder_gate.bound or self.encoder_gate.expected or 'its plant'
         self.sink.set_state('encoder', Level.ERROR,
-                            f'encoder silent for {silent_for * 1e3:.1f} ms (timeout '
+                            f'encoder of {peer} silent for {silent_for * 1e3:.1f} ms (timeout '
                             f'{self.encoder_timeout_s * 1e3:g} ms): adaptation held, no command '
                             f'sent (the driver releases); equilibrium would be '
                             f'{equilibrium:.3f} V', at_s=now)

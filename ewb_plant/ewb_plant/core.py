@@ -251,8 +251,11 @@ class PlantCore:
         self.last_decision = d
         sink = self.sink
         if d.entered_failsafe:
+            peer = self.gate.bound or self.gate.expected or 'any controller'
+            age = (f'for {d.command_age_s * 1e3:.1f} ms' if math.isfinite(d.command_age_s)
+                   else 'ever')
             sink.set_state('command', Level.ERROR,
-                           f'no valid command for {d.command_age_s * 1e3:.1f} ms (timeout '
+                           f'no valid command from {peer} {age} (timeout '
                            f'{self.driver.config.command_timeout_s * 1e3:g} ms): fail-safe, '
                            f'releasing from {theta:.1f} rad', at_s=now_s)
         elif d.left_failsafe:

@@ -18,9 +18,10 @@ there in any test file, nothing to import. The pieces, also usable without pytes
 from ewb_testing.domains import private_domain
 from ewb_testing.runs import (Run, assert_same_figures, assert_same_run, bringup, offline,
                               TRACE_COLUMNS_COMPARED)
-from ewb_testing.probe import NodeProcess, Probe, status_values
+from ewb_testing.probe import NodeProcess, Probe, processes_on_domain, status_values
 from ewb_testing.netns import LossyLink
 
 __all__ = ['Run', 'bringup', 'offline', 'assert_same_run', 'assert_same_figures',
-           'TRACE_COLUMNS_COMPARED', 'Probe', 'NodeProcess', 'status_values', 'LossyLink',
+           'TRACE_COLUMNS_COMPARED', 'Probe', 'NodeProcess', 'status_values',
+           'processes_on_domain', 'LossyLink',
            'private_domain']

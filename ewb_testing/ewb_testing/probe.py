@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-__all__ = ['Probe', 'NodeProcess', 'status_values', 'floats_of', 'all_finite']
+__all__ = ['Probe', 'NodeProcess', 'status_values', 'floats_of', 'all_finite',
+           'processes_on_domain']
 
 BIN = Path(sys.executable).parent
 
@@ -207,3 +208,21 @@ def all_finite(probe: Probe, topics: Iterable[str]) -> tuple[bool, str]:
             if not all(math.isfinite(v) for v in floats_of(msg)):
                 return False, f'{topic}: {msg}'
     return True, ''
+
+
+def processes_on_domain(domain: int | str) -> list[int]:
+    """PIDs of live processes (not zombies) whose environment says ``ROS_DOMAIN_ID=domain``:
+    what a test left running."""
+    mine = f'ROS_DOMAIN_ID={domain}'.encode()
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            env = (entry / 'environ').read_bytes().split(b'\0')
+            state = (entry / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+        except OSError:
+            continue
+        if mine in env and state != 'Z':
+            found.append(int(entry.name))
+    return found
