@@ -11,7 +11,7 @@ PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ew
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
 	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
 
-.PHONY: setup demo test lint bench longrun reproduce bags clean campaign
+.PHONY: setup demo test lint bench faults longrun reproduce bags clean campaign
 
 setup: $(STAMP)
 
@@ -49,11 +49,16 @@ lint: setup
 test: setup lint
 	$(PY) -m pytest
 
-bench: setup
+bench: setup faults
 	$(PY) bench/bench_sim.py
 	$(PY) bench/bench_batch.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_ros.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_recorder.py
+
+# The fault campaign on the wall clock: each fault repeated, distributions beside the host's
+# own stalls (out/bench/faults.json; the lockstep campaign in make test is the exact one).
+faults: setup
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_faults.py --repeat 5
 
 # Bounded memory over a 10 min realtime run with the recorder (issue 7): out/bench/longrun.json.
 longrun: setup

@@ -346,8 +346,15 @@ class FaultDriver:
             self._cont(node)
 
     def finished(self) -> bool:
-        """Whether the corner's run is over although its plant cannot say so (it was killed)."""
-        return 'plant' in self.dead and self.clock_done
+        """Whether the corner's run is over although its plant cannot say so (it was killed):
+        lockstep, once the controller's time got to the end; realtime, once the run's length
+        has passed."""
+        if 'plant' not in self.dead:
+            return False
+        if self.mode == 'lockstep':
+            return self.clock_done
+        return self._t_run is not None and \
+            time.monotonic() - self._t_run >= self.duration_ns * 1e-9
 
     def expected_death(self, name: str) -> bool:
         return name in (self._name(n) for n in self.dead)

@@ -256,6 +256,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
     watch = None
     codes: dict[str, Any] = {}
     drivers: dict[str, Any] = {}
+    t_run_wall = [math.nan]
     try:
         watch = GraphWatch()
         from ewb_bringup.faults import FaultDriver
@@ -277,6 +278,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
             watch.start(ifc.topic_in(ns, 'ewb_plant'))
         mark('run_started_s')
         t_run = time.monotonic()
+        t_run_wall[0] = time.time()
         plants = {ns: ifc.topic_in(ns, 'ewb_plant') for ns in sc.corners}
 
         def done(ns: str) -> bool:
@@ -328,7 +330,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
             say(f'node {n} ended abnormally: {describe_exit(c)} (log: {procs.log_path(n)})')
         status = 1
     if (bag / 'metadata.yaml').is_file():
-        _write_outputs(sc, bag, out, finals, say, drivers)
+        _write_outputs(sc, bag, out, finals, say, drivers, t_run_wall[0])
     elif status == 0:
         say(f'no bag was written at {bag} (recorder log: {procs.log_path("recorder")})')
         status = 1
@@ -442,7 +444,8 @@ def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: fl
 
 
 def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
-                   say: Callable[[str], None], drivers: dict[str, Any] | None = None) -> None:
+                   say: Callable[[str], None], drivers: dict[str, Any] | None = None,
+                   t_run_wall: float = math.nan) -> None:
     from rclpy.serialization import deserialize_message
     from ewb_recorder.bag import read_raw
     from ewb_sim.io import write_metrics_json, write_trace_csv
@@ -509,7 +512,8 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     if metrics_all:
         print(f'metrics: {out / "metrics.json"}')
     if sc.faults:
-        _write_fault_figures(sc, out, traces, recorded, drivers or {}, first_errors)
+        _write_fault_figures(sc, out, traces, recorded, drivers or {}, first_errors,
+                             t_run_wall)
     sys.stdout.flush()
     for spool in out.glob('.trace_*.f64'):
         spool.unlink()
@@ -517,7 +521,7 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
 
 def _write_fault_figures(sc: Scenario, out: Path, traces: dict[str, Any],
                          recorded: dict[str, dict[str, str]], drivers: dict[str, Any],
-                         first_errors: dict[str, tuple[int, str]]) -> None:
+                         first_errors: dict[str, tuple[int, str]], t_run_wall: float) -> None:
     """faults.json from every node's last recorded status, as the offline run writes it."""
     from ewb_sim.faultfig import ROLES, fault_figures, write_fault_figures
     from ewb_runtime.reporter import ONSET_PREFIX
@@ -542,11 +546,11 @@ def _write_fault_figures(sc: Scenario, out: Path, traces: dict[str, Any],
     spec = sc.specs[sc.corners[0]]
     figures = fault_figures(spec.faults, spec.fault_seed, traces, onsets, counts, killed)
     # What only the wall clock can tell (a realtime run): when the launcher acted, and when each
-    # node's first ERROR was recorded, both from the first fault action's time.
+    # node's first ERROR was recorded, both from the plants' start.
     actions = sorted((t, f'{ns + "/" if ns else ""}{what}') for ns, d in drivers.items()
                      for t, what in d.log)
-    if actions:
-        t0 = actions[0][0]
+    if sc.mode == 'realtime' and math.isfinite(t_run_wall):
+        t0 = t_run_wall
         figures['wall'] = {
             'actions_s': [[round(t - t0, 6), what] for t, what in actions],
             'first_errors_s': {name: [round(ns * 1e-9 - t0, 6), message]
