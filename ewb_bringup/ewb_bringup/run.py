@@ -256,6 +256,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
     watch = None
     codes: dict[str, Any] = {}
     drivers: dict[str, Any] = {}
+    lost: dict[str, Any] = {}            # nodes with no safety role that died: exit code
     t_run_wall = [math.nan]
     try:
         watch = GraphWatch()
@@ -288,7 +289,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
             watch.poll(0.02 if sc.mode == 'realtime' else 0.002)
             for d in drivers.values():
                 d.poll()
-            _check_dead(procs, 'during the run', drivers)
+            _check_dead(procs, 'during the run', drivers, lost, say)
             if time.monotonic() > deadline:
                 raise _Failure(f'timed out after {timeout_s:g} s')
             progress({'wall_s': time.monotonic() - t_run, 'plants': {
@@ -324,16 +325,28 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
             say(f"node {n}: the middleware's teardown stalled after its outputs were flushed; "
                 f'ended by its SIGALRM (stacks in {procs.log_path(n)})')
     bad = {n: c for n, c in codes.items() if c not in (0, -2, TEARDOWN_STALLED_EXIT)
-           and not any(d.expected_death(n) for d in drivers.values())}
+           and not any(d.expected_death(n) for d in drivers.values()) and n not in lost}
     if bad and not died:
         for n, c in bad.items():
             say(f'node {n} ended abnormally: {describe_exit(c)} (log: {procs.log_path(n)})')
         status = 1
     if (bag / 'metadata.yaml').is_file():
         _write_outputs(sc, bag, out, finals, say, drivers, t_run_wall[0])
+    elif 'recorder' in lost and any(bag.glob('*.mcap')):
+        # What the recorder completed before it died is on disk: the outputs of that part.
+        _write_outputs(sc, bag, out, finals, say, drivers, t_run_wall[0], salvaged=True)
     elif status == 0:
         say(f'no bag was written at {bag} (recorder log: {procs.log_path("recorder")})')
         status = 1
+    if lost:
+        status = status or 1
+        if 'recorder' in lost:
+            say(f'the recording is incomplete: the recorder died during the run '
+                f'({describe_exit(lost["recorder"])}, log {procs.log_path("recorder")}); the '
+                f'outputs hold what it wrote before, `ewb-bag repair {bag}` restores the bag')
+        if 'live' in lost:
+            say(f'the live view died during the run ({describe_exit(lost["live"])}, log '
+                f'{procs.log_path("live")}); the run and its recording went on without it')
     if record is None:
         shutil.rmtree(bag, ignore_errors=True)
     signals.restore()
@@ -352,10 +365,24 @@ def _said(watch: Any, node: str, message: str) -> bool:
     return st is not None and st.message == message
 
 
-def _check_dead(procs: NodeProcesses, when: str, drivers: dict[str, Any] | None = None
+#: Nodes with no safety role: when one dies the run goes on (it is reported, and the launcher
+#: exits non-zero saying what it cost); when a loop node dies the run stops.
+NO_SAFETY_ROLE = ('recorder', 'live')
+
+
+def _check_dead(procs: NodeProcesses, when: str, drivers: dict[str, Any] | None = None,
+                lost: dict[str, Any] | None = None, say: Callable[[str], None] | None = None
                 ) -> None:
     dead = [(n, c) for n, c in procs.dead()
             if not any(d.expected_death(n) for d in (drivers or {}).values())]
+    if lost is not None:
+        for n, c in [(n, c) for n, c in dead if n in NO_SAFETY_ROLE]:
+            if n not in lost:
+                lost[n] = c
+                if say is not None:
+                    say(f'node {n} died {when}: {describe_exit(c)} (log: {procs.log_path(n)});'
+                        ' the run goes on without it')
+        dead = [(n, c) for n, c in dead if n not in NO_SAFETY_ROLE]
     if dead:
         raise _Failure('; '.join(
             f'node {n} died {when}: {describe_exit(c)} (log: {procs.log_path(n)})'
@@ -445,9 +472,9 @@ def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: fl
 
 def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
                    say: Callable[[str], None], drivers: dict[str, Any] | None = None,
-                   t_run_wall: float = math.nan) -> None:
+                   t_run_wall: float = math.nan, salvaged: bool = False) -> None:
     from rclpy.serialization import deserialize_message
-    from ewb_recorder.bag import read_raw
+    from ewb_recorder.bag import read_raw, read_raw_salvaged
     from ewb_sim.io import write_metrics_json, write_trace_csv
     from ewb_sim.metrics import compute_metrics
     from ewb_sim.trace import TraceAssembler
@@ -456,7 +483,8 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     recorded: dict[str, dict[str, str]] = {}     # every node's last status in the bag
     first_errors: dict[str, tuple[int, str]] = {}  # (log time ns, message) of each node
     # File order: the assembler waits WINDOW periods for a row, far more than a take batch.
-    for topic, log_ns, data in read_raw(bag, log_time_order=False):
+    messages = read_raw_salvaged(bag) if salvaged else read_raw(bag, log_time_order=False)
+    for topic, log_ns, data in messages:
         if topic == ifc.DIAGNOSTICS:
             for st in deserialize_message(data, ifc.DiagnosticArray).status:
                 recorded[st.name] = {kv.key: kv.value for kv in st.values}
@@ -473,6 +501,8 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     several = len(sc.corners) > 1
     for ns in sc.corners:
         trace = asm.traces(steps[ns]).get(ns)
+        if salvaged and trace is not None:
+            trace = _complete_rows(trace)
         plant = finals.get(ifc.topic_in(ns, 'ewb_plant'))
         timing: dict[str, Any] = {'periods': 0, 'missing_commands': 0}
         if plant is not None:
@@ -483,6 +513,9 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
         if trace is None or not len(trace.t):
             say(f'{ns or "corner"}: no complete control period in the bag')
             continue
+        if len(trace.t) < steps[ns]:
+            say(f'{ns or "corner"}: the trace holds {len(trace.t)} of the run\'s {steps[ns]} '
+                f'periods (to {trace.t[-1]:.3f} s): metrics of that part')
         traces[ns] = trace
         metrics = compute_metrics(trace)
         n = len(trace.t)
@@ -517,6 +550,26 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
     sys.stdout.flush()
     for spool in out.glob('.trace_*.f64'):
         spool.unlink()
+
+
+def _complete_rows(trace: Any) -> Any:
+    """A recording cut off mid-period leaves its last rows partly recorded (the topics of one
+    period are written one after the other): the trace up to its last complete row."""
+    import numpy as np
+    from ewb_sim.metrics import Trace
+    plant = np.all(np.isfinite(np.column_stack([trace.clamp_force_N, trace.voltage_V,
+                                                 trace.current_A, trace.mu_true,
+                                                 trace.energy_J])), axis=1)
+    n = int(np.argmin(plant)) if not plant.all() else len(plant)
+    # The controller's topics of the last periods may be missing too (an estimate is NaN
+    # mid-run only where a sample was declined, never in a cut-off tail's last rows alone).
+    while n and not (np.isfinite(trace.mu_hat[n - 1]) and np.isfinite(trace.demand_N[n - 1])):
+        n -= 1
+    return Trace(**{f: (getattr(trace, f)[:n] if isinstance(getattr(trace, f), np.ndarray)
+                        else getattr(trace, f))
+                    for f in ('t', 'demand_N', 'clamp_force_N', 'voltage_V', 'motor_angle_rad',
+                              'motor_rate_rad_s', 'current_A', 'mu_true', 'mu_hat', 'energy_J',
+                              'diverged')})
 
 
 def _write_fault_figures(sc: Scenario, out: Path, traces: dict[str, Any],

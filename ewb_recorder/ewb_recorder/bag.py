@@ -782,6 +782,21 @@ def read_raw(path: str | Path, log_time_order: bool = True
                 yield channel.topic, message.log_time, message.data
 
 
+def read_raw_salvaged(path: str | Path) -> Iterator[tuple[str, int, bytes]]:
+    """As :func:`read_raw` (file order), for a bag whose recorder died: every complete message
+    of every file, damaged ones read up to their damage; the bag is not changed."""
+    path = Path(path)
+    for mcap_path in mcap_files(path):
+        if mcap_damage(mcap_path) is None:
+            yield from read_raw(mcap_path, log_time_order=False)
+            continue
+        _, channels, messages = _salvage(mcap_path)
+        for m in messages:
+            channel = channels.get(m.channel_id)
+            if channel is not None:
+                yield channel.topic, m.log_time, m.data
+
+
 def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, Any]]:
     """(topic, log_ns, publish_ns, decoded message) for every message, in log-time order."""
     from mcap.reader import make_reader

@@ -40,6 +40,7 @@ from ewb_runtime.faults import Fault, clock_driven_windows, in_windows
 from ewb_runtime.status import EventLog
 from ewb_runtime.timebase import ClockFollower, SimTime
 from ewb_sim.metrics import Trace
+from ewb_sim.runner import DIVERGENCE_FACTOR
 
 __all__ = ['CornerLoop', 'CornerRun', 'PLANT_NAME', 'CONTROLLER_NAME', 'DEMAND_NAME',
            'ROGUE_NAME']
@@ -132,8 +133,12 @@ class CornerLoop:
                  encoder_timeout_s: float = 0.05, supply_measurement: bool = False,
                  lookahead_s: float = 0.02, max_catch_up_s: float = 1.0,
                  clock_period_s: float = 0.005,
-                 names: tuple[str, str, str] = (PLANT_NAME, CONTROLLER_NAME, DEMAND_NAME)
-                 ) -> None:
+                 names: tuple[str, str, str] = (PLANT_NAME, CONTROLLER_NAME, DEMAND_NAME),
+                 stop_on_divergence: bool = True) -> None:
+        #: Stop the run once it diverges, as the paper's runner does: |F_N| above
+        #: DIVERGENCE_FACTOR x the largest demand so far, or a non-finite state (a ROS run goes
+        #: on, the driver's guard bounds it: compare only runs that do not diverge).
+        self.stop_on_divergence = stop_on_divergence
         self.faults = list(faults)
         self.names = names
         self.period_s = float(period_s)
@@ -284,6 +289,8 @@ class CornerLoop:
         plant = self.plant
         ctrl_aux = self.controller.aux
         plant_steps = 0
+        peak = 0.0
+        self.diverged = False
         killed_at = None
         for k in range(steps):
             t_ns = k * self.period_ns
@@ -328,7 +335,14 @@ class CornerLoop:
             plant_steps += 1
             self.rows[-1].update(voltage_V=sample.voltage_applied_V,
                                  energy_J=sample.step_energy_J, mu_true=sample.pad_mu)
-        if killed_at is None and plant_steps == steps:
+            peak = max(peak, abs(self.rows[-1]['demand_published_N']))
+            limit = DIVERGENCE_FACTOR * peak
+            if self.stop_on_divergence and (
+                    not np.all(np.isfinite(plant.sim.state))
+                    or (limit > 0 and abs(plant.sim.clamp_force_N) > limit)):
+                self.diverged = True
+                break
+        if killed_at is None and plant_steps == steps and not self.diverged:
             # The plant's last sample after its last step: published and answered, no row.
             t_ns = steps * self.period_ns
             self._publish_demands(t_ns)
@@ -352,6 +366,7 @@ class CornerLoop:
     def _row(self, out: Any) -> None:
         x = self.plant.sim.state
         row = {'t_ns': out.t_ns, 'clamp_force_N': out.clamp_force_N,
+               'demand_published_N': self.player.profile(out.t_ns * 1e-9),
                'motor_angle_rad': float(x[2]), 'motor_rate_rad_s': float(x[3]),
                'current_A': out.current_A, 'mu_hat': math.nan,
                'acted_demand_N': math.nan}
@@ -380,7 +395,8 @@ class CornerLoop:
                       clamp_force_N=col['clamp_force_N'], voltage_V=col['voltage_V'],
                       motor_angle_rad=col['motor_angle_rad'],
                       motor_rate_rad_s=col['motor_rate_rad_s'], current_A=col['current_A'],
-                      mu_true=col['mu_true'], mu_hat=col['mu_hat'], energy_J=col['energy_J'])
+                      mu_true=col['mu_true'], mu_hat=col['mu_hat'], energy_J=col['energy_J'],
+                      diverged=self.diverged)
         return CornerRun(trace, self.plant_log, self.controller_log, dict(self.plant.counts),
                          dict(self.controller.counts), steps, dict(self.player.counts),
                          sorted(n for n, k in self.kill.items() if k is not None))

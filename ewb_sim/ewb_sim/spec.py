@@ -334,16 +334,19 @@ def _supply_measured(params: EWBParams) -> bool:
 
 
 def run_spec(spec: RunSpec) -> Trace:
-    """Simulate the scenario offline: the supervised corner loop, or (open loop with a voltage
-    profile, or a law that reads the full state) the paper's plant alone."""
+    """Simulate the scenario offline. With a fault schedule: the supervised corner loop the
+    nodes run (driver, input guards, timeouts; :func:`run_corner`). Without: the paper's plant
+    and law alone, as the batch and the sweeps step them - equal to the supervised loop
+    wherever the supervision stays transparent (tested), which it does until a run leaves the
+    actuator's range. Open loop (a voltage profile): the plant alone."""
     params = spec.params()
     if spec.voltage_profile is not None:
         return simulate_open_loop(spec.make_plant(params),
                                   load_voltage_profile(spec.voltage_profile), spec.scenario())
-    if spec.controller in OPEN_LOOP_LAWS:
-        return simulate(spec.make_plant(params), spec.make_controller(params),
-                        parse_demand_profile(spec.demand_profile), spec.scenario())
-    return run_corner(spec).trace
+    if spec.faults:
+        return run_corner(spec).trace
+    return simulate(spec.make_plant(params), spec.make_controller(params),
+                    parse_demand_profile(spec.demand_profile), spec.scenario())
 
 
 def out_dir_ok(path: str) -> Path:
