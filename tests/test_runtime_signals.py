@@ -13,14 +13,18 @@ import subprocess
 import sys
 import time
 
+#: As a node process ends (ewb_runtime.process): os._exit once its work is done, so the rest
+#: of a burst cannot land in the interpreter's own teardown, where the default handlers are back
+#: (a sender descheduled mid-burst by this VM's stalls delivered its last signals there).
 CHILD = """
-import sys, time
+import os, sys, time
 from ewb_runtime import signals as runtime
 runtime.install_stop_signals()
 print('ready', flush=True)
 while not runtime.STOP.is_set():
     runtime.STOP.wait(1e-5)
 print('stopped', flush=True)
+os._exit(0)
 """
 
 
