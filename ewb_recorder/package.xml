@@ -14,6 +14,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <!-- ewb-live: the foxglove-sdk PyPI package. rosdep has no key for it; requirements.txt

@@ -23,6 +23,7 @@ import struct
 import sys
 import threading
 import zlib
+from array import array
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -31,7 +32,8 @@ from mcap.writer import Writer
 
 __all__ = ['BagWriter', 'BagError', 'message_definition', 'repair', 'read_messages', 'read_raw',
            'check_bag', 'bag_metadata', 'mcap_damage', 'topic_types',
-           'stamp_of_cdr', 'qos_to_dict', 'MCAP_NAME', 'mcap_files', 'free_bytes']
+           'stamp_of_cdr', 'qos_to_dict', 'MCAP_NAME', 'mcap_files', 'free_bytes',
+           'StampSpan', 'TopicStamps', 'topic_stamps', 'WALL_CLOCK_TOLERANCE_NS']
 
 DELIMITER = '=' * 80
 MCAP_NAME = 'ewb_0.mcap'
@@ -793,3 +795,93 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, Any]]:
             for _, channel, message, decoded in reader.iter_decoded_messages(
                     log_time_order=True):
                 yield channel.topic, message.log_time, message.publish_time, decoded
+
+
+#: A header stamp within this of the time the recorder received the message was made by the
+#: wall clock; a lockstep run's simulated clock starts at 0, decades away. A recorder starved of
+#: CPU has logged messages 0.3 s late, never a minute.
+WALL_CLOCK_TOLERANCE_NS = 60 * 1_000_000_000
+#: First field types of a message that begins with its time (std_msgs/Header, or a bare Time as
+#: rosgraph_msgs/Clock has): what :func:`stamp_of_cdr` reads.
+_STAMP_FIELD_TYPES = ('std_msgs/Header', 'Header', 'builtin_interfaces/Time', 'time')
+
+
+def _begins_with_stamp(schema: Any) -> bool:
+    if schema is None or schema.encoding != 'ros2msg':
+        return False
+    for line in schema.data.decode('utf-8', 'replace').splitlines():
+        field = line.split('#', 1)[0].split()
+        if field:
+            return field[0] in _STAMP_FIELD_TYPES
+    return False
+
+
+@dataclasses.dataclass(frozen=True)
+class StampSpan:
+    """Header stamps of one topic on one clock (ns)."""
+
+    count: int
+    distinct: int
+    first_ns: int
+    last_ns: int
+
+    @property
+    def span_s(self) -> float:
+        return (self.last_ns - self.first_ns) * 1e-9
+
+    @property
+    def rate_hz(self) -> float | None:
+        """Mean rate of distinct stamps, 1/s (a repeated stamp is one sample published twice,
+        e.g. an end-of-run marker); None with fewer than two."""
+        return (self.distinct - 1) / self.span_s if self.distinct > 1 else None
+
+    @classmethod
+    def of(cls, stamps: array) -> 'StampSpan | None':
+        if not stamps:
+            return None
+        import numpy as np
+        a = np.frombuffer(stamps, dtype=np.int64)
+        return cls(len(a), int(np.unique(a).size), int(a.min()), int(a.max()))
+
+
+@dataclasses.dataclass(frozen=True)
+class TopicStamps:
+    """What one topic's header stamps say, split by the clock that made them.
+
+    ``simulated``: stamps far from their receive time (a lockstep run's simulated clock, where
+    the stamp is the sample's simulated time); ``wall``: stamps within
+    :data:`WALL_CLOCK_TOLERANCE_NS` of it (a realtime run, or a node stamping with its own
+    clock). Both None for a type without a stamp.
+    """
+
+    topic: str
+    count: int
+    simulated: StampSpan | None
+    wall: StampSpan | None
+
+
+def topic_stamps(path: str | Path) -> dict[str, TopicStamps]:
+    """The header stamps of every topic of a bag (or of one MCAP file), read straight from the
+    CDR (nothing decoded), in the order the topics first appear."""
+    from mcap.reader import make_reader
+    path = Path(path)
+    counts: dict[str, int] = {}
+    sim: dict[str, array] = {}
+    wall: dict[str, array] = {}
+    stamped: dict[tuple[Path, int], bool] = {}
+    for mcap_path in (mcap_files(path) if path.is_dir() else [path]):
+        with open(mcap_path, 'rb') as fh:
+            for schema, channel, message in make_reader(fh).iter_messages(
+                    log_time_order=False):
+                topic = channel.topic
+                counts[topic] = counts.get(topic, 0) + 1
+                key = (mcap_path, channel.id)
+                if key not in stamped:
+                    stamped[key] = _begins_with_stamp(schema)
+                if not stamped[key]:
+                    continue
+                stamp = stamp_of_cdr(message.data)
+                near = abs(message.log_time - stamp) <= WALL_CLOCK_TOLERANCE_NS
+                (wall if near else sim).setdefault(topic, array('q')).append(stamp)
+    return {t: TopicStamps(t, n, StampSpan.of(sim.get(t, array('q'))),
+                           StampSpan.of(wall.get(t, array('q')))) for t, n in counts.items()}

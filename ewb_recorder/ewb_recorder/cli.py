@@ -24,28 +24,62 @@ def _load(bag: Path) -> dict[str, list[tuple[int, int, Any]]]:
     return out
 
 
+def _stamp_column(st: Any) -> str:
+    """A topic's header stamps: their simulated span and rate, and any on the wall clock."""
+    if st is None or (st.simulated is None and st.wall is None):
+        return 'no header stamp'
+    parts = []
+    if st.simulated is not None:
+        s = st.simulated
+        rate = f'{s.rate_hz:9.1f} Hz' if s.rate_hz is not None else '        - Hz'
+        parts.append(f'{s.first_ns * 1e-9:8.3f} to {s.last_ns * 1e-9:8.3f} s {rate}')
+    if st.wall is not None:
+        w = st.wall
+        rate = f', {w.rate_hz:.1f} Hz' if w.rate_hz is not None else ''
+        parts.append(f'{"+" if parts else ""}{w.count} on the wall clock ({w.span_s:.3f} s'
+                     f'{rate})')
+    return '  '.join(parts)
+
+
 def cmd_info(bag: Path) -> int:
-    from ewb_recorder.bag import check_bag
+    from ewb_msgs_py.names import ENCODER
+    from ewb_recorder.bag import check_bag, topic_stamps
     meta = check_bag(bag)
     try:
         start = int(meta['starting_time']['nanoseconds_since_epoch'])
         dur = int(meta['duration']['nanoseconds'])
     except (KeyError, TypeError, ValueError):
         raise ValueError(f'{bag}: metadata.yaml has no starting time or duration') from None
+    stamps = topic_stamps(bag)
+    sim = [st.simulated for st in stamps.values() if st.simulated is not None]
     print(f'bag:       {bag}')
     print(f'storage:   {meta["storage_identifier"]}, files {meta["relative_file_paths"]}')
     print(f'messages:  {meta["message_count"]}')
-    print(f'duration:  {dur * 1e-9:.3f} s')
+    print(f'recorded:  {dur * 1e-9:.3f} s of wall clock (receive times)')
     print(f'start:     {start * 1e-9:.6f} s since epoch')
     print(f'end:       {(start + dur) * 1e-9:.6f} s since epoch')
+    if sim:
+        first, last = min(s.first_ns for s in sim), max(s.last_ns for s in sim)
+        print(f'simulated: {(last - first) * 1e-9:.3f} s of simulated time (header stamps '
+              f'{first * 1e-9:.3f} to {last * 1e-9:.3f} s)')
+        for topic, st in stamps.items():
+            # The plant's encoder samples are the control periods: the run's sample rate.
+            if topic.endswith(ENCODER) and st.simulated and st.simulated.rate_hz:
+                print(f'samples:   {st.simulated.rate_hz:.1f} Hz in simulated time ({topic} '
+                      'stamps)')
+    elif any(st.wall is not None for st in stamps.values()):
+        print('simulated: none: every header stamp is on the wall clock (a realtime run: '
+              'its simulated time is the wall time)')
+    topics = meta['topics_with_message_count']
+    width = max((len(t['topic_metadata']['name']) for t in topics), default=10)
     print('topics:')
-    width = max((len(t['topic_metadata']['name']) for t in meta['topics_with_message_count']),
-                default=10)
-    for t in meta['topics_with_message_count']:
+    print(f'  {"name":<{width}}  {"type":<36} {"recorded, wall clock":>26}  '
+          'header stamps, simulated time')
+    for t in topics:
         md = t['topic_metadata']
         rate = t['message_count'] / (dur * 1e-9) if dur else 0.0
         print(f'  {md["name"]:<{width}}  {md["type"]:<36} {t["message_count"]:>8} msgs '
-              f'{rate:9.1f} Hz')
+              f'{rate:9.1f} Hz  {_stamp_column(stamps.get(md["name"]))}')
     return 0
 
 
