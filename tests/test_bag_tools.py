@@ -10,11 +10,12 @@ import re
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from ewb_msgs_py import cdr
-from ewb_recorder.bag import BagWriter
+from ewb_recorder.bag import BagWriter, read_raw
 from ros_support import BIN
 
 pytestmark = pytest.mark.timeout(180)
@@ -89,3 +90,24 @@ def test_info_of_a_reference_bag_gives_its_1_khz_control_rate():
     # Recorded over several wall seconds (start-up included); simulated: 1 s at 1 kHz.
     assert f'{count / wall_s:9.1f} Hz' in row and wall_s > 2.0
     assert re.search(r'0\.000 to +1\.000 s +1000\.0 Hz', row), row
+
+
+@pytest.mark.parametrize('with_estimate', [True, False])
+def test_spooled_and_in_memory_traces_carry_f_n_hat_alike(tmp_path, with_estimate):
+    """ewb-bringup spools its rows to disk, ewb-bag keeps them in memory: the same columns,
+    F_N-hat among them when the bag has the controller's estimate topic (else none)."""
+    from ewb_sim.trace import TraceAssembler
+    memory, spooled = TraceAssembler(), TraceAssembler(spool_dir=tmp_path)
+    for topic, _, data in read_raw(BAGS / 'severe_modified_mu0.2', log_time_order=False):
+        if with_estimate or topic != '/ewb/clamp_force_estimate':
+            memory.add(topic, data)
+            spooled.add(topic, data)
+    a, b = memory.traces()[''], spooled.traces()['']
+    np.testing.assert_array_equal(a.columns(), b.columns())
+    np.testing.assert_array_equal(a.energy_J, b.energy_J)
+    if with_estimate:
+        assert a.clamp_force_hat_N is not None and b.clamp_force_hat_N is not None
+        np.testing.assert_array_equal(a.clamp_force_hat_N, b.clamp_force_hat_N)
+        assert np.isfinite(a.clamp_force_hat_N).all()
+    else:
+        assert a.clamp_force_hat_N is None and b.clamp_force_hat_N is None

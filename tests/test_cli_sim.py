@@ -28,7 +28,7 @@ def test_run_writes_metrics_trace_and_plot(bin_dir, tmp_path):
     assert tuple(metrics) == METRIC_KEYS
     assert metrics['settling_time_s'] <= 0.25 and metrics['diverged'] is False
     with open(out / 'trace.csv') as fh:
-        assert tuple(next(csv.reader(fh))) == TRACE_COLUMNS
+        assert tuple(next(csv.reader(fh))) == (*TRACE_COLUMNS, 'clamp_force_hat_N')
     data = read_trace_csv(out / 'trace.csv')
     assert data.shape == (500, len(TRACE_COLUMNS))
     assert data[-1, TRACE_COLUMNS.index('mu_true')] == 0.6

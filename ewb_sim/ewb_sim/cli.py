@@ -9,8 +9,7 @@ import argparse
 import sys
 from typing import Sequence
 
-from ewb_sim.spec import (SpecError, add_run_arguments, out_dir_ok, run_spec,
-                                     spec_from_args)
+from ewb_sim.spec import SpecError, add_run_arguments, out_dir_ok, spec_from_args
 
 __all__ = ['main', 'build_parser']
 
@@ -33,7 +32,8 @@ _METRICS_HELP = """metrics.json (SI units):
   demand_frequency_hz, amplitude_ratio, phase_lag_deg   for a periodic demand: its
                         fundamental, |F_N|/|demand| and the lag of F_N (deg) at it
 trace.csv columns: t,demand_N,clamp_force_N,voltage_V,motor_angle_rad,motor_rate_rad_s,
-  current_A,mu_true,mu_hat  (voltage_V is applied over [t, t + 1/rate))
+  current_A,mu_true,mu_hat,clamp_force_hat_N  (voltage_V is applied over [t, t + 1/rate);
+  clamp_force_hat_N, the law's encoder-only F_N-hat, is absent in an open-loop run)
 """
 
 
@@ -117,7 +117,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ewb_sim.io import write_metrics_json, write_trace_csv
     from ewb_sim.metrics import compute_metrics
     from ewb_sim.bound import bound_for_spec
-    trace = run_spec(spec)
+    from ewb_sim.trace import run_keeping_estimates
+    trace = run_keeping_estimates(spec)
     metrics = compute_metrics(trace, bound_for_spec(spec))
     out.mkdir(parents=True, exist_ok=True)
     write_metrics_json(out / 'metrics.json', metrics)

@@ -44,6 +44,9 @@ class Trace:
     energy_J: np.ndarray
     diverged: bool = False
     sliding_variable: np.ndarray | None = None   #: s of the law, when it has one (Fig 2)
+    #: The law's encoder-only clamp-force estimate F_N-hat at ``t[k]`` (eq 35 with K_D-hat), N,
+    #: when the trace's source kept it (an optional last column of trace.csv).
+    clamp_force_hat_N: np.ndarray | None = None
 
     @classmethod
     def from_rows(cls, rows: Sequence[Sequence[float]] | np.ndarray, energy: Sequence[float],

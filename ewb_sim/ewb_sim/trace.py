@@ -1,4 +1,5 @@
-"""A run's trace from the messages a ROS run leaves (a bag, or what a collector took).
+"""A run's trace from the messages a ROS run leaves (a bag, or what a collector took), and an
+offline run's trace with the law's clamp-force estimate (:func:`run_keeping_estimates`).
 
 Row k of a corner pairs the encoder sample at t_k with the command answering it and with the
 plant's report of the step that followed (applied voltage, its energy, the mu it used), exactly
@@ -17,16 +18,22 @@ import bisect
 import collections
 import math
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
 
+from ewb_controller.base import ControlOutput, Controller, Measurement
 from ewb_msgs_py import cdr
-from ewb_msgs_py.names import (CLAMP_FORCE, CLAMP_FORCE_DEMAND, ENCODER, MOTOR_VOLTAGE, PAD_MU,
-                               PAD_MU_ESTIMATE, PLANT_MOTOR, corner_of_topic, relative_topic)
+from ewb_msgs_py.names import (CLAMP_FORCE, CLAMP_FORCE_DEMAND, CLAMP_FORCE_ESTIMATE, ENCODER,
+                               MOTOR_VOLTAGE, PAD_MU, PAD_MU_ESTIMATE, PLANT_MOTOR,
+                               corner_of_topic, relative_topic)
 from ewb_sim.metrics import TRACE_COLUMNS, Trace
 
-__all__ = ['TraceAssembler', 'traces_from_messages', 'WINDOW', 'MemorySink', 'SpoolSink']
+if TYPE_CHECKING:
+    from ewb_sim.spec import RunSpec
+
+__all__ = ['TraceAssembler', 'traces_from_messages', 'WINDOW', 'MemorySink', 'SpoolSink',
+           'run_keeping_estimates']
 
 #: A row is final once this many later encoder samples have been logged (5 s at 1 kHz, the
 #: depth of the control topics' history).
@@ -41,25 +48,30 @@ class MemorySink:
     def __init__(self) -> None:
         self.rows: list[tuple[float, ...]] = []
         self.energy: list[float] = []
+        self.force_hat: list[float] = []
 
-    def append(self, row: tuple[float, ...], energy: float) -> None:
+    def append(self, row: tuple[float, ...], energy: float, force_hat: float) -> None:
         self.rows.append(row)
         self.energy.append(energy)
+        self.force_hat.append(force_hat)
 
     def __len__(self) -> int:
         return len(self.rows)
 
     def trace(self, steps: int | None) -> Trace:
         rows = self.rows[:steps] if steps is not None else self.rows
-        return Trace.from_rows(rows or np.zeros((0, len(TRACE_COLUMNS))),
-                               self.energy[:len(rows)])
+        trace = Trace.from_rows(rows or np.zeros((0, len(TRACE_COLUMNS))),
+                                self.energy[:len(rows)])
+        trace.clamp_force_hat_N = np.asarray(self.force_hat[:len(rows)], dtype=float)
+        return trace
 
 
 class SpoolSink:
-    """Completed rows appended to a binary file (float64, the trace columns then the step's
-    energy) and read back memory-mapped: a run of any length costs no memory while it lasts."""
+    """Completed rows appended to a binary file (float64, the trace columns, then the step's
+    energy and F_N-hat) and read back memory-mapped: a run of any length costs no memory while it
+    lasts."""
 
-    WIDTH = len(TRACE_COLUMNS) + 1
+    WIDTH = len(TRACE_COLUMNS) + 2
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -67,8 +79,8 @@ class SpoolSink:
         self._buf: list[tuple[float, ...]] = []
         self.n = 0
 
-    def append(self, row: tuple[float, ...], energy: float) -> None:
-        self._buf.append((*row, energy))
+    def append(self, row: tuple[float, ...], energy: float, force_hat: float) -> None:
+        self._buf.append((*row, energy, force_hat))
         self.n += 1
         if len(self._buf) >= 4096:
             self._flush()
@@ -92,7 +104,8 @@ class SpoolSink:
         return Trace(t=c['t'], demand_N=c['demand_N'], clamp_force_N=c['clamp_force_N'],
                      voltage_V=c['voltage_V'], motor_angle_rad=c['motor_angle_rad'],
                      motor_rate_rad_s=c['motor_rate_rad_s'], current_A=c['current_A'],
-                     mu_true=c['mu_true'], mu_hat=c['mu_hat'], energy_J=data[:, -1])
+                     mu_true=c['mu_true'], mu_hat=c['mu_hat'], energy_J=data[:, -2],
+                     clamp_force_hat_N=data[:, -1])
 
     def close(self) -> None:
         self._fh.close()
@@ -106,12 +119,14 @@ class _Corner:
         self.motor: dict[int, tuple[float, float, float]] = {}
         self.volt: dict[int, float] = {}
         self.mu_hat: dict[int, float] = {}
+        self.force_hat: dict[int, float] = {}
         self.demands: collections.deque[tuple[int, float]] = collections.deque()
         self.order: collections.deque[int] = collections.deque()   # stamps not yet rows
         self.t0: int | None = None
         self.demand = math.nan
         self.sink = sink
         self.answered = 0
+        self.estimates = False        # F_N-hat logged: the trace has the optional column
 
     def row(self, k_stamp: int, next_stamp: int) -> None:
         theta, omega = self.encoder.pop(k_stamp)
@@ -126,7 +141,7 @@ class _Corner:
                           self.force.pop(k_stamp, math.nan),
                           applied if math.isfinite(applied) else volt, theta, omega, current,
                           self.mu.get(next_stamp, math.nan), self.mu_hat.pop(k_stamp, math.nan)),
-                         step_energy)
+                         step_energy, self.force_hat.pop(k_stamp, math.nan))
         self.mu.pop(k_stamp, None)
 
 
@@ -180,6 +195,10 @@ class TraceAssembler:
         elif rel == PAD_MU_ESTIMATE:
             t, _, x, _, _ = cdr.decode_vector3(data)
             c.mu_hat[t] = x
+        elif rel == CLAMP_FORCE_ESTIMATE:
+            t, _, fz, _ = cdr.decode_wrench(data)
+            c.force_hat[t] = fz
+            c.estimates = True
         elif rel == CLAMP_FORCE_DEMAND:
             t, _, fz, _ = cdr.decode_wrench(data)
             if not c.demands or t > c.demands[-1][0]:
@@ -202,7 +221,9 @@ class TraceAssembler:
         for name, c in self.corners.items():
             while len(c.order) > 1 and (steps is None or len(c.sink) < steps):
                 c.row(c.order.popleft(), c.order[0])
-            out[name] = c.sink.trace(steps)
+            trace = out[name] = c.sink.trace(steps)
+            if not c.estimates:
+                trace.clamp_force_hat_N = None
         return out
 
     def answered(self, corner: str = '') -> int:
@@ -217,3 +238,44 @@ def traces_from_messages(messages: Iterable[tuple[str, bytes]],
     for topic, data in messages:
         asm.add(topic, data)
     return asm.traces(steps)
+
+
+class _EstimateTap:
+    """A law passed through unchanged that keeps the F_N-hat of each answer: the runner's
+    trace keeps the law's mu-hat, not its clamp-force estimate."""
+
+    def __init__(self, law: Controller) -> None:
+        self.law = law
+        self.name, self.needs, self.config = law.name, law.needs, law.config
+        self.clamp_force_hat_N: list[float] = []
+
+    def reset(self) -> None:
+        self.law.reset()
+        self.clamp_force_hat_N.clear()
+
+    def update(self, t_s: float, measurement: Measurement, demand_N: float) -> ControlOutput:
+        out = self.law.update(t_s, measurement, demand_N)
+        self.clamp_force_hat_N.append(out.clamp_force_hat_N)
+        return out
+
+    def hold_voltage(self, measurement: Measurement) -> float:
+        return self.law.hold_voltage(measurement)
+
+    def reconfigure(self, config: Any) -> Controller:
+        return self.law.reconfigure(config)
+
+
+def run_keeping_estimates(spec: 'RunSpec') -> Trace:
+    """:func:`ewb_sim.spec.run_spec`, with the law's F_N-hat of every period in the trace's
+    ``clamp_force_hat_N`` (an open-loop run has no law: None)."""
+    from ewb_controller.demand_profiles import parse_demand_profile
+    from ewb_sim.runner import simulate
+    from ewb_sim.spec import run_spec
+    if spec.voltage_profile is not None:
+        return run_spec(spec)
+    params = spec.params()
+    law = _EstimateTap(spec.make_controller(params))
+    trace = simulate(spec.make_plant(params), law, parse_demand_profile(spec.demand_profile),
+                     spec.scenario())
+    trace.clamp_force_hat_N = np.asarray(law.clamp_force_hat_N, dtype=float)
+    return trace
