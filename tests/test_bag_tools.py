@@ -1,7 +1,8 @@
-"""``ewb-bag info`` as a user runs it (console scripts, no ROS nodes).
+"""``ewb-bag info`` and ``ewb-bag export`` as a user runs them (console scripts, no ROS nodes).
 
 A lockstep bag's header stamps are the samples' simulated time, its receive times the wall
-clock: ``info`` reports both, apart.
+clock: ``info`` reports both, apart. ``export`` writes, beside one CSV per topic, each corner's
+trace in the columns of ``trace.csv``.
 """
 
 from __future__ import annotations
@@ -15,13 +16,16 @@ import pytest
 import yaml
 
 from ewb_msgs_py import cdr
-from ewb_recorder.bag import BagWriter, read_raw
+from ewb_recorder.bag import BagWriter, read_raw, stamp_of_cdr, topic_types
+from ewb_sim.io import OPTIONAL_COLUMNS, read_trace_csv
+from ewb_sim.metrics import TRACE_COLUMNS
 from ros_support import BIN
 
 pytestmark = pytest.mark.timeout(180)
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 EPOCH_NS = 1_797_000_000 * 10 ** 9          # a wall clock in 2026
+ALL_COLUMNS = TRACE_COLUMNS + OPTIONAL_COLUMNS
 
 
 def run(*argv: str) -> subprocess.CompletedProcess:
@@ -90,6 +94,61 @@ def test_info_of_a_reference_bag_gives_its_1_khz_control_rate():
     # Recorded over several wall seconds (start-up included); simulated: 1 s at 1 kHz.
     assert f'{count / wall_s:9.1f} Hz' in row and wall_s > 2.0
     assert re.search(r'0\.000 to +1\.000 s +1000\.0 Hz', row), row
+
+
+def _offline(tmp_path: Path, *args: str) -> np.ndarray:
+    out = tmp_path / 'sim'
+    r = run('ewb-sim', 'run', *args, '--out', str(out), '--no-plot')
+    assert r.returncode == 0, r.stderr
+    return read_trace_csv(out / 'trace.csv', ALL_COLUMNS)
+
+
+def _assert_equal_traces(ros: np.ndarray, off: np.ndarray) -> None:
+    assert ros.shape == off.shape
+    for i, name in enumerate(ALL_COLUMNS):
+        scale = np.maximum(np.abs(off[:, i]), 1e-6 * np.max(np.abs(off[:, i])))
+        assert np.max(np.abs(ros[:, i] - off[:, i]) / scale) <= 1e-9, name
+
+
+def test_export_writes_the_joined_trace_equal_to_the_offline_run(tmp_path):
+    """The reference bag (lockstep, 1 kHz) exported: trace.csv with every trace column, equal
+    to ``ewb-sim run`` of its scenario at every step - F_N-hat too, the law's own estimate
+    in both."""
+    out = tmp_path / 'csv'
+    r = run('ewb-bag', 'export', str(BAGS / 'severe_step_mu0.6'), '--csv', str(out))
+    assert r.returncode == 0, r.stderr
+    with open(out / 'trace.csv') as fh:
+        assert tuple(fh.readline().strip().split(',')) == ALL_COLUMNS
+    assert (out / 'ewb__encoder.csv').is_file()              # the per-topic tables stay
+    ros = read_trace_csv(out / 'trace.csv', ALL_COLUMNS)
+    assert len(ros) == 1000 and not np.isnan(ros).any()
+    assert 'trace.csv' in r.stdout
+    _assert_equal_traces(ros, _offline(tmp_path, '--reference', 'step', '--mu', '0.6'))
+
+
+def test_export_of_several_corners_writes_one_trace_per_corner(tmp_path):
+    """The reference bag's corner recorded twice, as /fl and /rr: trace_fl.csv and
+    trace_rr.csv (the names ewb-bringup gives them), each the corner's own."""
+    src = BAGS / 'severe_step_mu0.6'
+    types = topic_types(src)
+    bag = tmp_path / 'car'
+    with BagWriter(bag) as w:
+        for topic, log_ns, data in read_raw(src):
+            for ns in ('fl', 'rr'):
+                name = topic if not topic.startswith('/ewb/') else f'/{ns}{topic}'
+                if not w.has_topic(name):
+                    w.add_topic(name, types[topic], [])
+                if name != topic or ns == 'fl':
+                    w.write(name, data, log_ns, stamp_of_cdr(data))
+    out = tmp_path / 'csv'
+    r = run('ewb-bag', 'export', str(bag), '--csv', str(out))
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.glob('trace*.csv')) == ['trace_fl.csv', 'trace_rr.csv']
+    single = tmp_path / 'single'
+    assert run('ewb-bag', 'export', str(src), '--csv', str(single)).returncode == 0
+    one = read_trace_csv(single / 'trace.csv', ALL_COLUMNS)
+    for corner in ('fl', 'rr'):
+        assert np.array_equal(read_trace_csv(out / f'trace_{corner}.csv', ALL_COLUMNS), one)
 
 
 @pytest.mark.parametrize('with_estimate', [True, False])

@@ -15,6 +15,12 @@ from typing import Any, Sequence
 
 __all__ = ['main']
 
+_TRACE_HELP = (
+    't [s since the first sample], demand_N, clamp_force_N, voltage_V (applied over '
+    '[t_k, t_k+1)), motor_angle_rad, motor_rate_rad_s, current_A, mu_true, mu_hat, and '
+    "clamp_force_hat_N (the law's F_N-hat) when the bag has it - the columns of ewb-sim run's "
+    'trace.csv')
+
 
 def _load(bag: Path) -> dict[str, list[tuple[int, int, Any]]]:
     from ewb_recorder.bag import read_messages
@@ -178,6 +184,19 @@ def cmd_export(bag: Path, out_dir: Path) -> int:
             w.writeheader()
             w.writerows(rows)
         print(f'{topic}: {len(rows)} rows -> {path}')
+    try:
+        traces = _traces(bag)
+    except ValueError as exc:
+        # Someone else's topics export as they are; they make no trace.
+        print(f'no trace table: {" ".join(str(exc).split())}')
+        return 0
+    from ewb_sim.io import trace_header, write_trace_csv
+    for corner, trace in traces.items():
+        # The names ewb-bringup gives them: trace.csv, or trace_<corner>.csv per namespace.
+        path = out_dir / (f'trace_{corner}.csv' if corner else 'trace.csv')
+        write_trace_csv(path, trace)
+        print(f'{corner or "corner"}: {len(trace.t)} control periods -> {path} '
+              f'(columns {",".join(trace_header(trace))})')
     return 0
 
 
@@ -201,7 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name, text in (('info', 'topics, types, counts, rates, duration, start and end'),
                        ('metrics', 'the same metrics as ewb-sim run'),
                        ('plot', 'clamp force, voltage, mu estimate against time'),
-                       ('export', 'one CSV per topic, flattened fields'),
+                       ('export', 'one CSV per topic (flattened fields) and the trace of '
+                        'each corner'),
                        ('repair', 'rebuild summary and metadata.yaml after a crash')):
         sp = sub.add_parser(name, help=text)
         sp.add_argument('bag', type=Path, help='bag directory')
@@ -214,7 +234,11 @@ def build_parser() -> argparse.ArgumentParser:
         if name == 'plot':
             sp.add_argument('-o', '--output', type=Path, required=True, metavar='FILE.png')
         if name == 'export':
-            sp.add_argument('--csv', type=Path, required=True, metavar='DIR')
+            sp.add_argument('--csv', type=Path, required=True, metavar='DIR',
+                            help='directory for <topic>.csv (log_time_ns, publish_time_ns, '
+                            'then the fields as named in the message, e.g. wrench.force.z) and '
+                            'trace.csv (trace_<corner>.csv for a namespaced corner): one row '
+                            'per control period k, columns ' + _TRACE_HELP)
     return p
 
 
