@@ -33,7 +33,7 @@ def test_run_writes_metrics_trace_and_plot(bin_dir, tmp_path):
     assert data.shape == (500, len(TRACE_COLUMNS))
     assert data[-1, TRACE_COLUMNS.index('mu_true')] == 0.6
     assert (out / 'plot.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
-    assert 'settling_time_s' in r.stdout
+    assert r.stdout.startswith('scenario: adaptive SMC') and 'settling time' in r.stdout
 
 
 def test_open_loop_voltage_profile_reaches_the_models_dc_gain(bin_dir, tmp_path, params):

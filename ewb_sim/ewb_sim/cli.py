@@ -34,6 +34,8 @@ _METRICS_HELP = """metrics.json (SI units):
 trace.csv columns: t,demand_N,clamp_force_N,voltage_V,motor_angle_rad,motor_rate_rad_s,
   current_A,mu_true,mu_hat,clamp_force_hat_N  (voltage_V is applied over [t, t + 1/rate);
   clamp_force_hat_N, the law's encoder-only F_N-hat, is absent in an open-loop run)
+The printed summary groups these, says why a metric does not apply, judges settling <= 0.25 s,
+overshoot <= 1 % and |mu error| <= 0.02, and warns in words of what is physically alarming.
 """
 
 
@@ -82,14 +84,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _print_metrics(metrics: dict) -> None:
-    width = max(len(k) for k in metrics)
-    for key, value in metrics.items():
-        if isinstance(value, float):
-            value = f'{value:.6g}'
-        print(f'  {key:<{width}}  {value}')
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -123,14 +117,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_metrics_json(out / 'metrics.json', metrics)
     write_trace_csv(out / 'trace.csv', trace)
-    print(f'ewb-sim run: controller={spec.controller} reference={spec.reference} '
-          f'demand={spec.demand_profile} mu={spec.mu_profile} eta={spec.eta:g}'
-          + (f' sliding_law={spec.sliding_law}' if spec.sliding_law != 'paper' else ''))
-    _print_metrics(metrics)
+    from ewb_sim.summary import format_summary, scenario_line
+    print(format_summary(metrics, spec, trace))
     print(f'metrics: {out / "metrics.json"}')
     if not args.no_plot:
         from ewb_sim.plots import plot_run
-        plot_run(trace, out / 'plot.png', f'{spec.controller}, mu_p = {spec.mu_profile}')
+        plot_run(trace, out / 'plot.png', scenario_line(spec), metrics)
         print(f'plot: {out / "plot.png"}')
     return 0
 
