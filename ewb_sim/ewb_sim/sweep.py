@@ -714,6 +714,13 @@ def _worst(c: Criterion, v: np.ndarray) -> float:
     return float(v.min() if c.op in ('>=', '>') else v.max())
 
 
+#: How a map shows a cell that no scenario fell in, and one whose metric is null.
+EMPTY_CELL: dict[str, Any] = {'facecolor': 'white', 'edgecolor': '0.55', 'hatch': '////'}
+NULL_CELL_COLOR = '0.25'
+EMPTY_LABEL = 'no scenario in this cell'
+NULL_LABEL = 'null metric (never settled, diverged or not finite)'
+
+
 def write_maps(table: Any, spec: SweepSpec, out: Path) -> list[str]:
     """Robustness maps (PNG): pass rate and the worst value of each criterion's metric per
     cell, over the two most influential axes and each pair the spec names."""
@@ -727,69 +734,93 @@ def write_maps(table: Any, spec: SweepSpec, out: Path) -> list[str]:
     for named in spec.maps:
         if named not in pairs and named[::-1] not in pairs:
             pairs.append(named)
-    passed = np.array(table.column('pass').to_pylist(), dtype=bool)
-    metrics = {c.metric: _floats(table, c.metric) for c in spec.criteria}
     paths = []
     for pair in pairs:
-        xi, xl = _bins(table.column(pair[0]).to_pylist())
-        if len(pair) > 1:
-            yi, yl = _bins(table.column(pair[1]).to_pylist())
-        else:
-            yi, yl = np.zeros(table.num_rows, dtype=int), ['all']
-        panels = 1 + len(spec.criteria)
-        fig, axes = plt.subplots(1, panels, figsize=(4.2 * panels + 0.6, 4.2), squeeze=False)
-        for p, ax in enumerate(axes[0]):
-            grid = np.full((len(yl), len(xl)), math.nan)
-            for i in range(len(xl)):
-                for j in range(len(yl)):
-                    cell = (xi == i) & (yi == j)
-                    if not cell.any():
-                        continue
-                    if p == 0:
-                        grid[j, i] = 100.0 * passed[cell].mean()
-                    else:
-                        c = spec.criteria[p - 1]
-                        grid[j, i] = _worst(c, metrics[c.metric][cell])
-            if p == 0:
-                im = ax.imshow(grid, origin='lower', cmap='RdYlGn', vmin=0, vmax=100,
-                               aspect='auto')
-                ax.set_title('pass rate, %')
-                fmt = '{:.0f}'
-            else:
-                c = spec.criteria[p - 1]
-                shown = np.where(np.isinf(grid), np.nan, grid)
-                finite = shown[np.isfinite(shown)]
-                lo = float(min(finite.min(), c.threshold)) if finite.size else 0.0
-                hi = float(max(finite.max(), c.threshold)) if finite.size else 1.0
-                cmap = plt.get_cmap('RdYlGn' if c.op in ('>=', '>') else 'RdYlGn_r'
-                                    ).with_extremes(bad='0.25')
-                im = ax.imshow(shown, origin='lower', cmap=cmap, vmin=lo, vmax=hi,
-                               aspect='auto')
-                ax.set_title(f'worst {"|" if c.absolute else ""}{c.metric}'
-                             f'{"|" if c.absolute else ""}\n(pass: {c.text})', fontsize=9)
-                fmt = '{:.3g}'
-            if len(xl) * len(yl) <= 150:
-                for (j, i), v in np.ndenumerate(grid):
-                    if math.isnan(v):
-                        continue
-                    text = 'none' if math.isinf(v) else fmt.format(v)
-                    ax.text(i, j, text, ha='center', va='center', fontsize=6,
-                            color='white' if math.isinf(v) else 'black')
-            ax.set_xticks(range(len(xl)), xl, rotation=60, fontsize=7)
-            ax.set_yticks(range(len(yl)), yl, fontsize=7)
-            ax.set_xlabel(pair[0])
-            if len(pair) > 1:
-                ax.set_ylabel(pair[1])
-            fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
-        n = table.num_rows
-        fig.suptitle(f'{spec.source}: {n} scenarios, {100 * passed.mean():.1f} % pass '
-                     '(grey/none: a metric that is null, e.g. never settled)', fontsize=10)
-        fig.tight_layout()
+        fig = map_figure(table, spec, pair)
         path = out / f'map_{"_".join(pair)}.png'
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(str(path))
     return paths
+
+
+def map_figure(table: Any, spec: SweepSpec, pair: Sequence[str]) -> Any:
+    """One robustness map over ``pair`` (one axis: a single row of cells) as a Figure.
+
+    A cell no scenario fell in is hatched white (:data:`EMPTY_CELL`); a cell whose worst
+    metric is null - a scenario that never settled - is dark grey (:data:`NULL_CELL_COLOR`)
+    with "null" in it; the legend says which is which.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch, Rectangle
+    passed = np.array(table.column('pass').to_pylist(), dtype=bool)
+    metrics = {c.metric: _floats(table, c.metric) for c in spec.criteria}
+    xi, xl = _bins(table.column(pair[0]).to_pylist())
+    if len(pair) > 1:
+        yi, yl = _bins(table.column(pair[1]).to_pylist())
+    else:
+        yi, yl = np.zeros(table.num_rows, dtype=int), ['all']
+    counts = np.zeros((len(yl), len(xl)), dtype=int)
+    np.add.at(counts, (yi, xi), 1)
+    panels = 1 + len(spec.criteria)
+    fig, axes = plt.subplots(1, panels, figsize=(4.2 * panels + 0.6, 4.6), squeeze=False)
+    for p, ax in enumerate(axes[0]):
+        grid = np.full((len(yl), len(xl)), math.nan)
+        for (j, i), n in np.ndenumerate(counts):
+            if not n:
+                continue
+            cell = (xi == i) & (yi == j)
+            if p == 0:
+                grid[j, i] = 100.0 * passed[cell].mean()
+            else:
+                c = spec.criteria[p - 1]
+                grid[j, i] = _worst(c, metrics[c.metric][cell])
+        if p == 0:
+            im = ax.imshow(grid, origin='lower', cmap='RdYlGn', vmin=0, vmax=100,
+                           aspect='auto')
+            ax.set_title('pass rate, %')
+            fmt = '{:.0f}'
+        else:
+            c = spec.criteria[p - 1]
+            shown = np.where(np.isinf(grid), np.nan, grid)
+            finite = shown[np.isfinite(shown)]
+            lo = float(min(finite.min(), c.threshold)) if finite.size else 0.0
+            hi = float(max(finite.max(), c.threshold)) if finite.size else 1.0
+            cmap = plt.get_cmap('RdYlGn' if c.op in ('>=', '>') else 'RdYlGn_r'
+                                ).with_extremes(bad=NULL_CELL_COLOR)
+            im = ax.imshow(shown, origin='lower', cmap=cmap, vmin=lo, vmax=hi,
+                           aspect='auto')
+            ax.set_title(f'worst {"|" if c.absolute else ""}{c.metric}'
+                         f'{"|" if c.absolute else ""}\n(pass: {c.text})', fontsize=9)
+            fmt = '{:.3g}'
+        # Over the image: a cell without scenarios is no null result and must not look like one.
+        for (j, i), n in np.ndenumerate(counts):
+            if not n:
+                ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, lw=0, **EMPTY_CELL))
+        if len(xl) * len(yl) <= 150:
+            for (j, i), v in np.ndenumerate(grid):
+                if math.isnan(v):
+                    continue
+                text = 'null' if math.isinf(v) else fmt.format(v)
+                ax.text(i, j, text, ha='center', va='center', fontsize=6,
+                        color='white' if math.isinf(v) else 'black')
+        ax.set_xticks(range(len(xl)), xl, rotation=60, fontsize=7)
+        ax.set_yticks(range(len(yl)), yl, fontsize=7)
+        ax.set_xlabel(pair[0])
+        if len(pair) > 1:
+            ax.set_ylabel(pair[1])
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    n = table.num_rows
+    fig.suptitle(f'{spec.source}: {n} scenarios, {100 * passed.mean():.1f} % pass', fontsize=10)
+    handles = [Patch(label=EMPTY_LABEL, **EMPTY_CELL)]
+    if spec.criteria:
+        handles.append(Patch(facecolor=NULL_CELL_COLOR, edgecolor='none', label=NULL_LABEL))
+    fig.legend(handles=handles, loc='lower center', ncol=len(handles), fontsize=8,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return fig
 
 
 def main_sweep(args: Any) -> int:
