@@ -67,7 +67,7 @@ campaign: setup
 		--out out/campaign_calibrated
 
 reproduce: setup
-	$(VENV)/bin/ewb-sim reproduce --out out/reproduce
+	$(VENV)/bin/ewb-sim reproduce --out out/reproduce --overwrite
 
 # Re-record the reference bags in bags/ through the ROS closed loop.
 bags: setup

@@ -1,12 +1,19 @@
 """``ewb-sim``: run one scenario offline, or reproduce the paper's tables and figures.
 
 Exit codes: 0 success, 2 invalid option or parameter file (nothing is written), 1 other error.
+
+``--out`` (run, bode, reproduce, sweep): a directory that does not exist or is empty is written;
+an existing one that is not empty is refused (exit 2, nothing written) unless ``--overwrite``,
+which writes into it and then names on stderr the files it replaced and those it left from
+before. A sweep's directory is its resume directory: one that holds a sweep (``chunks/``) is
+resumed without ``--overwrite``.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Sequence
 
 from ewb_sim.spec import SpecError, add_run_arguments, out_dir_ok, spec_from_args
@@ -81,7 +88,39 @@ def build_parser() -> argparse.ArgumentParser:
                      help='a running Dask scheduler [an embedded LocalCluster]')
     swp.add_argument('--workers', type=int, default=None, metavar='N',
                      help='workers of the embedded LocalCluster [one per core]')
+    for name in ('run', 'reproduce', 'bode', 'sweep'):
+        resume = ' (a sweep directory is resumed without it)' if name == 'sweep' else ''
+        sub.choices[name].add_argument(
+            '--overwrite', action='store_true',
+            help=f'write into an existing --out that is not empty{resume}; the files replaced '
+            'and those left from before are named on stderr')
     return parser
+
+
+def _entries(out: Path) -> dict[str, tuple[int, int, int]]:
+    """Every file under ``out`` (relative path) with what changes when it is rewritten."""
+    if not out.is_dir():
+        return {}
+    found = {}
+    for p in sorted(out.rglob('*')):
+        if p.is_file():
+            st = p.stat()
+            found[str(p.relative_to(out))] = (st.st_mtime_ns, st.st_ino, st.st_size)
+    return found
+
+
+def _name_replaced(prog: str, out: Path, before: dict[str, tuple[int, int, int]]) -> None:
+    """With --overwrite: which files of the earlier contents this run replaced, which it left."""
+    if not before:
+        return
+    after = _entries(out)
+    replaced = [n for n, v in before.items() if n in after and after[n] != v]
+    kept = [n for n, v in before.items() if after.get(n) == v]
+
+    def names(ns: list[str]) -> str:
+        return ', '.join(ns[:8]) + (f' and {len(ns) - 8} more' if len(ns) > 8 else '')
+    print(f'{prog}: --overwrite: in {out}: replaced {names(replaced) or "nothing"}'
+          + (f'; left from before: {names(kept)}' if kept else ''), file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -94,17 +133,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ValueError as exc:
             SpecError(str(exc)).exit(parser.prog)
     try:
-        out = out_dir_ok(args.out)
+        out = out_dir_ok(args.out, overwrite=args.overwrite,
+                         resume_marker='chunks' if args.command == 'sweep' else None)
+        before = _entries(out) if args.overwrite else {}
         if args.command == 'bode':
             from ewb_sim.bode import main_bode
-            return main_bode(args, out)
+            code = main_bode(args, out)
+            _name_replaced(f'{parser.prog} bode', out, before)
+            return code
         if args.command == 'sweep':
             from ewb_sim.sweep import main_sweep
-            return main_sweep(args)
+            code = main_sweep(args)
+            _name_replaced(f'{parser.prog} sweep', out, before)
+            return code
         if args.command == 'reproduce':
             out.mkdir(parents=True, exist_ok=True)
             from ewb_sim.reproduce import main_reproduce
-            return main_reproduce(out, args.json)
+            code = main_reproduce(out, args.json)
+            _name_replaced(f'{parser.prog} reproduce', out, before)
+            return code
         spec = spec_from_args(args)
     except SpecError as exc:
         exc.exit(parser.prog)     # exit code 2, before anything is written
@@ -124,6 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from ewb_sim.plots import plot_run
         plot_run(trace, out / 'plot.png', scenario_line(spec), metrics)
         print(f'plot: {out / "plot.png"}')
+    _name_replaced(f'{parser.prog} run', out, before)
     return 0
 
 

@@ -293,11 +293,30 @@ def run_spec(spec: RunSpec) -> Trace:
                     parse_demand_profile(spec.demand_profile), spec.scenario())
 
 
-def out_dir_ok(path: str) -> Path:
-    """The output directory, refused before anything is simulated if it cannot be written."""
+def out_dir_ok(path: str, overwrite: bool = True, resume_marker: str | None = None) -> Path:
+    """The output directory, refused before anything is simulated if it cannot be written.
+
+    One that does not exist, or is empty, is accepted. One that exists and is not empty is
+    refused unless ``overwrite`` (the command then writes into it: files of the names it writes
+    are replaced, and ``ewb-sim`` names them) or it holds ``resume_marker`` (``chunks``: a
+    sweep's directory, which a sweep resumes). ``ewb-sim`` passes its ``--overwrite``; the
+    default keeps callers without that option writing into the directory as before.
+    """
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise SpecError(f'--out={path!r}: exists and is not a directory')
+    if p.is_dir() and not overwrite:
+        try:
+            entries = sorted(e.name for e in p.iterdir())
+        except OSError as exc:
+            raise SpecError(f'--out={path!r}: cannot list it: {exc.strerror}') from None
+        if entries and (resume_marker is None or resume_marker not in entries):
+            shown = ', '.join(entries[:5]) + (f' and {len(entries) - 5} more'
+                                               if len(entries) > 5 else '')
+            what = (f'not empty and holds no {resume_marker}/ to resume ({shown})'
+                    if resume_marker else f'exists and is not empty ({shown})')
+            raise SpecError(f'--out={path!r}: {what}; choose a new directory, or pass '
+                            '--overwrite to write into it')
     parent = p if p.exists() else p.parent
     while not parent.exists():
         parent = parent.parent
