@@ -40,7 +40,7 @@ _METRICS_HELP = """metrics.json (SI units):
                         fundamental, |F_N|/|demand| and the lag of F_N (deg) at it
 trace.csv columns: t,demand_N,clamp_force_N,voltage_V,motor_angle_rad,motor_rate_rad_s,
   current_A,mu_true,mu_hat,clamp_force_hat_N  (voltage_V is applied over [t, t + 1/rate);
-  clamp_force_hat_N, the law's encoder-only F_N-hat, is absent in an open-loop run)
+  clamp_force_hat_N, the law's F_N-hat (encoder-only for asmc/smc), is absent open loop)
 The printed summary groups these, says why a metric does not apply, judges settling <= 0.25 s,
 overshoot <= 1 % and |mu error| <= 0.02, and warns in words of what is physically alarming.
 """
