@@ -258,6 +258,7 @@ class CornerLoop:
                 row = self._rows_by_stamp.get(answer.stamp_ns)
                 if row is not None:
                     row['mu_hat'] = answer.output.pad_mu_hat
+                    row['force_hat_N'] = answer.output.clamp_force_hat_N
                     row['acted_demand_N'] = answer.demand_N
             answers.append(answer)
         return answers
@@ -368,7 +369,7 @@ class CornerLoop:
         row = {'t_ns': out.t_ns, 'clamp_force_N': out.clamp_force_N,
                'demand_published_N': self.player.profile(out.t_ns * 1e-9),
                'motor_angle_rad': float(x[2]), 'motor_rate_rad_s': float(x[3]),
-               'current_A': out.current_A, 'mu_hat': math.nan,
+               'current_A': out.current_A, 'mu_hat': math.nan, 'force_hat_N': math.nan,
                'acted_demand_N': math.nan}
         self.rows.append(row)
         self._rows_by_stamp[out.t_ns] = row
@@ -389,14 +390,15 @@ class CornerLoop:
             t.append(r['t_ns'] * 1e-9)
         col = {name: np.array([r.get(name, math.nan) for r in rows], dtype=float)
                for name in ('clamp_force_N', 'voltage_V', 'motor_angle_rad',
-                            'motor_rate_rad_s', 'current_A', 'mu_true', 'mu_hat', 'energy_J')}
+                            'motor_rate_rad_s', 'current_A', 'mu_true', 'mu_hat', 'energy_J',
+                            'force_hat_N')}
         trace = Trace(t=np.array(t, dtype=float) - (t[0] if t else 0.0),
                       demand_N=np.array(demand, dtype=float),
                       clamp_force_N=col['clamp_force_N'], voltage_V=col['voltage_V'],
                       motor_angle_rad=col['motor_angle_rad'],
                       motor_rate_rad_s=col['motor_rate_rad_s'], current_A=col['current_A'],
                       mu_true=col['mu_true'], mu_hat=col['mu_hat'], energy_J=col['energy_J'],
-                      diverged=self.diverged)
+                      diverged=self.diverged, clamp_force_hat_N=col['force_hat_N'])
         return CornerRun(trace, self.plant_log, self.controller_log, dict(self.plant.counts),
                          dict(self.controller.counts), steps, dict(self.player.counts),
                          sorted(n for n, k in self.kill.items() if k is not None))
