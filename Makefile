@@ -5,7 +5,8 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-complete
-PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_sim ewb_recorder ewb_bringup
+PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_vehicle ewb_sim ewb_recorder \
+	ewb_bringup
 # Regular (non-editable) installs: an editable install of an ament_python package follows its
 # setup.cfg and hides the console scripts under .venv/lib/<pkg>/. Any source change reinstalls.
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
@@ -39,12 +40,15 @@ STRICT := $(addprefix ewb_msgs_py/ewb_msgs_py/,names.py cdr.py interface.py) \
 	$(addprefix ewb_plant/ewb_plant/,params.py model.py discretize.py simulator.py friction.py \
 	time_table.py driver.py actuator.py) \
 	$(addprefix ewb_controller/ewb_controller/,base.py asmc.py estimator.py reference.py \
-	full_smc.py pi_baseline.py factory.py demand_profiles.py inputs.py)
+	full_smc.py pi_baseline.py factory.py demand_profiles.py inputs.py) \
+	$(addprefix ewb_vehicle/ewb_vehicle/,params.py tyre.py road.py vehicle.py abs.py corners.py \
+	run.py metrics.py spec.py)
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy --strict --follow-imports=silent $(STRICT)
 	$(VENV)/bin/mypy --follow-imports=silent ewb_runtime/ewb_runtime ewb_bringup/ewb_bringup \
-		ewb_sim/ewb_sim ewb_recorder/ewb_recorder ewb_plant/ewb_plant ewb_controller/ewb_controller
+		ewb_sim/ewb_sim ewb_recorder/ewb_recorder ewb_plant/ewb_plant ewb_controller/ewb_controller \
+		ewb_vehicle/ewb_vehicle
 
 test: setup lint
 	$(PY) -m pytest

@@ -20,14 +20,17 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ('ewb_msgs_py', 'ewb_runtime', 'ewb_plant', 'ewb_controller', 'ewb_sim',
-            'ewb_recorder', 'ewb_bringup')
+PACKAGES = ('ewb_msgs_py', 'ewb_runtime', 'ewb_plant', 'ewb_controller', 'ewb_vehicle',
+            'ewb_sim', 'ewb_recorder', 'ewb_bringup')
 PHYSICS = ('ewb_plant.params', 'ewb_plant.model', 'ewb_plant.discretize', 'ewb_plant.simulator',
            'ewb_plant.friction', 'ewb_plant.time_table', 'ewb_plant.driver',
-           'ewb_plant.actuator')
+           'ewb_plant.actuator', 'ewb_vehicle.params', 'ewb_vehicle.tyre', 'ewb_vehicle.road',
+           'ewb_vehicle.vehicle', 'ewb_vehicle.corners', 'ewb_vehicle.run',
+           'ewb_vehicle.metrics', 'ewb_vehicle.spec')
 LAWS = ('ewb_controller.base', 'ewb_controller.asmc', 'ewb_controller.estimator',
         'ewb_controller.reference', 'ewb_controller.full_smc', 'ewb_controller.pi_baseline',
-        'ewb_controller.factory', 'ewb_controller.demand_profiles', 'ewb_controller.inputs')
+        'ewb_controller.factory', 'ewb_controller.demand_profiles', 'ewb_controller.inputs',
+        'ewb_vehicle.abs')
 
 
 def _modules() -> dict[str, Path]:
