@@ -261,10 +261,10 @@ def test_vehicle_reads_its_sensors_not_the_truth(car):
     veh = Vehicle(car.replace(sensor_teeth=48), Road.uniform('dry_asphalt'), V0)
     for _ in range(300):
         veh.step([900.0, 900.0, 300.0, 300.0], 1e-3)
-    measured = veh.wheel_speed_measurement()
+    measured = np.array(veh.wheel_speed_measurement())
     truth = np.array(veh.wheel_speed_rad_s)
     assert not np.array_equal(measured, truth)
     assert np.allclose(measured, truth, rtol=0.02)
     exact = Vehicle(car, Road.uniform('dry_asphalt'), V0)
-    assert np.array_equal(exact.wheel_speed_measurement(), np.full(4, V0 / car.wheel_radius_m))
+    assert exact.wheel_speed_measurement() == (V0 / car.wheel_radius_m,) * 4
     assert CORNERS == ('fl', 'fr', 'rl', 'rr')

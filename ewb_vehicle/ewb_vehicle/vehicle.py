@@ -34,8 +34,6 @@ import collections
 import math
 from typing import Sequence
 
-import numpy as np
-
 from ewb_vehicle.params import FRONT, GRAVITY_M_S2, LEFT, VehicleParams
 from ewb_vehicle.road import Road
 from ewb_vehicle.tyre import TyreCurve, tyre_curve
@@ -192,11 +190,13 @@ class Vehicle:
         side = 'left' if LEFT[corner] else 'right'
         return self.road.surface_at(side, self.travel_m + self._offset[corner])
 
-    def wheel_speed_measurement(self) -> np.ndarray:
+    def wheel_speed_measurement(self) -> tuple[float, float, float, float]:
         """The four wheel-speed sensor readings now, rad/s (exact without a tone wheel)."""
         if self.sensors is None:
-            return np.array(self.wheel_speed_rad_s)
-        return np.array([s.read(self.t_s) for s in self.sensors])
+            w = self.wheel_speed_rad_s
+        else:
+            w = [s.read(self.t_s) for s in self.sensors]
+        return w[0], w[1], w[2], w[3]
 
     # -- physics --------------------------------------------------------------------------------
     def _curve(self, i: int) -> TyreCurve:
