@@ -9,6 +9,7 @@
 
   <exec_depend>ewb_plant</exec_depend>
   <exec_depend>ewb_controller</exec_depend>
+  <exec_depend>ewb_vehicle</exec_depend>
   <exec_depend>ewb_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--version', action='version', version=version_of('ewb_sim'))
     sub = parser.add_subparsers(dest='command', required=True,
-                                metavar='{run,reproduce,bound,bode,sweep}')
+                                metavar='{run,reproduce,bound,bode,sweep,vehicle}')
     run = sub.add_parser('run', help='simulate one scenario; writes metrics.json, trace.csv, '
                          'plot.png', epilog=_METRICS_HELP,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help='a running Dask scheduler [an embedded LocalCluster]')
     swp.add_argument('--workers', type=int, default=None, metavar='N',
                      help='workers of the embedded LocalCluster [one per core]')
+    from ewb_sim.vehicle_cli import add_vehicle_parser
+    add_vehicle_parser(sub)
     return parser
 
 
@@ -93,6 +95,9 @@ def _print_metrics(metrics: dict) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == 'vehicle':
+        from ewb_sim.vehicle_cli import main_vehicle
+        return main_vehicle(args, parser.prog)
     if args.command == 'bound':
         from ewb_sim.bound import main_bound
         try:
