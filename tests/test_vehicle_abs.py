@@ -215,19 +215,30 @@ def test_split_mu_stops_without_lock_and_the_rear_goes_select_low(bare, abs_mode
     assert m['ideal_distance_m'] == pytest.approx(ideal_split, rel=1e-9)
 
 
-@pytest.mark.parametrize('abs_mode,actuator', [('rule', 'ewb'), ('slip', 'ideal')])
-def test_dry_to_ice_mid_stop_without_lock(bare, abs_mode, actuator):
-    # The EWB's release from ~20 kN takes ~80 ms at 12 V (docs/vehicle.md): most of the
-    # front wheels' lock after the change is the actuator's.
-    road = Road.uniform('dry_asphalt').with_change(15.0, 'ice')
-    trace, m = _stop(bare, road, abs_mode, actuator)
+DRY_TO_ICE = Road.uniform('dry_asphalt').with_change(15.0, 'ice')
+
+
+@pytest.mark.parametrize('abs_mode', ['rule', 'slip'])
+def test_dry_to_ice_mid_stop_without_lock(bare, abs_mode):
+    trace, m = _stop(bare, DRY_TO_ICE, abs_mode, 'ideal')
     assert trace.stopped and m['longest_lock_s'] <= 0.1
     assert m['stopping_distance_m'] > m['ideal_distance_m']
-    # On ice after the change, still no lock: the law found the new road.
     # On ice after the change (and above the law's cut-off speed), the law has found the new
     # road: the clamp forces stay near what ice carries (~0.7 kN at a front wheel).
     on_ice = (trace.travel_m > 15.0 + bare.wheelbase_m + 5.0) & (trace.speed_m_s > 1.0)
     assert on_ice.sum() > 10000 and trace.clamp_force_N[on_ice].max() < 3e3
+
+
+@pytest.mark.parametrize('abs_mode', ['rule', 'slip'])
+def test_the_ewb_through_a_dry_to_ice_change(bare, abs_mode):
+    # The change and 2.3 s on ice with the EWB corners (the whole 45 s stop is a row of
+    # docs/vehicle.md). The EWB's release from ~20 kN takes 70-95 ms at 12 V: most of the
+    # front wheels' lock after the change is the actuator's.
+    trace, m = _stop(bare, DRY_TO_ICE, abs_mode, max_time_s=3.0)
+    assert trace.travel_m[-1] > 15.0 + bare.wheelbase_m + 20.0
+    assert m['longest_lock_s'] <= 0.1
+    on_ice = trace.travel_m > 15.0 + bare.wheelbase_m + 5.0
+    assert trace.clamp_force_N[on_ice].max() < 3e3
 
 
 @pytest.mark.parametrize('abs_mode', ['rule', 'slip'])

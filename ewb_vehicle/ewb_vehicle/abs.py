@@ -15,9 +15,9 @@ Pedal unit: the pedal asks for the *front* clamp force in newtons (``step:30000`
   (bounded by an assumed maximum);
 * :class:`PassThrough` (``--abs off``), :class:`RuleBasedAbs` (``rule``: phase-plane rules on
   wheel deceleration and slip with clamp-force hold/decrease/increase phases) and
-  :class:`SlipControlAbs` (``slip``: a PI on the estimated slip, gain-scheduled on speed). Both
-  anti-lock laws run the rear axle select-low: one channel for both rear wheels, driven by
-  the worse of the two.
+  :class:`SlipControlAbs` (``slip``: a PI on the estimated slip with a slip-rate lead,
+  gain-scheduled on speed). Both anti-lock laws run the rear axle select-low: one channel
+  for both rear wheels, driven by the worse of the two.
 """
 
 from __future__ import annotations
@@ -311,10 +311,15 @@ class _LawBase:
         self.distribution = BrakeDistribution(params, distribution)
         self.estimator = SpeedEstimator(params.wheel_radius_m, estimator)
         self.observer = _WheelObserver(params.wheel_radius_m, accel_window_s)
+        self.channels: Sequence[_RuleChannel | _SlipChannel] = ()
+        self._t_prev = math.nan
 
     def reset(self) -> None:
         self.estimator.reset()
         self.observer.reset()
+        for channel in self.channels:
+            channel.reset()
+        self._t_prev = math.nan
 
     def pedal_only(self, pedal_N: float) -> tuple[float, float, float, float]:
         return self.distribution.split(pedal_N, 0.0)
@@ -329,17 +334,24 @@ class _LawBase:
         k_t = p.brake_faces * self.design_pad_mu * p.brake_radius_m(wheel)
         return p.wheel_inertia_kg_m2(wheel) / (p.wheel_radius_m * k_t)
 
-    def _observe(self, t_s: float, measurement: WheelSpeeds) -> tuple[float, list[float]]:
-        """(v_ref, estimated slip per wheel in [0, 1]); the accelerations are in
-        ``self.observer.accel_m_s2``."""
+    def _observe(self, t_s: float, measurement: WheelSpeeds, pedal_N: float
+                 ) -> tuple[float, float, list[float], tuple[float, float, float, float]]:
+        """What every law reads each period: (time since the last sample s, v_ref, the
+        estimated slip per wheel in [0, 1], the distributed pedal); the wheels' accelerations
+        are in ``self.observer.accel_m_s2``."""
         speeds = measurement.wheel_speed_rad_s
         if len(speeds) != 4 or not all(math.isfinite(w) and w >= 0.0 for w in speeds):
             raise ValueError(f'wheel_speed_rad_s={speeds!r}: need 4 finite values >= 0')
+        dt = 0.0 if math.isnan(self._t_prev) else max(t_s - self._t_prev, 0.0)
+        self._t_prev = t_s
         v_ref = self.estimator.update(t_s, speeds)
         u = self.observer.update(t_s, speeds)
         div = max(v_ref, self.params.slip_speed_floor_m_s)
         slip = [min(max((v_ref - ui) / div, 0.0), 1.0) for ui in u]
-        return v_ref, slip
+        load = self.distribution.config.mode == 'load'
+        pedal = self.distribution.split(pedal_N,
+                                        self.estimator.deceleration_m_s2 if load else 0.0)
+        return dt, v_ref, slip, pedal
 
     def _output(self, demand: Sequence[float], slip: Sequence[float],
                 phase: Sequence[Phase]) -> AbsOutput:
@@ -360,9 +372,7 @@ class PassThrough(_LawBase):
         super().__init__(params, distribution, estimator, 0.004)
 
     def update(self, t_s: float, measurement: WheelSpeeds, pedal_N: float) -> AbsOutput:
-        _, slip = self._observe(t_s, measurement)
-        demand = self.distribution.split(pedal_N, self.estimator.deceleration_m_s2
-                                         if self.distribution.config.mode == 'load' else 0.0)
+        _, _, slip, demand = self._observe(t_s, measurement, pedal_N)
         return self._output(demand, slip, (Phase.PEDAL,) * 4)
 
 
@@ -549,30 +559,21 @@ class RuleBasedAbs(_LawBase):
     def __init__(self, params: VehicleParams, config: RuleConfig | None = None,
                  distribution: DistributionConfig | None = None,
                  estimator: EstimatorConfig | None = None,
-                 actuator_slew_N_s: float = math.inf) -> None:
+                 actuator_slew_N_s: float = math.inf,
+                 design_pad_mu: float = DESIGN_PAD_MU) -> None:
         self.config = RuleConfig() if config is None else config
         super().__init__(params, distribution, estimator, self.config.accel_window_s,
-                         actuator_slew_N_s)
-        self.channels = [_RuleChannel(self.force_per_accel(w[0])) for w in CHANNELS]
-        self._t_prev = math.nan
-
-    def reset(self) -> None:
-        super().reset()
-        for c in self.channels:
-            c.reset()
-        self._t_prev = math.nan
+                         actuator_slew_N_s, design_pad_mu)
+        self.channels = self._rule_channels = [_RuleChannel(self.force_per_accel(w[0]))
+                                               for w in CHANNELS]
 
     def update(self, t_s: float, measurement: WheelSpeeds, pedal_N: float) -> AbsOutput:
-        v_ref, slip = self._observe(t_s, measurement)
-        dt = 0.0 if math.isnan(self._t_prev) else max(t_s - self._t_prev, 0.0)
-        self._t_prev = t_s
+        dt, v_ref, slip, pedal = self._observe(t_s, measurement, pedal_N)
         decel = self.estimator.deceleration_m_s2
-        pedal = self.distribution.split(pedal_N, decel if self.distribution.config.mode ==
-                                        'load' else 0.0)
         accel = self.observer.accel_m_s2
         demand = [0.0] * 4
         phase = [Phase.PEDAL] * 4
-        for channel, wheels in zip(self.channels, CHANNELS):
+        for channel, wheels in zip(self._rule_channels, CHANNELS):
             # Select-low: the worse wheel of the channel drives it.
             a = min(accel[i] for i in wheels)
             s = max(slip[i] for i in wheels)
@@ -599,8 +600,6 @@ class SlipConfig:
         the reference speed (gain scheduling, docs/vehicle.md).
     integral_ratio : float
         Integral corner frequency as a share of the bandwidth.
-    design_pad_mu : float
-        Pad friction the brake-torque gain assumes (the corners' design mu_c).
     activation_slip : float
         The PI takes over from the pedal once the slip exceeds this.
     probe_interval_s : float
@@ -620,7 +619,6 @@ class SlipConfig:
     derivative_time_s: float = 0.02
     bandwidth_rad_s: float = 40.0
     integral_ratio: float = 0.25
-    design_pad_mu: float = 0.35
     activation_slip: float = 0.15
     probe_interval_s: float = 0.3
     probe_share: float = 0.3
@@ -631,7 +629,7 @@ class SlipConfig:
 
     def __post_init__(self) -> None:
         _check_positive(self, ('target_slip', 'bandwidth_rad_s', 'integral_ratio',
-                               'design_pad_mu', 'activation_slip', 'probe_interval_s',
+                               'activation_slip', 'probe_interval_s',
                                'probe_time_s', 'dump_slip', 'min_speed_m_s',
                                'accel_window_s'))
         if not (math.isfinite(self.derivative_time_s) and self.derivative_time_s >= 0.0):
@@ -654,13 +652,17 @@ class _SlipChannel:
 
 
 class SlipControlAbs(_LawBase):
-    """PI on the estimated slip per channel (the rear select-low), gain-scheduled on speed.
+    """PI on the estimated slip per channel (the rear select-low), gain-scheduled on speed,
+    its proportional part on the slip predicted ``derivative_time_s`` ahead.
 
     The linearised wheel at speed v turns a clamp-force change into a slip rate
     ``ds/dt = R k_T / (J v) dF_N`` (k_T = n_faces mu_c r_eff, the brake torque per newton), an
-    integrator at the peak of mu(s) where the tyre's own slope vanishes: the PI
-    ``F = I + K_p e``, ``dI/dt = K_p w_i e`` with ``K_p = w_c J v / (R k_T)`` crosses over at
-    w_c at every speed. The integrator is clamped to [0, pedal] (anti-windup).
+    integrator at the peak of mu(s) where the tyre's own slope vanishes: the law
+    ``F = I + K_p (s* - s - T_d ds/dt)``, ``dI/dt = K_p w_i (s* - s)`` with
+    ``K_p = w_c J v / (R k_T)`` crosses over at w_c at every speed; T_d's lead makes up for the
+    brake's lag. The integrator is clamped to [0, pedal] (anti-windup); it starts from the
+    force the brake has reached when the slip (or the predicted slip) first exceeds
+    ``activation_slip``.
     """
 
     name = 'slip'
@@ -668,42 +670,34 @@ class SlipControlAbs(_LawBase):
     def __init__(self, params: VehicleParams, config: SlipConfig | None = None,
                  distribution: DistributionConfig | None = None,
                  estimator: EstimatorConfig | None = None,
-                 actuator_slew_N_s: float = math.inf) -> None:
+                 actuator_slew_N_s: float = math.inf,
+                 design_pad_mu: float = DESIGN_PAD_MU) -> None:
         self.config = SlipConfig() if config is None else config
         super().__init__(params, distribution, estimator, self.config.accel_window_s,
-                         actuator_slew_N_s)
-        self.channels = [_SlipChannel() for _ in CHANNELS]
-        self._t_prev = math.nan
+                         actuator_slew_N_s, design_pad_mu)
+        self.channels = self._slip_channels = [_SlipChannel() for _ in CHANNELS]
+        self._per_accel = [self.force_per_accel(i) for i in range(4)]
         self._probe_since = math.nan
 
     def reset(self) -> None:
         super().reset()
-        for c in self.channels:
-            c.reset()
-        self._t_prev = math.nan
         self._probe_since = math.nan
 
     def _gain(self, wheel: int, v_ref: float) -> float:
-        p, cfg = self.params, self.config
-        k_t = p.brake_faces * cfg.design_pad_mu * p.brake_radius_m(wheel)
-        v = max(v_ref, p.slip_speed_floor_m_s)
-        return cfg.bandwidth_rad_s * p.wheel_inertia_kg_m2(wheel) * v \
-            / (p.wheel_radius_m * k_t)
+        """K_p = w_c J v / (R k_T), N per unit slip."""
+        v = max(v_ref, self.params.slip_speed_floor_m_s)
+        return self.config.bandwidth_rad_s * v * self._per_accel[wheel]
 
     def update(self, t_s: float, measurement: WheelSpeeds, pedal_N: float) -> AbsOutput:
         cfg = self.config
-        v_ref, slip = self._observe(t_s, measurement)
-        dt = 0.0 if math.isnan(self._t_prev) else max(t_s - self._t_prev, 0.0)
-        self._t_prev = t_s
+        dt, v_ref, slip, pedal = self._observe(t_s, measurement, pedal_N)
         est = self.estimator
-        pedal = self.distribution.split(pedal_N, est.deceleration_m_s2
-                                        if self.distribution.config.mode == 'load' else 0.0)
         probing = self._probe(t_s)
         demand = [0.0] * 4
         phase = [Phase.PEDAL] * 4
         accel = self.observer.accel_m_s2
         v_div = max(v_ref, self.params.slip_speed_floor_m_s)
-        for k, (channel, wheels) in enumerate(zip(self.channels, CHANNELS)):
+        for k, (channel, wheels) in enumerate(zip(self._slip_channels, CHANNELS)):
             limit = pedal[wheels[0]]
             worst = max(wheels, key=lambda i: slip[i])
             s = slip[worst]
@@ -749,7 +743,7 @@ class SlipControlAbs(_LawBase):
                 self._probe_since = math.nan
                 return False
             return True
-        if self.channels[2].active and t_s - est.last_anchor_s >= cfg.probe_interval_s:
+        if self._slip_channels[2].active and t_s - est.last_anchor_s >= cfg.probe_interval_s:
             self._probe_since = t_s
             return True
         return False
@@ -758,17 +752,21 @@ class SlipControlAbs(_LawBase):
 def make_abs(mode: str, params: VehicleParams, *, rule: RuleConfig | None = None,
              slip: SlipConfig | None = None, distribution: DistributionConfig | None = None,
              estimator: EstimatorConfig | None = None,
-             actuator_slew_N_s: float = math.inf) -> AbsLaw:
+             actuator_slew_N_s: float = math.inf,
+             design_pad_mu: float = DESIGN_PAD_MU) -> AbsLaw:
     """The law of ``--abs MODE`` (off, rule, slip).
 
-    ``actuator_slew_N_s`` is the laws' model of the brake: the clamp force follows the demand
-    at this slew at most (inf: the ideal actuator), so that a hold, a release or the slip
-    controller's start begins from the force the brake has, not from the pedal's demand.
+    ``actuator_slew_N_s`` and ``design_pad_mu`` are the laws' model of the brake: the clamp
+    force follows the demand at this slew at most (inf: the ideal actuator), so that a hold, a
+    release or the slip controller's start begins from the force the brake has, not from the
+    pedal's demand; and a newton of clamp force is n_faces mu_c r_eff of brake torque.
     """
     if mode == 'off':
         return PassThrough(params, distribution, estimator)
     if mode == 'rule':
-        return RuleBasedAbs(params, rule, distribution, estimator, actuator_slew_N_s)
+        return RuleBasedAbs(params, rule, distribution, estimator, actuator_slew_N_s,
+                            design_pad_mu)
     if mode == 'slip':
-        return SlipControlAbs(params, slip, distribution, estimator, actuator_slew_N_s)
+        return SlipControlAbs(params, slip, distribution, estimator, actuator_slew_N_s,
+                              design_pad_mu)
     raise ValueError(f'abs={mode!r}: expected one of {", ".join(ABS_MODES)}')

@@ -8,7 +8,9 @@ demand > 0), so that the brake's build-up is part of the stop. ``v0`` is the spe
   resistance), which no anti-lock law beats - on a uniform surface with the resistances off
   exactly ``v0^2 / (2 mu_peak g)``;
 * MFDD (UN R13): ``(v_b^2 - v_e^2) / (25.92 (s_e - s_b))`` with v in km/h and s in m, between
-  ``v_b = 0.8 v0`` and ``v_e = 0.1 v0``; ``mfdd_to_peak = MFDD / (mu_peak g)``;
+  ``v_b = 0.8 v0`` and ``v_e = 0.1 v0``; ``mfdd_to_peak = MFDD / (mu_peak g)`` with mu_peak
+  the surface's peak, on split-mu the mean of the two sides' (the ideal's), and none where
+  the surface changes along the road;
 * adhesion utilisation (UN R13-H): ``epsilon = z_AL / k_M`` with z_AL the braking rate with the
   anti-lock law cycling, here timed from 40 to 20 km/h (``z = 0.566 / t``), and k_M the
   adhesion the car could use at best, known exactly in simulation (mu_peak, effective);
@@ -164,6 +166,7 @@ def stop_metrics(trace: VehicleTrace) -> dict[str, Any]:
     bare = ideal_distance_m(p, trace.road, v0, x0, trace.tyre, trace.speed_term_s_m,
                             resistances=False)
     mu_peak = v0 * v0 / (2.0 * g * bare)
+    along = not (trace.road.changes('left') or trace.road.changes('right'))
     mfdd = mfdd_m_s2(trace.speed_m_s[k0:], trace.travel_m[k0:], v0)
     # z_AL from 40 to 20 km/h.
     speed, t = trace.speed_m_s[k0:], trace.t_s[k0:]
@@ -190,8 +193,10 @@ def stop_metrics(trace: VehicleTrace) -> dict[str, Any]:
         'mu_peak': mu_peak,
         'mean_deceleration_m_s2': _none_if_nan(v0 / duration),
         'mfdd_m_s2': _none_if_nan(mfdd),
-        'mfdd_to_peak': _none_if_nan(mfdd / (mu_peak * g)),
-        'adhesion_utilisation': _none_if_nan(z_al / mu_peak),
+        # Along a road that changes, MFDD's window spans two surfaces: no single peak to
+        # divide by.
+        'mfdd_to_peak': _none_if_nan(mfdd / (mu_peak * g)) if along else None,
+        'adhesion_utilisation': _none_if_nan(z_al / mu_peak) if along else None,
         'longest_lock_s': max(longest),
         'longest_lock_per_wheel_s': _per_corner(longest),
         'slip_rms': _per_corner(slip_rms),

@@ -221,9 +221,11 @@ class VehicleSpec:
                 for mu, eta in zip(self.pad_mu, self.screw_efficiency)]
 
     def law(self, vehicle: VehicleParams) -> AbsLaw:
+        """The anti-lock law, with its model of the brake: the EWB's slew (or none for the
+        ideal actuator) and the EWB parameter file's design pad friction."""
         slew = EWB_SLEW_N_S if self.actuator == 'ewb' else math.inf
         return make_abs(self.abs, vehicle, distribution=DistributionConfig(self.distribution),
-                        actuator_slew_N_s=slew)
+                        actuator_slew_N_s=slew, design_pad_mu=self.ewb().pad_mu_nominal)
 
     def as_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
