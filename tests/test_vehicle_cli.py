@@ -51,6 +51,10 @@ def test_a_run_writes_metrics_trace_and_plot(tmp_path):
     (['--speed-kmh', '-5'], '--speed-kmh=-5.0: must lie in (0, 300]'),
     (['--surface-change', '5:x:ice'], "X_M='x' is not a number"),
     (['--surface-change', 'up:5:ice'], "--surface-change='up': the side must be left"),
+    (['--abs', 'esp'], "--abs='esp': expected one of off, rule, slip"),
+    (['--controller', 'full-smc'], "--controller='full-smc': expected one of asmc, smc, pi"),
+    (['--speed-kmh', 'fast'], "--speed-kmh='fast': expected a number"),
+    (['--sensor-teeth', '4.5'], "--sensor-teeth='4.5': expected a whole number"),
 ])
 def test_bad_options_are_one_line_exit_2_and_nothing_written(tmp_path, capsys, args,
                                                             message):

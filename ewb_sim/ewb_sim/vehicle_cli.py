@@ -51,6 +51,21 @@ def _per_corner(option: str, text: str, default: Sequence[float]) -> tuple[float
     return tuple(values)
 
 
+def _number(option: str, value: Any, whole: bool = False) -> Any:
+    """An option's number (argparse leaves them text, so that a bad one is refused in the
+    same single line as every other bad option)."""
+    if value is None or isinstance(value, (int, float)):
+        return value
+    try:
+        number = float(value)
+        if whole and number != int(number):
+            raise ValueError
+    except ValueError:
+        kind = 'a whole number' if whole else 'a number'
+        raise SpecError(f'{option}={value!r}: expected {kind}') from None
+    return int(number) if whole else number
+
+
 def _surface_change(text: str) -> tuple[float, str, str | None]:
     """``[left:|right:]X_M:SURFACE``."""
     parts = text.split(':')
@@ -84,35 +99,38 @@ def add_vehicle_parser(sub: Any) -> None:
                    metavar='[SIDE:]X_M:SURFACE',
                    help='from X_M metres along the road (the front axle starts at 0) the '
                    'surface is SURFACE, on one side or both; repeatable')
-    p.add_argument('--speed-kmh', type=float, default=d['speed_kmh'].default, metavar='KMH',
+    p.add_argument('--speed-kmh', default=d['speed_kmh'].default, metavar='KMH',
                    help='initial speed [%(default)s]')
-    p.add_argument('--abs', choices=ABS_MODES, default=d['abs'].default,
+    p.add_argument('--abs', metavar='{' + ','.join(ABS_MODES) + '}',
+                   default=d['abs'].default,
                    help='anti-lock law: off (the distributed pedal), rule (phase-plane rules), '
                    'slip (PD/PI on the estimated slip) [%(default)s]')
     p.add_argument('--pedal', default=d['pedal'].default, metavar='SPEC',
                    help='the pedal: the FRONT clamp-force demand in N as a demand profile '
                    '(step:F[,T_S], modified:F[,RISE_S], ...; the rear gets its share) '
                    '[%(default)s]')
-    p.add_argument('--distribution', choices=('static', 'load'),
+    p.add_argument('--distribution', metavar='{static,load}',
                    default=d['distribution'].default,
                    help='front/rear split: static (ideal at 0.8 g) or load (ideal at the '
                    'estimated deceleration) [%(default)s]')
-    p.add_argument('--tyre', choices=TYRE_MODELS, default=d['tyre'].default,
+    p.add_argument('--tyre', metavar='{' + ','.join(TYRE_MODELS) + '}',
+                   default=d['tyre'].default,
                    help='tyre-road friction model [%(default)s]')
-    p.add_argument('--speed-term', type=float, default=d['speed_term_s_m'].default,
+    p.add_argument('--speed-term', default=d['speed_term_s_m'].default,
                    metavar='C4', help="the tyre's speed term exp(-c4 v), s/m; 0 off "
                    '(published 0.02-0.04) [%(default)s]')
-    p.add_argument('--actuator', choices=ACTUATORS, default=d['actuator'].default,
+    p.add_argument('--actuator', metavar='{' + ','.join(ACTUATORS) + '}',
+                   default=d['actuator'].default,
                    help='the corners: the EWB with its controller, or the ideal actuator '
                    '(clamp force = demand) [%(default)s]')
-    p.add_argument('--controller', choices=CORNER_CONTROLLERS,
+    p.add_argument('--controller', metavar='{' + ','.join(CORNER_CONTROLLERS) + '}',
                    default=d['controller'].default,
                    help="each EWB corner's law: adaptive SMC, fixed SMC, PI baseline "
                    '[%(default)s]')
-    p.add_argument('--reference', choices=('step', 'modified'), default=d['reference'].default,
+    p.add_argument('--reference', metavar='{step,modified}', default=d['reference'].default,
                    help='asmc/smc reference shaping (modified re-plans 0.2 s at every demand '
                    'change: too slow for ABS) [%(default)s]')
-    p.add_argument('--sliding-law', choices=('paper', 'time-optimal'),
+    p.add_argument('--sliding-law', metavar='{paper,time-optimal}',
                    default=d['sliding_law'].default,
                    help='asmc/smc sliding law [%(default)s]')
     p.add_argument('--mu', default=None, metavar='X|fl=X,...',
@@ -125,15 +143,15 @@ def add_vehicle_parser(sub: Any) -> None:
                    help='aerodynamic drag [the vehicle parameter file: on]')
     p.add_argument('--rolling', action=argparse.BooleanOptionalAction, default=None,
                    help='rolling resistance [the vehicle parameter file: on]')
-    p.add_argument('--sensor-teeth', type=int, default=None, metavar='N',
+    p.add_argument('--sensor-teeth', default=None, metavar='N',
                    help='tone-wheel teeth of the wheel-speed sensors; 0 exact [file: 0]')
     p.add_argument('--vehicle-params', default=None, metavar='FILE.yaml',
                    help='vehicle parameter file [ewb_vehicle/config/midsize_car.yaml]')
     p.add_argument('--params', default=None, metavar='FILE.yaml',
                    help='EWB parameter file [the nominal set]')
-    p.add_argument('--rate', type=float, default=d['rate_hz'].default, metavar='HZ',
+    p.add_argument('--rate', default=d['rate_hz'].default, metavar='HZ',
                    help='control rate of the corners and the ABS [%(default)s]')
-    p.add_argument('--max-time', type=float, default=None, metavar='S',
+    p.add_argument('--max-time', default=None, metavar='S',
                    help='give up after this long [twice the locked stop on the slipperiest '
                    'surface + 2 s]')
     p.add_argument('--out', required=True, metavar='DIR', help='output directory')
@@ -152,14 +170,16 @@ def spec_from_vehicle_args(args: argparse.Namespace) -> Any:
         return VehicleSpec(
             surface=args.surface, surface_left=args.surface_left,
             surface_right=args.surface_right, surface_changes=changes,
-            speed_kmh=args.speed_kmh, abs=args.abs, pedal=args.pedal, tyre=args.tyre,
-            speed_term_s_m=args.speed_term, actuator=args.actuator,
+            speed_kmh=_number('--speed-kmh', args.speed_kmh), abs=args.abs, pedal=args.pedal,
+            tyre=args.tyre, speed_term_s_m=_number('--speed-term', args.speed_term),
+            actuator=args.actuator,
             controller=args.controller, reference=args.reference,
             sliding_law=args.sliding_law, pad_mu=pad_mu, screw_efficiency=eta,  # type: ignore
             aero_drag=args.aero, rolling_resistance=args.rolling,
-            distribution=args.distribution, sensor_teeth=args.sensor_teeth,
-            vehicle_params=args.vehicle_params, ewb_params=args.params, rate_hz=args.rate,
-            max_time_s=args.max_time)
+            distribution=args.distribution,
+            sensor_teeth=_number('--sensor-teeth', args.sensor_teeth, whole=True),
+            vehicle_params=args.vehicle_params, ewb_params=args.params,
+            rate_hz=_number('--rate', args.rate), max_time_s=_number('--max-time', args.max_time))
     except VehicleSpecError as exc:
         raise SpecError(str(exc)) from None
 

@@ -99,8 +99,8 @@ class DistributionConfig:
     ----------
     mode : str
         ``static``: the ideal ratio at ``design_deceleration_g``, fixed; ``load``: the ideal
-        ratio at the estimated deceleration (at least ``design_deceleration_g`` until the car
-        decelerates, so that the first application does not over-brake the rear).
+        ratio at the estimated deceleration, never that of less than
+        ``design_deceleration_g`` (a fresh application would over-brake the rear).
     design_deceleration_g : float
         Deceleration (in g) at which the static split is ideal; above it the rear tends to
         lock first, which the anti-lock law then handles.
@@ -548,10 +548,13 @@ class _RuleChannel:
 class RuleBasedAbs(_LawBase):
     """Phase-plane anti-lock law on wheel deceleration and slip (see :class:`RuleConfig`).
 
-    Per channel: the pedal passes through until a lock tendency (the wheel decelerates faster
-    than the reference by ``onset_margin``): hold; above ``release_slip`` release along a ramp;
-    once the deceleration is over, hold low while the wheel recovers; rebuild with a step and a
-    slower ramp until the next lock tendency, which starts the next cycle at the force it found.
+    Per channel: the pedal passes through until a lock tendency (the wheel decelerating
+    faster than the reference by ``onset_margin`` above ``onset_slip``, or by
+    ``steep_margin``): hold the force the brake has; above ``release_slip`` release (a step,
+    then a ramp; all off near lock); once the wheel turns back up, hold low while it
+    recovers; rebuild with a step and a slower ramp towards the last lock force, or towards
+    what the recovery showed the road carries where that is less, until the next lock
+    tendency starts the next cycle at the force it found.
     """
 
     name = 'rule'

@@ -140,5 +140,5 @@ def simulate_stop(vehicle: Vehicle, corners: Sequence[Corner], law: AbsLaw,
         t_s=data[:, 0], pedal_N=data[:, 1], speed_m_s=data[:, 2], travel_m=data[:, 3],
         deceleration_m_s2=data[:, 4], speed_hat_m_s=data[:, 5], phase=np.asarray(
             phases, dtype=np.int8), params=p, road=vehicle.road, tyre=vehicle.tyre,
-        speed_term_s_m=next(iter(vehicle.curves.values())).speed_term_s_m,
+        speed_term_s_m=vehicle.speed_term_s_m,
         period_s=float(period_s), stopped=vehicle.stopped, **quad)

@@ -141,6 +141,7 @@ class Vehicle:
         self.params = params
         self.road = road
         self.tyre = tyre
+        self.speed_term_s_m = float(speed_term_s_m)
         curves = {s: tyre_curve(s, tyre, speed_term_s_m) for s in road.surfaces}
         self.curves: dict[str, TyreCurve] = curves
         p = params
