@@ -26,8 +26,8 @@ EXECUTABLES = {'ewb_plant': ('plant', 'ewb-plant'),
                'ewb_controller': ('controller', 'demand', 'ewb-controller',
                                   'ewb-demand'),
                'ewb_recorder': ('recorder', 'bag', 'ewb-recorder', 'ewb-bag')}
-PACKAGES = ('ewb_msgs_py', 'ewb_runtime', 'ewb_plant', 'ewb_controller', 'ewb_sim',
-            'ewb_recorder', 'ewb_bringup')
+PACKAGES = ('ewb_msgs_py', 'ewb_runtime', 'ewb_plant', 'ewb_controller', 'ewb_vehicle',
+            'ewb_sim', 'ewb_recorder', 'ewb_bringup')
 
 
 @pytest.fixture(scope='module')
@@ -73,8 +73,10 @@ def test_every_executable_is_where_ros2_run_looks(colcon_install):
         assert (colcon_install / package / 'share' / package / 'package.xml').is_file()
     assert (colcon_install / 'ewb_plant' / 'share' / 'ewb_plant' / 'config' /
             'ewb_nominal.yaml').is_file()
+    assert (colcon_install / 'ewb_vehicle' / 'share' / 'ewb_vehicle' / 'config' /
+            'midsize_car.yaml').is_file()
     code = ('import ewb_plant, ewb_controller, ewb_msgs_py, ewb_recorder, ewb_runtime, ewb_sim, '
-            'ewb_bringup; '
+            'ewb_bringup, ewb_vehicle; '
             'print(ewb_plant.__file__, ewb_recorder.__file__)')
     where = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                            env=dict(os.environ, **ros_env(colcon_install)), check=True)

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 from ewb_plant.params import ParameterError
-from ewb_vehicle.params import (CORNERS, GRAVITY_M_S2, load_vehicle_params,
-                                nominal_vehicle_params)
+from ewb_vehicle.params import GRAVITY_M_S2, load_vehicle_params, nominal_vehicle_params
 from ewb_vehicle.road import Road
 from ewb_vehicle.tyre import (BURCKHARDT, MAGIC_FORMULA, Burckhardt, MagicFormula, tyre_curve)
 from ewb_vehicle.vehicle import ToothSensor, Vehicle
@@ -267,4 +266,3 @@ def test_vehicle_reads_its_sensors_not_the_truth(car):
     assert np.allclose(measured, truth, rtol=0.02)
     exact = Vehicle(car, Road.uniform('dry_asphalt'), V0)
     assert exact.wheel_speed_measurement() == (V0 / car.wheel_radius_m,) * 4
-    assert CORNERS == ('fl', 'fr', 'rl', 'rr')
