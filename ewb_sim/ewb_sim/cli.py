@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--version', action='version', version=version_of('ewb_sim'))
     sub = parser.add_subparsers(dest='command', required=True,
-                                metavar='{run,reproduce,bound,bode,sweep}')
+                                metavar='{run,reproduce,bound,bode,sweep,vehicle}')
     run = sub.add_parser('run', help='simulate one scenario; writes metrics.json, trace.csv, '
                          'plot.png', epilog=_METRICS_HELP,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -94,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
             '--overwrite', action='store_true',
             help=f'write into an existing --out that is not empty{resume}; the files replaced '
             'and those left from before are named on stderr')
+    from ewb_sim.vehicle_cli import add_vehicle_parser
+    add_vehicle_parser(sub)
     return parser
 
 
@@ -126,6 +128,9 @@ def _name_replaced(prog: str, out: Path, before: dict[str, tuple[int, int, int]]
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == 'vehicle':
+        from ewb_sim.vehicle_cli import main_vehicle
+        return main_vehicle(args, parser.prog)
     if args.command == 'bound':
         from ewb_sim.bound import main_bound
         try:
