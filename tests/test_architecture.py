@@ -21,7 +21,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ('ewb_msgs_py', 'ewb_runtime', 'ewb_plant', 'ewb_controller', 'ewb_vehicle',
-            'ewb_sim', 'ewb_recorder', 'ewb_bringup')
+            'ewb_sim', 'ewb_recorder', 'ewb_bringup', 'ewb_testing')
 PHYSICS = ('ewb_plant.params', 'ewb_plant.model', 'ewb_plant.discretize', 'ewb_plant.simulator',
            'ewb_plant.friction', 'ewb_plant.time_table', 'ewb_plant.driver',
            'ewb_plant.actuator', 'ewb_vehicle.params', 'ewb_vehicle.tyre', 'ewb_vehicle.road',
@@ -31,6 +31,12 @@ LAWS = ('ewb_controller.base', 'ewb_controller.asmc', 'ewb_controller.estimator'
         'ewb_controller.reference', 'ewb_controller.full_smc', 'ewb_controller.pi_baseline',
         'ewb_controller.factory', 'ewb_controller.demand_profiles', 'ewb_controller.inputs',
         'ewb_vehicle.abs')
+#: The pure per-corner steps and what they are made of: the supervision the nodes wrap and the
+#: offline runner drives alike (they may use the runtime's pure parts, never rclpy).
+CORES = ('ewb_plant.core', 'ewb_plant.config', 'ewb_plant.validation', 'ewb_controller.core',
+         'ewb_controller.config', 'ewb_controller.player', 'ewb_runtime.faults',
+         'ewb_runtime.timebase', 'ewb_runtime.status', 'ewb_runtime.guards',
+         'ewb_runtime.config', 'ewb_runtime.roundtrips', 'ewb_sim.corner', 'ewb_sim.faultfig')
 
 
 def _modules() -> dict[str, Path]:
@@ -135,6 +141,34 @@ def test_physics_and_laws_never_import_rclpy_nor_the_simulator(module):
     if module in LAWS:
         simulators = {'ewb_plant.simulator', 'ewb_plant.discretize'}
         assert not reached & simulators, (module, sorted(reached & simulators))
+
+
+@pytest.mark.parametrize('module', CORES)
+def test_the_supervision_cores_never_import_rclpy(module):
+    reached, names = closure(module)
+    assert not any(_top(n) == 'rclpy' for n in names), (module, sorted(
+        m for m in reached if any(_top(n) == 'rclpy' for n in imports_of(m))))
+
+
+def test_the_nodes_know_no_mode_and_stay_small():
+    """Which mode a node runs in is its pacer's business: no node module names a mode in its
+    code (a comparison with 'lockstep' or 'realtime', a ``lockstep`` flag); each node class is
+    at most 150 lines."""
+    modes = {'lockstep', 'realtime'}
+    for module in ('ewb_plant.plant_node', 'ewb_controller.controller_node',
+                   'ewb_controller.demand_node'):
+        tree = ast.parse(MODULES[module].read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Compare):
+                consts = {c.value for c in [node.left, *node.comparators]
+                          if isinstance(c, ast.Constant)}
+                assert not consts & modes, (module, node.lineno, ast.unparse(node))
+            if isinstance(node, (ast.Name, ast.Attribute)):
+                name = node.id if isinstance(node, ast.Name) else node.attr
+                assert name not in ('lockstep', 'realtime', 'mode'), (module, node.lineno)
+            if isinstance(node, ast.ClassDef) and node.name.endswith('Node'):
+                length = node.end_lineno - node.lineno + 1
+                assert length <= 150, (module, node.name, length)
 
 
 def test_the_offline_simulator_never_imports_rclpy():

@@ -69,6 +69,21 @@ def plant_params(values: dict[str, Any]) -> EWBParams:
     return params.replace(**changes) if changes else params
 
 
+def wait_for_start(node: 'PlantNode') -> bool:
+    """Until ``~/start`` is called, or (``autostart``) a controller is connected - an encoder
+    reader and a voltage writer - and discovery has settled a moment; False if stopping."""
+    from ewb_plant.discretize import warm_up
+    warm_up()
+    ready_since = None
+    while running() and not node.started:
+        if node.cfg.autostart and node.pub_encoder.get_subscription_count() > 0 \
+                and node.sub_voltage.get_publisher_count() > 0:
+            ready_since = ready_since or time.monotonic()
+            node.started = time.monotonic() - ready_since > 0.2
+        node.pacer.spin(0.02)
+    return running()
+
+
 def plant_specs() -> list[ParamSpec]:
     return [*specs_of(CommonConfig), *specs_of(PacerConfig), *specs_of(PlantConfig),
             *specs_of(DriverConfig), *effect_specs()]
@@ -195,23 +210,10 @@ class PlantNode(Node):
         return self.steps_total > 0 and self.core.k >= self.steps_total
 
     # -- the run --------------------------------------------------------------------------------
-    def _wait_for_start(self) -> bool:
-        from ewb_plant.discretize import warm_up
-        warm_up()
-        ready_since = None
-        while running() and not self.started:
-            if self.cfg.autostart and self.pub_encoder.get_subscription_count() > 0 \
-                    and self.sub_voltage.get_publisher_count() > 0:
-                ready_since = ready_since or time.monotonic()
-                # Let the rest of discovery settle before the first sample.
-                self.started = time.monotonic() - ready_since > 0.2
-            self.pacer.spin(0.02)
-        return running()
-
     def run(self) -> None:
         failed = True
         try:
-            if self._wait_for_start():
+            if wait_for_start(self):
                 self.get_logger().info('simulation started')
                 self.t_run = time.monotonic()
                 self.pacer.run_source(self)

@@ -11,6 +11,7 @@ from ewb_plant.config import PlantConfig
 from ewb_plant.driver import DriverConfig
 from ewb_plant.friction import parse_mu_profile
 from ewb_plant.params import EWBParams, ParameterError, check_pad_mu
+from ewb_runtime.config import config_from_values
 from ewb_runtime.faults import parse_faults
 
 __all__ = ['check_plant_values']
@@ -21,7 +22,6 @@ HORIZON_S = 10.0
 
 def check_plant_values(params: EWBParams, v: Mapping[str, Any]) -> None:
     """Raise ValueError naming the first setting the plant cannot run with."""
-    from ewb_runtime.parameters import config_from_values
     config_from_values(PlantConfig, v)
     config_from_values(DriverConfig, v)
     try:

@@ -9,9 +9,9 @@ scenario is written once. A field is a parameter when its metadata carries a ``d
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Mapping
 
-__all__ = ['param', 'CommonConfig', 'resolve_name']
+__all__ = ['param', 'CommonConfig', 'resolve_name', 'config_from_values']
 
 
 def param(doc: str, *, range: tuple[float, float] | None = None,
@@ -43,3 +43,11 @@ def resolve_name(name: str, namespace: str) -> str:
     if not name or name.startswith('/'):
         return name
     return f'{namespace.rstrip("/")}/{name}'
+
+
+def config_from_values(cls: type, values: Mapping[str, Any], **extra: Any) -> Any:
+    """Build ``cls`` from parameter values (fields without a parameter keep their default)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {k: v for k, v in values.items() if k in names}
+    kwargs.update(extra)
+    return cls(**kwargs)

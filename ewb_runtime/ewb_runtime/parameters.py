@@ -25,7 +25,7 @@ __all__ = ['param', 'ParamSpec', 'specs_of', 'declare_parameters', 'config_from_
            'fmt_value', 'ParameterBinding', 'check_overrides', 'help_text']
 
 
-from ewb_runtime.config import param  # noqa: E402 - re-exported: the nodes' one import
+from ewb_runtime.config import config_from_values, param  # noqa: E402,F401 - re-exported
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,14 +102,6 @@ def specs_of(cls: type, only: Iterable[str] | None = None,
                              range=meta.get('range'), choices=meta.get('choices'),
                              number_or_string=meta.get('number_or_string', False)))
     return out
-
-
-def config_from_values(cls: type, values: Mapping[str, Any], **extra: Any) -> Any:
-    """Build ``cls`` from parameter values (fields without a parameter keep their default)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    kwargs = {k: v for k, v in values.items() if k in names}
-    kwargs.update(extra)
-    return cls(**kwargs)
 
 
 #: Parameters rclpy declares itself on every node.
