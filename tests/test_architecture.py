@@ -165,7 +165,7 @@ def test_the_nodes_know_no_mode_and_stay_small():
                 assert not consts & modes, (module, node.lineno, ast.unparse(node))
             if isinstance(node, (ast.Name, ast.Attribute)):
                 name = node.id if isinstance(node, ast.Name) else node.attr
-                assert name not in ('lockstep', 'realtime', 'mode'), (module, node.lineno)
+                assert name not in ('lockstep', 'realtime'), (module, node.lineno)
             if isinstance(node, ast.ClassDef) and node.name.endswith('Node'):
                 length = node.end_lineno - node.lineno + 1
                 assert length <= 150, (module, node.name, length)

@@ -7,10 +7,14 @@ runner and the launcher build the same dataclasses, so a scenario is written onc
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from ewb_runtime.config import param
 
-__all__ = ['ControllerConfig', 'DemandConfig']
+__all__ = ['ControllerConfig', 'DemandConfig', 'check_burst']
+
+#: How many demand samples a lockstep reader keeps (the controller's, the recorder's).
+LOCKSTEP_DEMAND_DEPTH = 5000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,3 +62,15 @@ class DemandConfig:
         'stale-stamp, bad-stamp of the demand, bad-demand).'))
     fault_seed: int = dataclasses.field(default=0, metadata=param(
         "Seed of the schedule's random losses.", range=(0, 2**31 - 1)))
+
+
+def check_burst(pace: Any, cfg: DemandConfig) -> None:
+    """What one wake-up of a lockstep player may publish at once must fit its readers'
+    histories: more would drop the oldest unread samples and the run would no longer be the
+    offline run. ``pace``: the player's PacerConfig (mode, rate)."""
+    burst = int((cfg.lookahead_s + cfg.max_catch_up_s) * pace.rate_hz) + 1
+    if pace.mode == 'lockstep' and burst > LOCKSTEP_DEMAND_DEPTH:
+        raise ValueError(f'lookahead_s={cfg.lookahead_s!r}: with max_catch_up_s='
+                         f'{cfg.max_catch_up_s!r} at rate_hz={pace.rate_hz!r} up to {burst} '
+                         'samples at once, more than a lockstep reader keeps '
+                         f'({LOCKSTEP_DEMAND_DEPTH})')

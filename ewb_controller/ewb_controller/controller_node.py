@@ -46,6 +46,20 @@ def controller_specs() -> list[ParamSpec]:
             *specs_of(SMCConfig), *specs_of(PIConfig)]
 
 
+def aux_handler(take: Callable[[int, str, float], None], wrench: bool
+                ) -> Callable[[bytes, dict[str, Any]], None]:
+    """A handler of the force sensor (a WrenchStamped's force.z) or the supply (a
+    Vector3Stamped's x): ``take(stamp_ns, source, value)``."""
+    def on_sample(data: bytes, info: dict[str, Any]) -> None:
+        try:
+            t_ns, source, value = (cdr.decode_wrench(data)[:3] if wrench
+                                   else cdr.decode_vector3(data)[:3])
+        except ValueError:
+            return
+        take(t_ns, source, value)
+    return on_sample
+
+
 class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__('ewb_controller')
@@ -71,19 +85,19 @@ class ControllerNode(Node):
         self.encode_voltage = cdr.Vector3Writer(me)
         self.encode_vector = cdr.Vector3Writer(me)
         self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
-        q = ifc.control_qos(not self.pacer.realtime)
+        q = self.pacer.control_qos
         pub = self.status.publisher
         self.pub_voltage = pub(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE, q)
         self.pub_mu = pub(ifc.Vector3Stamped, ifc.PAD_MU_ESTIMATE, q)
         self.pub_force = pub(ifc.WrenchStamped, ifc.CLAMP_FORCE_ESTIMATE, q)
         sub = self.pacer.subscribe
         sub(ifc.JointState, ifc.ENCODER, q, self.on_encoder)
-        sub(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND, ifc.demand_qos(not self.pacer.realtime),
+        sub(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND, self.pacer.demand_qos,
             self.on_demand)
         if 'force' in self.core.aux:        # the PI baseline's force sensor
-            sub(ifc.WrenchStamped, ifc.CLAMP_FORCE, q, self._aux(self.core.on_force, True))
+            sub(ifc.WrenchStamped, ifc.CLAMP_FORCE, q, aux_handler(self.core.on_force, True))
         if 'supply' in self.core.aux:
-            sub(ifc.Vector3Stamped, ifc.SUPPLY_VOLTAGE, q, self._aux(self.core.on_supply, False))
+            sub(ifc.Vector3Stamped, ifc.SUPPLY_VOLTAGE, q, aux_handler(self.core.on_supply, False))
         self.get_logger().info(f'EWB controller: {law.name}, {pace.mode}, estimator='
                                f'{smc.estimator}, reference={smc.reference}')
 
@@ -151,33 +165,7 @@ class ControllerNode(Node):
             return
         self.core.on_demand(t_ns, source, info.get('publication_sequence_number'), value)
 
-    def _aux(self, take: Callable[[int, str, float], None], wrench: bool
-             ) -> Callable[[bytes, dict[str, Any]], None]:
-        def on_sample(data: bytes, info: dict[str, Any]) -> None:
-            try:
-                t_ns, source, value = (cdr.decode_wrench(data)[:3] if wrench
-                                       else cdr.decode_vector3(data)[:3])
-            except ValueError:
-                return
-            take(t_ns, source, value)
-        return on_sample
-
-    # -- the pacer's responder ------------------------------------------------------------------
-    def missing(self, stamp_ns: int) -> list[str]:
-        return self.core.missing(stamp_ns)
-
-    def is_end(self, item: EncoderIn) -> bool:
-        return item.end_of_run
-
-    def stamp(self, item: EncoderIn) -> int:
-        return item.stamp_ns
-
-    def tick(self) -> None:
-        self.core.tick()
-
-    def next_deadline_s(self) -> float | None:
-        return self.core.next_deadline_s()
-
+    # -- answers ---------------------------------------------------------------------------------
     def process(self, item: EncoderIn, advance: Callable[[int], None]) -> None:
         answer = self.core.process(item, advance)
         if answer is not None:
@@ -200,7 +188,7 @@ class ControllerNode(Node):
     def run(self) -> None:
         failed = True
         try:
-            self.pacer.run_responder(self, self.inbox)
+            self.pacer.run_responder(self.core, self.inbox, self.process)
             failed = False
         finally:
             self.status.finish('stopped', failed)

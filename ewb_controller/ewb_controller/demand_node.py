@@ -15,7 +15,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from ewb_controller.config import DemandConfig
+from ewb_controller.config import DemandConfig, check_burst
 from ewb_controller.demand_profiles import parse_demand_profile
 from ewb_controller.player import DemandPlayer
 from ewb_msgs_py import cdr, interface as ifc
@@ -33,17 +33,6 @@ def demand_specs() -> list[ParamSpec]:
     return [*specs_of(CommonConfig), *specs_of(PacerConfig), *specs_of(DemandConfig)]
 
 
-def check_burst(pace: PacerConfig, cfg: DemandConfig) -> None:
-    """What one wake-up may publish at once must fit the lockstep readers' histories: more
-    would drop the oldest unread samples and the run would no longer be the offline run."""
-    burst = int((cfg.lookahead_s + cfg.max_catch_up_s) * pace.rate_hz) + 1
-    if pace.mode == 'lockstep' and burst > ifc.DEEP_DEMAND_QOS.depth:
-        raise ValueError(f'lookahead_s={cfg.lookahead_s!r}: with max_catch_up_s='
-                         f'{cfg.max_catch_up_s!r} at rate_hz={pace.rate_hz!r} up to {burst} '
-                         f'samples at once, more than a lockstep reader keeps '
-                         f'({ifc.DEEP_DEMAND_QOS.depth})')
-
-
 class DemandNode(Node):
     def __init__(self) -> None:
         super().__init__('ewb_demand')
@@ -58,7 +47,7 @@ class DemandNode(Node):
                                    self.cfg.fault_seed)
         self.encode = cdr.WrenchWriter(self.get_fully_qualified_name())
         self.pub = self.status.publisher(ifc.WrenchStamped, ifc.CLAMP_FORCE_DEMAND,
-                                         ifc.demand_qos(not self.pacer.realtime))
+                                         self.pacer.demand_qos)
         self.published = 0
         self.get_logger().info(f'EWB demand: {self.cfg.profile}, {pace.mode}')
 

@@ -112,7 +112,7 @@ class PlantNode(Node):
         self.encode_encoder = cdr.EncoderWriter(me)
         self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
         self.encode_vector = cdr.Vector3Writer(me)
-        q = ifc.control_qos(not self.pacer.realtime)
+        q = self.pacer.control_qos
         pub = self.status.publisher
         self.pub_encoder = pub(ifc.JointState, ifc.ENCODER, q)
         self.pub_force = pub(ifc.WrenchStamped, ifc.CLAMP_FORCE, q)

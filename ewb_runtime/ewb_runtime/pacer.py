@@ -125,23 +125,19 @@ class Source(Protocol):
 
 
 class Responder(Protocol):
+    """What a responder's pacer asks of its core (the items it acts on have ``stamp_ns`` and
+    ``end_of_run``)."""
+
     def missing(self, stamp_ns: int) -> list[str]:
         """Inputs that have not reached ``stamp_ns`` yet."""
         ...
 
-    def process(self, item: Any, advance: Callable[[int], None]) -> None:
-        ...
-
     def tick(self) -> None:
-        ...
-
-    def is_end(self, item: Any) -> bool:
-        ...
-
-    def stamp(self, item: Any) -> int:
+        """Time passes (the time base's now): timeouts."""
         ...
 
     def next_deadline_s(self) -> float | None:
+        """When a timeout would be due (None: nothing to time out on)."""
         ...
 
 
@@ -167,6 +163,15 @@ class Pacer:
         self.default_awaits = tuple(default_awaits)
         self._awaits = self._parse_awaits(cfg.lockstep_awaits)
         self.time: Any = None
+
+    @property
+    def control_qos(self) -> Any:
+        """The control topics' QoS in this mode (lockstep: deep; realtime: 0.2 s)."""
+        return ifc.control_qos(not self.realtime)
+
+    @property
+    def demand_qos(self) -> Any:
+        return ifc.demand_qos(not self.realtime)
 
     def _parse_awaits(self, text: str) -> set[str]:
         if text.strip() == ALL:
@@ -321,10 +326,13 @@ class LockstepPacer(Pacer):
         self.awaiting.discard(stamp_ns)
 
     # -- a responder ----------------------------------------------------------------------------
-    def run_responder(self, resp: Responder, inbox: list[Any], clock: bool = True) -> None:
+    def run_responder(self, resp: Responder, inbox: list[Any],
+                      process: Callable[[Any, Callable[[int], None]], None],
+                      clock: bool = True) -> None:
         """Act on ``inbox`` (filled by the node's handlers, in arrival order) in order, each item
-        once the inputs it awaits have reached its stamp. While the encoder is not awaited
-        (its plant was killed, its link is down) the time follows ``/clock``."""
+        once the inputs it awaits have reached its stamp (``process(item, advance)``). While
+        the encoder is not awaited (its plant was killed, its link is down) the time follows
+        ``/clock``."""
         if clock:
             self.loop.subscribe(ifc.Clock, ifc.CLOCK, ifc.CLOCK_QOS, self._on_clock)
         self.enter_loop()
@@ -344,16 +352,16 @@ class LockstepPacer(Pacer):
             self.spin(0.1 if not inbox else 0.02)
             while inbox and running():
                 item = inbox[0]
-                if resp.is_end(item) or ready(resp.stamp(item)):
+                if item.end_of_run or ready(item.stamp_ns):
                     inbox.pop(0)
-                    resp.process(item, advance)
+                    process(item, advance)
                     patient = True
                     continue
-                if not self._wait(lambda: ready(resp.stamp(item)), 'input', resp.stamp(item),
+                if not self._wait(lambda: ready(item.stamp_ns), 'input', item.stamp_ns,
                                   patient):
                     patient = False
                     inbox.pop(0)
-                    resp.process(item, advance)
+                    process(item, advance)
             if not self.awaits('encoder'):
                 # Simulated time from /clock, a period at a time as the inputs reach it.
                 target = (self._clock_ns // self.period_ns) * self.period_ns
@@ -492,7 +500,9 @@ class RealtimePacer(Pacer):
                          f'{(time.monotonic() - returned) * 1e3:.1f} ms', publish=False)
 
     # -- a responder ----------------------------------------------------------------------------
-    def run_responder(self, resp: Responder, inbox: list[Any], clock: bool = True) -> None:
+    def run_responder(self, resp: Responder, inbox: list[Any],
+                      process: Callable[[Any, Callable[[int], None]], None],
+                      clock: bool = True) -> None:
         """Answer the newest sample (older ones are stale: skipped and counted); the end of a
         run is always acted on; silence is judged on the loop's clock."""
         self.enter_loop()
@@ -504,13 +514,13 @@ class RealtimePacer(Pacer):
             if not running():
                 return
             if inbox:
-                ends = [i for i in inbox if resp.is_end(i)]
-                samples = [i for i in inbox if not resp.is_end(i)]
+                ends = [i for i in inbox if i.end_of_run]
+                samples = [i for i in inbox if not i.end_of_run]
                 inbox.clear()
                 if len(samples) > 1:
                     self.status.count('skipped_stale', len(samples) - 1)
                 for item in samples[-1:] + ends:
-                    resp.process(item, lambda stamp_ns: None)
+                    process(item, lambda stamp_ns: None)
             resp.tick()
 
     # -- a follower -----------------------------------------------------------------------------
