@@ -32,7 +32,7 @@ $(STAMP): requirements.txt constraints.txt $(PKG_FILES)
 # Severe braking at mu_p 0.6 through the ROS 2 nodes (separate processes, lockstep over DDS).
 demo: setup
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/ewb-bringup --mode lockstep --mu 0.6 \
-		--force 30000 --out out/demo
+		--force 30000 --out out/demo --overwrite
 
 # Strict typing for the physics, the laws and the interface contract; the rest in mypy's default
 # mode; ruff on everything (configuration: mypy.ini, ruff.toml).

@@ -15,7 +15,7 @@ import pytest
 from ewb_msgs_py import interface as ifc
 from ewb_sim.io import read_trace_csv
 from ewb_sim.metrics import TRACE_COLUMNS
-from ros_support import BIN, NodeProcess, pause_node_during_run, ros_processes_of_this_session
+from ros_support import BIN, NodeProcess, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(400)
 
@@ -56,9 +56,10 @@ def four_corners(ros, tmp_path_factory):
     return r, out, topics, nodes
 
 
-def _equal_to_offline(out: Path, corner: str, mu: float, duration: str, steps: int) -> None:
+def _equal_to_offline(out: Path, corner: str, mu: float, duration: str, steps: int,
+                      extra: list[str] | None = None) -> None:
     sim = subprocess.run([str(BIN / 'ewb-sim'), 'run', '--mu', str(mu), '--duration', duration,
-                          '--out', str(out / f'sim_{corner}'), '--no-plot'],
+                          *(extra or []), '--out', str(out / f'sim_{corner}'), '--no-plot'],
                          capture_output=True, text=True, timeout=120)
     assert sim.returncode == 0, sim.stderr
     ros = read_trace_csv(out / 'ros' / f'trace_{corner}.csv')
@@ -85,26 +86,24 @@ def test_four_corners_each_equal_their_own_offline_run(four_corners):
                                                                   rel=1e-9)
 
 
-def test_a_controller_stopped_mid_run_leaves_every_corner_equal_to_its_offline_run(
-        ros, tmp_path):
-    """One corner's controller stopped (SIGSTOP) for 0.3 s in a four-corner lockstep run, as
-    this VM stops a process by itself for up to ~140 ms: its plant waits, the shared /clock
-    stands still, every player waits at its lookahead (0.1 s with several corners), and when
-    the controller goes on every corner still equals its offline run. Each player also
-    publishes its whole lookahead at once at the start (101 samples): a controller that read
-    the demand 100 deep lost the oldest and this test failed 1 of 2 runs."""
-    duration = '3.0'
-    proc = subprocess.Popen([str(BIN / 'ewb-bringup'), '--mode', 'lockstep', '--corners',
-                             'fl,fr,rl,rr', '--mu', ','.join(f'{c}={m}' for c, m in MU.items()),
-                             '--duration', duration, '--out', str(tmp_path / 'ros')],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            stdin=subprocess.DEVNULL)
-    out, err, stopped = pause_node_during_run(proc, 'fl_controller', 1.0)
-    assert proc.returncode == 0, out + err
-    overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
-    assert overhead['run_started_s'] < stopped < overhead['run_ended_s'] - 0.3, overhead
+def test_a_fault_in_one_corner_stays_in_that_corner(ros, tmp_path):
+    """One corner's controller stopped for 0.3 s of simulated time in a four-corner lockstep
+    run: that corner equals its offline run of the same fault (released, then recovered), the
+    other three their fault-free ones - the shared /clock stood still for them meanwhile, and
+    nothing of the fault reached them. Each player also publishes its whole lookahead at once
+    at the start (101 samples): a controller that read the demand 100 deep lost the oldest."""
+    duration, fault = '1.5', 'stop:controller@0.6+0.3'
+    r = subprocess.run([str(BIN / 'ewb-bringup'), '--mode', 'lockstep', '--corners',
+                        'fl,fr,rl,rr', '--mu', ','.join(f'{c}={m}' for c, m in MU.items()),
+                        '--duration', duration, '--fault', f'fl/{fault}', '--out',
+                        str(tmp_path / 'ros')], capture_output=True, text=True, timeout=300,
+                       stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     for corner, mu in MU.items():
-        _equal_to_offline(tmp_path, corner, mu, duration, 3000)
+        _equal_to_offline(tmp_path, corner, mu, duration, 1500,
+                          ['--fault', fault] if corner == 'fl' else [])
+    figures = json.loads((tmp_path / 'ros' / 'faults.json').read_text())
+    assert figures['onsets_s'] == {'fl/plant:command': pytest.approx(0.61, abs=1e-9)}
     assert ros_processes_of_this_session() == []
 
 

@@ -47,7 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
                         'run (/dev/cpu_dma_latency, system-wide; 0: idle CPUs poll instead of '
                         'halting, which costs their power); -1: ask nothing [0 in realtime, '
                         '-1 in lockstep]')
-    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.add_argument('--out', required=True, metavar='DIR', help='output directory (new '
+                        'or empty, unless --overwrite)')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='write into an existing --out that is not empty (its files of the '
+                        'names written are replaced)')
     parser.add_argument('--record', default=None, metavar='DIR',
                         help='keep the recording of every topic as this bag directory '
                         '(rosbag2 layout, MCAP; must not exist)')
@@ -68,7 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        out = out_dir_ok(args.out)
+        out = out_dir_ok(args.out, overwrite=args.overwrite)
         corners = corner_list(args.corners)
         specs = corner_specs(args, corners, {'mu': float, 'mu_profile': str, 'eta': float,
                                              'force': float, 'demand': str})

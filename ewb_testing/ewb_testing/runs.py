@@ -84,15 +84,15 @@ def bringup(out: Path, *args: str, domain: int | None = None, timeout: float = 3
     if domain is not None:
         e['ROS_DOMAIN_ID'] = str(domain)
     e.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    command = [str(BIN / 'ewb-bringup'), *args, '--out', str(out),
+    command = [str(BIN / 'ewb-bringup'), *args, '--out', str(out), '--overwrite',
                '--timeout', str(max(30.0, timeout - 10.0))]
     return _run(command, out, e, timeout)
 
 
 def offline(out: Path, *args: str, timeout: float = 120.0) -> Run:
     """``ewb-sim run ARGS --out OUT --no-plot``."""
-    return _run([str(BIN / 'ewb-sim'), 'run', *args, '--out', str(out), '--no-plot'], out,
-                None, timeout)
+    return _run([str(BIN / 'ewb-sim'), 'run', *args, '--out', str(out), '--no-plot',
+                 '--overwrite'], out, None, timeout)
 
 
 def _relative_error(a: np.ndarray, b: np.ndarray) -> float:
