@@ -59,9 +59,11 @@ def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_pa
     probe = Probe((ifc.ENCODER, ifc.SUPPLY_VOLTAGE, ifc.PLANT_MOTOR))
     pub = probe.publisher(ifc.MOTOR_VOLTAGE)    # the plant starts once a controller is there
     counts = 512
-    # 200 Hz: with supply resistance a plant step costs ~0.5 ms here (8 sub-steps of the
-    # nonlinear stage), too slow for a 1 kHz realtime plant (the node warns about it).
-    plant = NodeProcess('plant', 'ewb-plant', {'mode': 'realtime', 'rate_hz': 200.0,
+    steps = 300
+    # Lockstep at 200 Hz: the plant waits for this probe's answer to every sample, so what it
+    # applied is known exactly whatever the host does meanwhile.
+    plant = NodeProcess('plant', 'ewb-plant', {'mode': 'lockstep', 'rate_hz': 200.0,
+                                                'duration_s': steps / 200.0,
                                                 'encoder_counts_per_rev': counts,
                                                 'supply_emf_V': 11.0,
                                                 'supply_resistance_ohm': 0.05,
@@ -70,15 +72,16 @@ def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_pa
     # controller here: command_source '' binds the first writer).
     from ewb_msgs_py import cdr
     enc = cdr.Vector3Writer(probe.node.get_fully_qualified_name())
+    answered: set[int] = set()
     try:
-        probe.wait_for(lambda: probe.count(ifc.ENCODER) > 0, 30, 'the first sample')
-        end = time.monotonic() + 1.5
-        while time.monotonic() < end:
-            raw = probe.raw[ifc.ENCODER]
-            t_ns = cdr.decode_encoder(raw[-1][1])[0]
-            pub.publish(enc(t_ns, 6.0))
-            time.sleep(0.0005)
-        probe.wait_for(lambda: probe.count(ifc.SUPPLY_VOLTAGE) > 100, 10, 'supply samples')
+        while plant.alive():
+            with probe._lock:
+                stamps = [cdr.decode_encoder(b)[0] for _, b in probe.raw[ifc.ENCODER]]
+            for t_ns in stamps:
+                if t_ns not in answered:
+                    answered.add(t_ns)
+                    pub.publish(enc(t_ns, 6.0))
+            time.sleep(0.001)
         log = plant.log()
     finally:
         code = plant.stop()
@@ -90,16 +93,16 @@ def test_the_plant_node_exposes_the_effects_and_publishes_the_supply(ros, tmp_pa
     assert np.allclose(angles / step, np.round(angles / step), atol=1e-9)
     # The bus from the bridge's power balance U = (E + sqrt(E^2 - 4 R u i)) / 2 at the end of
     # the step (its last sub-step's u, the end current i): it sags while the motor draws power
-    # and rises while it regenerates (the driver's release when this probe, the controller
-    # here, is late on a loaded machine). ewb/plant/motor carries the step's *mean* applied u,
-    # the last sub-step's unless the bridge limited one (|u| reaching E -/+ R i, as in a fast
-    # release; a limit only lowers |u|): exact in every step that applied this probe's 6 V.
+    # and rises while it regenerates (the over-force guard's release). ewb/plant/motor carries
+    # the step's *mean* applied u, the last sub-step's unless the bridge limited one (|u|
+    # reaching E -/+ R i, as in a fast release; a limit only lowers |u|): exact in every step
+    # that applied this probe's 6 V.
     supply = {ifc.stamp_to_ns(m.header.stamp): m.vector.x
               for _, m in probe.messages(ifc.SUPPLY_VOLTAGE)}
     motor = {ifc.stamp_to_ns(m.header.stamp): (m.vector.y, m.vector.x)
              for _, m in probe.messages(ifc.PLANT_MOTOR)}
     both = sorted(set(supply) & set(motor))
-    assert len(both) > 100
+    assert len(both) == steps + 1, len(both)           # t = 0 to duration_s, both ends
     bus = np.array([supply[k] for k in both])
     u = np.array([motor[k][0] for k in both])
     power = u * np.array([motor[k][1] for k in both])                   # u i, W

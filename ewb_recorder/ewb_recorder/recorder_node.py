@@ -111,6 +111,8 @@ def reader_qos(topic: str) -> QoSProfile:
 #: A snapshot is written this long after its window closed: what DDS received up to the end of
 #: the window has been taken by then.
 SNAPSHOT_GRACE_S = 0.2
+#: Take rounds after a stop request for what DDS already holds (each takes all that is ready).
+DRAIN_ROUNDS = 100
 #: How long a ~/snapshot call waits for its bag, s (beyond the time to write it).
 SERVICE_WAIT_S = 30.0
 _DEFAULT_TOPICS = ','.join([*ifc.CORNER_TOPICS, ifc.DIAGNOSTICS, ifc.CLOCK])
@@ -585,6 +587,11 @@ class RecorderNode(Node):
                 self.status.poll_writers()   # ewb-bringup starts a run once we hear every writer
                 if self.loop.spin_once(min(wait, 0.05)) and self.params['take_batch_s'] > 0:
                     STOP.wait(self.params['take_batch_s'])
+            # Samples DDS holds for us were delivered (their writers saw them acknowledged):
+            # they go into the bag before it closes. Bounded, should a writer never pause.
+            for _ in range(DRAIN_ROUNDS):
+                if not self.loop.spin_once(0.0):
+                    break
             failed = False
         except (OSError, BagError) as exc:
             if self.writer is None:
