@@ -87,6 +87,20 @@ def test_a_first_command_already_stale_leaves_the_driver_waiting(driver):
 
 
 # -- the release ramp ---------------------------------------------------------------------------
+def worst_pull(params):
+    """eq 40 at the friction and screw efficiency the driver is designed for (its defaults)."""
+    cfg = DriverConfig()
+    return reduced_coefficients(params, cfg.guard_pad_mu_max, cfg.guard_screw_efficiency_min)
+
+
+def release_start(params, driver) -> float:
+    """The first release target per rad of fault angle: the proportional loop holds theta where
+    q theta = r kp (target - theta) (eq 39 at rest), so holding the fault angle against the
+    worst pull takes a target 1 + q/(r kp) of it (0.974 with the defaults)."""
+    c = worst_pull(params)
+    return 1.0 + min(c.q, 0.0) / (c.r * driver.kp)
+
+
 def faulted(driver, theta_rad: float) -> float:
     """Command, then silence until the driver releases at ``theta_rad``; the fault's time."""
     driver.command(6.0, 0.0)
@@ -94,8 +108,11 @@ def faulted(driver, theta_rad: float) -> float:
     t_fault = 0.011
     out = driver.step(t_fault, theta_rad, 0.0)
     assert out.entered_failsafe
-    # The target starts at the angle (at rest: nothing asked), or at 0 rad below it.
-    assert out.voltage_V == pytest.approx(min(driver.kp * max(-theta_rad, 0.0), 12.0))
+    c = worst_pull(driver.params)
+    # At rest the first release voltage holds the wedge against the worst pull, q theta / r
+    # (-0.24 V at 2 rad); below 0 rad the target is 0 rad.
+    expected = c.q * theta_rad / c.r if theta_rad >= 0 else min(driver.kp * -theta_rad, 12.0)
+    assert out.voltage_V == pytest.approx(expected, rel=1e-12)
     return t_fault
 
 
@@ -105,21 +122,22 @@ RAMP_FRACTIONS = (0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 10.0)
 
 
 @pytest.mark.parametrize('fraction', RAMP_FRACTIONS)
-def test_release_target_ramps_from_the_fault_angle_to_zero(driver, fraction):
+def test_release_target_ramps_from_the_fault_angle_to_zero(params, driver, fraction):
     theta = 2.0
     t_fault = faulted(driver, theta)
     out = driver.step(t_fault + fraction * driver.config.failsafe_release_s, theta, 0.0)
     assert out.mode is FAILSAFE and not out.entered_failsafe
-    expected_target = theta * (1.0 - min(fraction, 1.0))
+    expected_target = release_start(params, driver) * theta * (1.0 - min(fraction, 1.0))
     assert theta + out.voltage_V / driver.kp == pytest.approx(expected_target, abs=1e-12)
 
 
 @pytest.mark.parametrize('theta, omega', [(2.0, 0.0), (2.0, 150.0), (1.0, -80.0),
                                           (0.0, 300.0), (91.6, 0.0), (-5.0, 0.0)])
-def test_release_voltage_is_the_angle_loop_and_ignores_the_stale_command(driver, theta, omega):
+def test_release_voltage_is_the_angle_loop_and_ignores_the_stale_command(params, driver, theta,
+                                                                         omega):
     t_fault = faulted(driver, 2.0)
     t = t_fault + 0.4 * driver.config.failsafe_release_s
-    target = 2.0 * 0.6
+    target = release_start(params, driver) * 2.0 * 0.6
     expected = min(max(driver.kp * (target - theta) - driver.kd * omega, -12.0), 12.0)
     out = driver.step(t, theta, omega)
     assert out.voltage_V == pytest.approx(expected, rel=1e-12, abs=1e-12)
@@ -398,3 +416,39 @@ def test_edge_of_each_range_is_accepted(params, field, value):
     cfg = DriverConfig(**{field: value})
     assert getattr(cfg, field) == value
     assert MotorDriver(params, cfg).guard_angle_rad > 0
+
+
+# -- a fault never pulls the wedge in -----------------------------------------------------------
+def guard_hold(params, driver, mu: float, eta: float) -> float:
+    """Where the guard's loop holds the wedge under a command above it: q theta = r kp (g -
+    theta) (eq 39 at rest), 91.57 rad (43.2 kN) at mu 0.6, eta 0.585."""
+    c = reduced_coefficients(params, mu, eta)
+    return c.r * driver.kp * driver.guard_angle_rad / (c.r * driver.kp + c.q)
+
+
+@pytest.mark.parametrize('mu', [mu for mu in MU_GRID if mu >= 0.2])
+def test_a_fault_holds_the_wedge_where_it_found_it(params, mu):
+    """+12 V until the guard holds the wedge at rest, then silence: from the fault on, the motor
+    angle never exceeds the angle at the fault. (With the release target starting at the fault
+    angle, the self-locking wedge was pulled 0.83 rad in at mu 0.6: 91.57 -> 92.40 rad.)"""
+    driver, run = run_corner(params, [12.0] * 400 + [None] * 400, mu, ETA_MIN)
+    entry = next(p for p in run if p.out.entered_failsafe)
+    assert entry.theta_rad == pytest.approx(guard_hold(params, driver, mu, ETA_MIN), rel=1e-5)
+    # (the wedge still creeps at 2e-5 rad/s when the fault comes: 1e-6 rad allowed for it)
+    assert max(p.theta_rad for p in run[entry.k:]) <= entry.theta_rad + 1e-6
+
+
+def test_faults_with_recoveries_between_do_not_ratchet_the_wedge_in(params):
+    """From the guard's hold at mu 0.6, eta 0.585, a controller fails ten times, each time
+    silent 11 periods and then sending 14 (which recovers: the commands flow until the last is
+    stale). Before the release held the fault angle, each fault pulled the wedge in, 0.7 to 1.5
+    rad a time (entries at 91.5, 92.3, 93.0 ... 99.0, 100.3, 101.8 rad): past the point of no
+    return (99.1 rad) it ran away, 64 kN at the end of the run. Now no entry is deeper than the
+    first."""
+    sent = [12.0] * 150 + ([None] * 11 + [12.0] * 14) * 10 + [None] * 400
+    driver, run = run_corner(params, sent, MU_GRID[-1], ETA_MIN)
+    entries = [p.theta_rad for p in run if p.out.entered_failsafe]
+    assert len(entries) == 11
+    assert max(entries) == entries[0]
+    assert max(p.theta_rad for p in run) < guard_hold(params, driver, MU_GRID[-1], ETA_MIN)
+    assert max(p.clamp_force_N for p in run) < 43.2e3

@@ -12,7 +12,9 @@ compensated by the other three and yaw control; a corner that locks its wheel ca
 stale command the driver releases: a motor-angle loop (encoder only) whose target ramps from the
 angle at the fault to the released position (0 rad) over ``failsafe_release_s``. Its stiffness
 ``r*Kp`` is chosen well above the steepest self-locking pull ``-q`` the pads can give, so it is
-stable for every mu_p up to ``guard_pad_mu_max``.
+stable for every mu_p up to ``guard_pad_mu_max``. Being proportional, the loop holds a
+self-locking wedge past its target, so the ramp starts at the target that holds the angle at the
+fault against the worst pull: a fault never pulls the wedge in.
 
 Over-force guard: whatever the commands, the driver limits them so that the motor angle stays
 below a guard angle, and is transparent below it. Two limits set that angle, both for the highest
@@ -152,6 +154,12 @@ class MotorDriver:
         w = cfg.loop_bandwidth_rad_s
         self.kp = (w * w + max(0.0, -worst.q)) / worst.r
         self.kd = max(0.0, (2.0 * w - worst.p) / worst.r)
+        # Against the pull the loop holds theta where q theta = r Kp (target - theta) (eq 39 at
+        # rest), so a release starting at the fault angle would first ask ~0 V where holding
+        # takes q theta / r (-10.8 V at the guard angle, mu 0.6): each fault would pull the wedge
+        # in ~0.8 rad, and faults with recoveries between would ratchet it past the point of no
+        # return. So the release starts at the target that holds the fault angle at the worst q.
+        self._release_start = 1.0 + min(0.0, worst.q) / (worst.r * self.kp)
         force_limit = motor_angle_for_clamp_force(
             params, k_drive(params, cfg.guard_pad_mu_max), params.max_clamp_force_N)
         no_return = self.u_max * worst.r / -worst.q if worst.q < 0 else math.inf
@@ -205,7 +213,7 @@ class MotorDriver:
         if self.mode is DriverMode.NORMAL and stale:
             self.mode, entered = DriverMode.FAILSAFE, True
             self.failsafe_entries += 1
-            self._fault_s, self._release_from = now_s, max(theta, 0.0)
+            self._fault_s, self._release_from = now_s, max(theta, 0.0) * self._release_start
             self._valid_since_s = None
             self._latched = cfg.failsafe_latch
         elif self.mode is DriverMode.WAITING and not stale:
