@@ -64,3 +64,28 @@ def test_force_estimate_is_eq35_with_k_drive_hat(params):
 def test_unknown_estimator_is_named():
     with pytest.raises(ValueError, match="estimator='kalman'"):
         make_estimator('kalman', None)
+
+
+@pytest.mark.parametrize('cls', (TaylorMuEstimator, ExactMuEstimator))
+def test_over_arrays_each_scenario_has_its_own_design_and_the_float_numbers(params, cls):
+    """Built from N designs, every map takes and gives (N,) arrays, element j exactly what the
+    estimator of design j alone gives for floats; past f -> K_A the exact K_D-hat is infinite
+    for that scenario only."""
+    designs = [params.replace(caliper_stiffness_N_m=kc, pad_mu_nominal=mu0)
+               for kc, mu0 in ((2.0e7, 0.35), (1.6e7, 0.3), (2.4e7, 0.4), (2.0e7, 0.2))]
+    batch = cls(designs)
+    singles = [cls(p) for p in designs]
+    assert np.array_equal(batch.q_origin, [e.q_origin for e in singles])
+    mu = np.array([0.2, 0.45, 0.6, 0.35])
+    q = np.array([e.q_from_mu(m) for e, m in zip(singles, mu)])
+    q[3] = 2.0 * batch.ell[3] * params.axial_stiffness_N_m       # beyond f -> K_A
+    theta = np.array([10.0, 30.0, 64.8, 5.0])
+    for name, args in (('q_from_mu', (mu,)), ('k_drive_from_q', (q,)), ('mu_from_q', (q,)),
+                       ('clamp_force_estimate', (q, theta))):
+        got = getattr(batch, name)(*args)
+        want = [getattr(e, name)(*(float(a[j]) for a in args)) for j, e in enumerate(singles)]
+        assert got.shape == (4,)
+        assert np.array_equal(got, want, equal_nan=True), name
+    if cls is ExactMuEstimator:
+        k_drive = batch.k_drive_from_q(q)
+        assert np.isinf(k_drive[3]) and np.isfinite(k_drive[:3]).all()

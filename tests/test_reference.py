@@ -52,3 +52,37 @@ def test_a_new_demand_mid_transition_keeps_value_rate_and_accel_continuous():
 def test_rise_time_must_be_positive():
     with pytest.raises(ValueError, match='rise_time_s'):
         ModifiedReference(0.0)
+
+
+def test_over_arrays_each_scenario_replans_only_when_its_own_demand_changes():
+    """Four scenarios whose demands change at their own times (one mid-transition, one never):
+    the (4,) reference gives each exactly what a reference of its own gives for floats."""
+    times = np.arange(0, 0.6, 1e-3)
+    plans = [lambda t: 30000.0,
+             lambda t: 30000.0 if t < 0.1 else 10000.0,              # mid-transition
+             lambda t: 0.0 if t < 0.25 else 20000.0,                 # after rest
+             lambda t: 5000.0 if t < 0.3 else (25000.0 if t < 0.35 else 15000.0)]
+    batch = ModifiedReference(0.2, size=4)
+    singles = [ModifiedReference(0.2) for _ in plans]
+    for t in times:
+        demand = np.array([f(t) for f in plans])
+        got = batch.update(t, demand)
+        for j, (ref, f) in enumerate(zip(singles, plans)):
+            want = ref.update(t, f(t))
+            assert (got.value[j], got.rate[j], got.accel[j]) == (want.value, want.rate,
+                                                                 want.accel), (t, j)
+    np.testing.assert_allclose(batch.sample(0.6).value, [30000.0, 10000.0, 20000.0, 15000.0],
+                               rtol=0, atol=1e-6)
+
+
+def test_a_settled_plan_still_samples_its_past():
+    """Once every transition is over the reference keeps its final sample; a query before
+    that moment is still the quintic's (the demand player samples at any time)."""
+    r = ModifiedReference(0.2)
+    r.update(0.0, 30000.0)
+    assert r.sample(0.5).value == pytest.approx(30000.0, abs=1e-6)
+    mid = r.sample(0.1)
+    assert mid.value == pytest.approx(15000.0) and mid.rate == pytest.approx(1.875 * 30000 / 0.2)
+    assert r.sample(0.3) is r.sample(0.4)                     # the kept final sample
+    r.update(0.5, 10000.0)                                   # a new plan forgets it
+    assert r.sample(0.6).value == pytest.approx(20000.0)

@@ -63,20 +63,32 @@ the 12 V bound (``ewb-sim bound``) at 5-30 kN, mu_p 0.2-0.6, eta_p +-10 %, overs
 mu-hat within 0.008 of mu_p through ABS-like modulation. The price is input energy (braking at
 full reverse voltage: +76 % for a 30 kN step, +126 % at 5 kN), and the paper's equal-energy PI
 comparison is defined on the paper's law: the default stays ``paper``.
+
+One law, one run or N scenarios
+-------------------------------
+:class:`ReducedSMC` is array-native (:mod:`ewb_controller.base`): ``ReducedSMC(params, config,
+period_s)`` with one ``EWBParams`` steps one run on floats (the controller node, ``ewb-sim run``);
+with a sequence of N it steps N scenarios on ndarrays of shape (N,), each with its own design
+values, state and reference plan (the batch of ``ewb-sim sweep``). Both are the same code: what
+depends on a scenario's value is a mask (``where``), the Newton iterations of the braking curve
+and of the sampled reaching law run until every scenario has converged and freeze each one that
+has, so that a scenario's numbers are those of its single run, to the bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any, Sequence, overload
 
 import numpy as np
 
-from ewb_controller.base import (ControlOutput, Measurement, NEEDS_ENCODER, elapsed_periods,
-                                 saturate, supply_limit)
+from ewb_controller.base import (ArrayOps, BoolArray, ControlOutput, FloatArray, Measurement,
+                                 NEEDS_ENCODER, Ops, ScalarOps, elapsed_periods, ops_for,
+                                 per_scenario, scenario_count)
 from ewb_controller.estimator import ESTIMATORS, make_estimator
 from ewb_controller.reference import REFERENCES, make_reference
-from ewb_plant.model import motor_angle_for_clamp_force, reduced_coefficients
+from ewb_plant.model import reduced_coefficients
 from ewb_plant.params import EWBParams
 
 __all__ = ['SMCConfig', 'ReducedSMC', 'SLIDING_LAWS', 'braking_curve']
@@ -221,113 +233,139 @@ def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     return e[:n, :n], e[:n, n:]
 
 
-def _excess_of_log1p(y: float) -> float:
+def _excess_of_log1p(m: Ops, y: Any) -> Any:
     """``y - ln(1 + y)`` for y >= 0, without the cancellation at small y."""
-    if y < 1e-3:
-        return y * y * (0.5 - y * (1.0 / 3.0 - 0.25 * y))
-    return y - math.log1p(y)
+    return m.where(y < 1e-3, y * y * (0.5 - y * (1.0 / 3.0 - 0.25 * y)), y - m.log1p(y))
 
 
-def braking_curve(error_rad: float, decel: float, drag: float) -> tuple[float, float]:
+def _braking_curve(m: Ops, error_rad: Any, decel: Any, drag: Any, wanted: Any
+                   ) -> tuple[Any, Any]:
+    """:func:`braking_curve` on floats or arrays; Newton only where ``wanted`` (elsewhere the
+    values are a first guess, for the caller to mask out)."""
+    c = drag * drag * error_rad / decel       # = y - ln(1 + y), y = drag w / decel
+    ok = c > 0.0
+    c = m.where(ok, c, 1.0)                   # no curve at E = 0: a stand-in, nothing divides by 0
+    y = m.where(c < 1.0, m.sqrt(2.0 * c) + 2.0 * c / 3.0, c + m.log1p(c + m.log1p(c)))
+    active = ok & wanted
+    for _ in range(30):
+        if not m.any(active):
+            break
+        # Newton on a convex function: quadratic, from either side after the first step.
+        step = (_excess_of_log1p(m, y) - c) * (1.0 + y) / y
+        y_next = m.maximum(y - step, 0.5 * y)
+        y = m.where(active, y_next, y)
+        active = active & m.logical_not(abs(step) <= 1e-13 * (1.0 + y_next))
+    return m.where(ok, decel * y / drag, 0.0), m.where(ok, drag * (1.0 + y) / y, m.inf)
+
+
+def braking_curve(error_rad: Any, decel: Any, drag: Any) -> tuple[Any, Any]:
     """Speed from which braking stops exactly ``error_rad`` further on, and its slope.
 
     Under ``omega' = -drag omega - decel`` (eq 39 at a constant braking voltage, the holding
     load taken out) a motor at speed w stops after ``w/drag - decel/drag^2 ln(1 + drag w/decel)``
-    rad. Returns ``(w, dw/dE)`` for the distance ``E = error_rad >= 0``, in rad/s and 1/s.
+    rad. Returns ``(w, dw/dE)`` for the distance ``E = error_rad >= 0``, in rad/s and 1/s
+    (``(0, inf)`` at E = 0); floats, or ndarrays where any argument is one.
     """
-    c = drag * drag * error_rad / decel       # = y - ln(1 + y), y = drag w / decel
-    if not c > 0.0:
-        return 0.0, math.inf
-    y = math.sqrt(2.0 * c) + 2.0 * c / 3.0 if c < 1.0 else c + math.log1p(c + math.log1p(c))
-    for _ in range(30):
-        # Newton on a convex function: quadratic, from either side after the first step.
-        step = (_excess_of_log1p(y) - c) * (1.0 + y) / y
-        y = max(y - step, 0.5 * y)
-        if abs(step) <= 1e-13 * (1.0 + y):
-            break
-    return decel * y / drag, drag * (1.0 + y) / y
+    array = any(isinstance(v, np.ndarray) for v in (error_rad, decel, drag))
+    return _braking_curve(ArrayOps if array else ScalarOps, error_rad, decel, drag, True)
 
 
 class ReducedSMC:
     """Adaptive (default) or fixed sliding-mode controller on the reduced model.
 
+    Array-native: one implementation steps one run or N scenarios (:mod:`ewb_controller.base`).
+
     Parameters
     ----------
-    params : EWBParams
+    params : EWBParams or sequence of EWBParams
         Design parameters; the controller uses ``pad_mu_nominal`` (mu_c) and
-        ``screw_efficiency`` (eta_c) as its model.
+        ``screw_efficiency`` (eta_c) as its model. One ``EWBParams``: one run, ``update``
+        takes and returns floats. A sequence of N: N scenarios, each with its own design values
+        (e.g. a swept caliper stiffness) and its own state and reference plan; ``update`` then
+        takes a :class:`~ewb_controller.base.Measurement` and a demand of ndarrays of shape (N,)
+        and returns a :class:`~ewb_controller.base.ControlOutput` of them.
     config : SMCConfig
-        Gains and options.
+        Gains and options (the same for every scenario).
     period_s : float
         The control period (1 / rate): adaptation integrates over whole periods of it.
     """
 
     needs = frozenset({NEEDS_ENCODER})
+    array_native = True
 
-    def __init__(self, params: EWBParams, config: SMCConfig | None = None,
+    def __init__(self, params: EWBParams | Sequence[EWBParams], config: SMCConfig | None = None,
                  period_s: float = 1e-3) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f'period_s={period_s!r}: must be > 0')
         self.params = params
+        self.size = scenario_count(params)
+        self._ops: Ops = ops_for(params)
         self.period_s = float(period_s)
         self.config = SMCConfig() if config is None else config
         cfg = self.config
         self.name = 'asmc' if cfg.adaptive else 'smc'
-        self._coeffs = reduced_coefficients(params, params.pad_mu_nominal)
-        self.u_max = params.supply_voltage_max_V
-        self.k = self._coeffs.r * self.u_max if cfg.switching_gain is None else cfg.switching_gain
-        self.phi = self.k / cfg.boundary_layer_ratio
         self.estimator = make_estimator(cfg.estimator, params)
-        self.reference = make_reference(cfg.reference, cfg.rise_time_s)
+        self.reference = make_reference(cfg.reference, cfg.rise_time_s, self.size)
+
+        def design(p: EWBParams) -> tuple[float, ...]:
+            c = reduced_coefficients(p, p.pad_mu_nominal)
+            u_max = p.supply_voltage_max_V
+            k = c.r * u_max if cfg.switching_gain is None else cfg.switching_gain
+            # Largest mu with K_D + K_A > 0 (eq 35), less a margin.
+            t = p.tan_alpha
+            mu_domain_max = t + 0.99 * p.axial_stiffness_N_m / (p.caliper_stiffness_N_m * t)
+            return (c.p, c.r, k, k / cfg.boundary_layer_ratio, u_max,
+                    min(cfg.pad_mu_max, mu_domain_max), p.motor_torque_constant_N_m_A,
+                    p.motor_resistance_ohm)
+        (self._p, self._r, self.k, self.phi, self.u_max, mu_top, self._km,
+         self._rm) = per_scenario(params, design)
+        est = self.estimator
         # q decreases with mu, so mu_max gives the lower bound on q-hat.
-        self._q_min = self.estimator.q_from_mu(min(cfg.pad_mu_max, self._mu_domain_max()))
-        self._q_max = self.estimator.q_from_mu(cfg.pad_mu_min)
-        self._theta_norm = motor_angle_for_clamp_force(
-            params, self.estimator.k_drive_origin, cfg.adaptation_reference_force_N)
-        self._theta_floor = motor_angle_for_clamp_force(
-            params, self.estimator.k_drive_origin, cfg.adaptation_floor_force_N)
+        self._q_min = est.q_from_mu(mu_top)
+        self._q_max = est.q_from_mu(cfg.pad_mu_min)
+        self._theta_norm = est.motor_angle_for_force(est.k_drive_origin,
+                                                     cfg.adaptation_reference_force_N)
+        self._theta_floor = est.motor_angle_for_force(est.k_drive_origin,
+                                                      cfg.adaptation_floor_force_N)
         self._time_optimal = cfg.sliding_law == 'time-optimal'
         if self._time_optimal:
             self._setup_prediction()
         self.reset()
 
     def _setup_prediction(self) -> None:
-        # Motor [theta, omega, i] with inputs [u, w]: w = q_hat theta is the holding load
-        # (rad/s^2, held over the period); its static limit is eq 39's p and r.
-        p = self.params
-        j, km = p.motor_inertia_kg_m2, p.motor_torque_constant_N_m_A
-        a = np.array([[0.0, 1.0, 0.0],
-                      [0.0, -p.motor_damping_N_m_s_rad / j, km / j],
-                      [0.0, -km / p.motor_inductance_H,
-                       -p.motor_resistance_ohm / p.motor_inductance_H]])
-        b = np.array([[0.0, 0.0], [0.0, -1.0], [1.0 / p.motor_inductance_H, 0.0]])
-        ad, bd = _zoh(a, b, self.period_s)
-        self._pred_a = tuple(tuple(float(v) for v in row) for row in ad)
-        self._pred_b = tuple(tuple(float(v) for v in row) for row in bd)
-        # Above 1/T the sampled surface would alternate about the target.
-        self._lambda_0 = min(self.config.terminal_lambda_per_s, 1.0 / self.period_s)
-        self._contraction = max(0.0, 1.0 - self.config.boundary_layer_ratio * self.period_s)
+        period = self.period_s
 
-    def _mu_domain_max(self) -> float:
-        # Largest mu with K_D + K_A > 0 (eq 35), less a margin.
-        p = self.params
-        t = p.tan_alpha
-        return t + 0.99 * p.axial_stiffness_N_m / (p.caliper_stiffness_N_m * t)
+        def design(p: EWBParams) -> tuple[float, ...]:
+            # Motor [theta, omega, i] with inputs [u, w]: w = q_hat theta is the holding load
+            # (rad/s^2, held over the period); its static limit is eq 39's p and r.
+            j, km = p.motor_inertia_kg_m2, p.motor_torque_constant_N_m_A
+            a = np.array([[0.0, 1.0, 0.0],
+                          [0.0, -p.motor_damping_N_m_s_rad / j, km / j],
+                          [0.0, -km / p.motor_inductance_H,
+                           -p.motor_resistance_ohm / p.motor_inductance_H]])
+            b = np.array([[0.0, 0.0], [0.0, -1.0], [1.0 / p.motor_inductance_H, 0.0]])
+            ad, bd = _zoh(a, b, period)
+            return (*(float(v) for v in ad.ravel()), *(float(v) for v in bd.ravel()))
+        values = per_scenario(self.params, design)
+        self._pred_a, self._pred_b = values[:9], values[9:]
+        # Above 1/T the sampled surface would alternate about the target.
+        self._lambda_0 = min(self.config.terminal_lambda_per_s, 1.0 / period)
+        self._contraction = max(0.0, 1.0 - self.config.boundary_layer_ratio * period)
 
     def reset(self) -> None:
         """Back to the design point: q-hat = q(mu_0), reference at zero."""
-        self.q_hat = self.estimator.q_origin
+        self.q_hat: Any = self.estimator.q_origin
         self.reference.reset()
         self._t_prev: float | None = None
-        self._adapt_rate_prev = 0.0
+        self._adapt_rate_prev: Any = 0.0
         # Time-optimal law: current estimate, last command, and the prediction made for the
         # next sample (omega_hat, theta it was made at) or None.
-        self._current_hat = 0.0
-        self._u_prev = 0.0
-        self._prediction: tuple[float, float] | None = None
+        self._current_hat: Any = 0.0
+        self._u_prev: Any = 0.0
+        self._prediction: tuple[Any, Any] | None = None
 
     @property
-    def pad_mu_hat(self) -> float:
+    def pad_mu_hat(self) -> Any:
         return self.estimator.mu_from_q(self.q_hat)
 
     def reconfigure(self, config: SMCConfig) -> 'ReducedSMC':
@@ -335,7 +373,7 @@ class ReducedSMC:
         the new bounds), same reference motion, same time base. ``adaptive`` is kept."""
         new = ReducedSMC(self.params, dataclasses.replace(config, adaptive=self.config.adaptive),
                          self.period_s)
-        new.q_hat = min(max(self.q_hat, new._q_min), new._q_max)
+        new.q_hat = new._ops.clip(self.q_hat, new._q_min, new._q_max)
         new.reference = self.reference
         new._t_prev = self._t_prev
         new._current_hat, new._u_prev = self._current_hat, self._u_prev
@@ -343,12 +381,21 @@ class ReducedSMC:
             new._prediction = self._prediction
         return new
 
-    def hold_voltage(self, measurement: Measurement) -> float:
+    def _limit(self, measurement: Measurement[Any]) -> Any:
+        """The saturation level: the measured supply where there is one, else U_max."""
+        m = self._ops
+        v = measurement.supply_voltage_V
+        measured = m.isfinite(v) & (v > 0.0)
+        if not m.any(measured):
+            return self.u_max
+        return m.where(measured, m.minimum(v, self.u_max), self.u_max)
+
+    def hold_voltage(self, measurement: Measurement[Any]) -> Any:
         """Equilibrium voltage ``q_hat theta / r`` (saturated) that holds the measured angle
         under the current model (eq 39 at rest); holds the adaptation as well."""
         self.hold_adaptation()
-        limit = supply_limit(measurement, self.u_max)
-        u = saturate(self.q_hat * measurement.motor_angle_rad / self._coeffs.r, limit)
+        limit = self._limit(measurement)
+        u = self._ops.clip(self.q_hat * measurement.motor_angle_rad / self._r, -limit, limit)
         self._u_prev = u
         return u
 
@@ -357,80 +404,101 @@ class ReducedSMC:
         self._adapt_rate_prev = 0.0
         self._prediction = None
 
-    def update(self, t_s: float, measurement: Measurement, demand_N: float) -> ControlOutput:
-        """One control period at time ``t_s`` (s) for a clamp-force demand in N."""
+    @overload
+    def update(self, t_s: float, measurement: Measurement[float],
+               demand_N: float) -> ControlOutput[float, bool]: ...
+
+    @overload
+    def update(self, t_s: float, measurement: Measurement[FloatArray],
+               demand_N: FloatArray) -> ControlOutput[FloatArray, BoolArray]: ...
+
+    def update(self, t_s: float, measurement: Measurement[Any],
+               demand_N: Any) -> ControlOutput[Any, Any]:
+        """One control period at time ``t_s`` (s) for a clamp-force demand in N (floats, or
+        ndarrays of shape (N,) for a law built for N scenarios)."""
         if self._time_optimal:
             return self._update_time_optimal(t_s, measurement, demand_N)
+        m = self._ops
         cfg = self.config
-        c = self._coeffs
+        lam = cfg.lambda_per_s
         theta = measurement.motor_angle_rad
         omega = measurement.motor_rate_rad_s
         if self._t_prev is not None and cfg.adaptive and t_s > self._t_prev:
             # Explicit Euler of eq 50 over the periods that just ended (the configured period,
             # not the stamps' difference).
             dt = elapsed_periods(t_s, self._t_prev, self.period_s) * self.period_s
-            q = self.q_hat + dt * self._adapt_rate_prev
-            self.q_hat = min(max(q, self._q_min), self._q_max)
+            self.q_hat = m.clip(self.q_hat + dt * self._adapt_rate_prev, self._q_min,
+                                self._q_max)
         self._t_prev = t_s
 
         ref = self.reference.update(t_s, demand_N)
-        kd_hat = self.estimator.k_drive_from_q(self.q_hat)
-        gain = motor_angle_for_clamp_force(self.params, kd_hat, 1.0)  # eq 41 per newton
+        est = self.estimator
+        kd_hat = est.k_drive_from_q(self.q_hat)
+        gain = est.motor_angle_for_force(kd_hat, 1.0)                  # eq 41 per newton
         theta_d, theta_d_rate, theta_d_accel = gain * ref.value, gain * ref.rate, gain * ref.accel
 
-        s = (omega - theta_d_rate) + cfg.lambda_per_s * (theta - theta_d)        # eq 68
-        switching = saturate(s / self.phi, 1.0)
-        u_raw = ((c.p - cfg.lambda_per_s) * omega + self.q_hat * theta - self.k * switching
-                 + theta_d_accel + cfg.lambda_per_s * theta_d_rate) / c.r          # eq 69
-        limit = supply_limit(measurement, self.u_max)
-        u = saturate(u_raw, limit)
+        s = (omega - theta_d_rate) + lam * (theta - theta_d)                    # eq 68
+        switching = m.clip(s / self.phi, -1.0, 1.0)
+        u_raw = ((self._p - lam) * omega + self.q_hat * theta - self.k * switching
+                 + theta_d_accel + lam * theta_d_rate) / self._r                 # eq 69
+        limit = self._limit(measurement)
+        u = m.clip(u_raw, -limit, limit)
         saturated = abs(u_raw) > limit
 
-        if cfg.adaptive and not saturated:
+        if cfg.adaptive:
             eps = cfg.adaptation_gain
             if cfg.normalised_adaptation:
-                eps *= (self._theta_norm / max(abs(theta_d), self._theta_floor)) ** 2
-            self._adapt_rate_prev = -eps * s * theta                             # eq 50
+                ratio = self._theta_norm / m.maximum(abs(theta_d), self._theta_floor)
+                eps = eps * (ratio * ratio)
+            self._adapt_rate_prev = m.where(saturated, 0.0, -eps * s * theta)    # eq 50
         else:
             self._adapt_rate_prev = 0.0
+        return self._output(u, saturated, kd_hat, theta, s)
 
-        mu_hat = self.estimator.mu_from_q(self.q_hat)
-        force_hat = self.estimator.clamp_force_estimate(self.q_hat, theta)
+    def _output(self, u: Any, saturated: Any, kd_hat: Any, theta: Any,
+                s: Any) -> ControlOutput[Any, Any]:
+        est = self.estimator
+        mu_hat = est.mu_from_k_drive(kd_hat)
+        force_hat = est.clamp_force_for_angle(kd_hat, theta)
         return ControlOutput(
             voltage_V=u, saturated=saturated, pad_mu_hat=mu_hat, q_hat=self.q_hat,
             clamp_force_hat_N=force_hat, brake_force_hat_N=mu_hat * force_hat,
             sliding_variable=s)
 
     # -- time-optimal law (module docstring) -----------------------------------------------------
-    def _surface(self, error: float, decel_up: float, decel_down: float) -> tuple[float, float]:
+    def _surface(self, error: Any, decel_up: Any, decel_down: Any,
+                 wanted: Any) -> tuple[Any, Any]:
         """f(E) and f'(E) of the time-optimal surface: the braking curve, or lambda_0 E near
-        the target, whichever is slower. ``decel_up`` applies below the target (E > 0)."""
+        the target, whichever is slower. ``decel_up`` applies below the target (E > 0). Exact
+        where ``wanted`` only (the others are being masked out by the caller)."""
+        m = self._ops
         lam = self._lambda_0
         e = abs(error)
-        decel = decel_up if error >= 0.0 else decel_down
-        drag = self._coeffs.p
+        decel = m.where(error >= 0.0, decel_up, decel_down)
+        drag = self._p
         lin = lam * e
         # The line is the slower one where its speed stops within the remaining error.
-        if decel * _excess_of_log1p(drag * lin / decel) <= drag * drag * e:
-            return math.copysign(lin, error), lam
-        speed, slope = braking_curve(e, decel, drag)
-        return math.copysign(speed, error), slope
+        line = decel * _excess_of_log1p(m, drag * lin / decel) <= drag * drag * e
+        curve = wanted & m.logical_not(line)
+        if not m.any(curve):
+            return m.copysign(lin, error), lam
+        speed, slope = _braking_curve(m, e, decel, drag, curve)
+        return m.copysign(m.where(line, lin, speed), error), m.where(line, lam, slope)
 
-    def _update_time_optimal(self, t_s: float, measurement: Measurement,
-                             demand_N: float) -> ControlOutput:
+    def _update_time_optimal(self, t_s: float, measurement: Measurement[Any],
+                             demand_N: Any) -> ControlOutput[Any, Any]:
+        m = self._ops
         cfg = self.config
-        c = self._coeffs
         theta = measurement.motor_angle_rad
         omega = measurement.motor_rate_rad_s
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self._pred_a
-        (b0u, b0w), (b1u, b1w), (b2u, b2w) = self._pred_b
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = self._pred_a
+        b0u, b0w, b1u, b1w, b2u, b2w = self._pred_b
         if (self._t_prev is None or t_s <= self._t_prev
                 or elapsed_periods(t_s, self._t_prev, self.period_s) != 1):
             # First sample or a gap: no valid prediction; the electrical pole (~4/period) has
             # brought the current to the held command's.
             self._prediction = None
-            self._current_hat = ((self._u_prev - self.params.motor_torque_constant_N_m_A * omega)
-                                 / self.params.motor_resistance_ohm)
+            self._current_hat = (self._u_prev - self._km * omega) / self._rm
         elif self._prediction is not None and cfg.adaptive and cfg.prediction_gain > 0.0:
             # NLMS on the one-step prediction error of omega (item 3).
             omega_hat, theta_prev = self._prediction
@@ -438,21 +506,22 @@ class ReducedSMC:
             reg_floor = b1w * self._theta_floor
             q = self.q_hat + (cfg.prediction_gain * (omega - omega_hat) * reg
                               / (reg * reg + reg_floor * reg_floor))
-            self.q_hat = min(max(q, self._q_min), self._q_max)
+            self.q_hat = m.clip(q, self._q_min, self._q_max)
         self._t_prev = t_s
 
         ref = self.reference.update(t_s, demand_N)
-        kd_hat = self.estimator.k_drive_from_q(self.q_hat)
-        gain = motor_angle_for_clamp_force(self.params, kd_hat, 1.0)  # eq 41 per newton
+        est = self.estimator
+        kd_hat = est.k_drive_from_q(self.q_hat)
+        gain = est.motor_angle_for_force(kd_hat, 1.0)                  # eq 41 per newton
         theta_d, theta_d_rate, theta_d_accel = gain * ref.value, gain * ref.rate, gain * ref.accel
-        limit = supply_limit(measurement, self.u_max)
+        limit = self._limit(measurement)
         q_hat = self.q_hat
         # Deceleration the supply gives beyond the holding load at the target (item 1).
-        r_lim = c.r * limit
+        r_lim = self._r * limit
         hold = q_hat * theta_d
-        decel_up = cfg.braking_margin * max(r_lim + hold, 0.1 * r_lim)
-        decel_down = cfg.braking_margin * max(r_lim - hold, 0.1 * r_lim)
-        f, _ = self._surface(theta_d - theta, decel_up, decel_down)
+        decel_up = cfg.braking_margin * m.maximum(r_lim + hold, 0.1 * r_lim)
+        decel_down = cfg.braking_margin * m.maximum(r_lim - hold, 0.1 * r_lim)
+        f, _ = self._surface(theta_d - theta, decel_up, decel_down, True)
         s = (omega - theta_d_rate) - f
 
         # One period ahead, affine in u (item 2): x+ = A x + B [u, q_hat theta].
@@ -465,39 +534,37 @@ class ReducedSMC:
         rate_next = theta_d_rate + T * theta_d_accel
         s_next = self._contraction * s      # ds/dt = -(k/phi) s over one period
 
-        def miss(u: float) -> tuple[float, float]:
+        def miss(u: Any, wanted: Any) -> tuple[Any, Any]:
             # Predicted s minus the wanted one, and its derivative in u (> 0: monotone).
             f_next, slope = self._surface(theta_d_next - (theta_free + b0u * u),
-                                          decel_up, decel_down)
+                                          decel_up, decel_down, wanted)
             return (omega_free + b1u * u) - rate_next - f_next - s_next, b1u + slope * b0u
 
-        low, _ = miss(-limit)
-        high, _ = miss(limit)
-        if low >= 0.0:
-            u, saturated = -limit, low > 0.0
-        elif high <= 0.0:
-            u, saturated = limit, high < 0.0
-        else:
-            saturated = False
-            lo, hi = -limit, limit
-            u = lo + (hi - lo) * low / (low - high)
-            for _ in range(40):
-                value, slope = miss(u)
-                if abs(value) <= 1e-9:
-                    break
-                if value > 0.0:
-                    hi = u
-                else:
-                    lo = u
-                u_new = u - value / slope if slope > 0.0 and math.isfinite(slope) else lo
-                u = u_new if lo < u_new < hi else 0.5 * (lo + hi)
+        low, _ = miss(-limit, True)
+        high, _ = miss(limit, True)
+        at_low = low >= 0.0
+        at_high = m.logical_not(at_low) & (high <= 0.0)
+        inside = m.logical_not(at_low | at_high)             # low < 0 < high: a root between
+        saturated = (at_low & (low > 0.0)) | (at_high & (high < 0.0))
+        lo, hi = -limit, limit
+        u = m.where(inside, lo + (hi - lo) * low / m.where(inside, low - high, 1.0),
+                    m.where(at_low, -limit, limit))
+        # Safeguarded Newton in the bracket, each scenario until its own miss is below 1e-9.
+        active = inside
+        for _ in range(40):
+            if not m.any(active):
+                break
+            value, slope = miss(u, active)
+            active = active & m.logical_not(abs(value) <= 1e-9)
+            above = value > 0.0
+            hi = m.where(active & above, u, hi)
+            lo = m.where(active & m.logical_not(above), u, lo)
+            good = (slope > 0.0) & m.isfinite(slope)
+            u_new = m.where(good, u - value / m.where(good, slope, 1.0), lo)
+            u_new = m.where((lo < u_new) & (u_new < hi), u_new, 0.5 * (lo + hi))
+            u = m.where(active, u_new, u)
 
         self._u_prev = u
         self._current_hat = a20 * theta + a21 * omega + a22 * i_hat + b2u * u + b2w * load
-        self._prediction = (omega_free + b1u * u, theta)
-        mu_hat = self.estimator.mu_from_q(self.q_hat)
-        force_hat = self.estimator.clamp_force_estimate(self.q_hat, theta)
-        return ControlOutput(
-            voltage_V=u, saturated=saturated, pad_mu_hat=mu_hat, q_hat=self.q_hat,
-            clamp_force_hat_N=force_hat, brake_force_hat_N=mu_hat * force_hat,
-            sliding_variable=s)
+        self._prediction = (omega_free + b1u * u, m.keep(theta))
+        return self._output(u, saturated, kd_hat, theta, s)

@@ -1,20 +1,20 @@
 """Batched closed-loop simulator: N scenarios of ``ewb-sim run`` stepped at once.
 
-The state is an array ``(5, N)``; each scenario has its own exact ZOH matrices (mu_p, eta_p and
-K_C,p vary), its own law constants, and its own actuator effects (the arrays of
-:mod:`ewb_plant.actuator`, the same code the single plant runs). The law is the adaptive or
-fixed SMC of :mod:`ewb_controller.asmc` (eq 45, 50, 68-69) with its estimators and references,
-written over arrays here, operation for operation as the single law computes it, so that a
-batch equals N single runs (:func:`ewb_sim.spec.run_spec`) to rounding (tested on random
-scenarios with every effect varied). The metrics are :func:`ewb_sim.metrics.compute_metrics`
-of each scenario's rows (kept for the batch while it runs: 7 floats per scenario and period).
+The plant state is an array ``(5, N)``; each scenario has its own exact ZOH matrices (mu_p,
+eta_p and K_C,p vary) and its own actuator effects (the arrays of :mod:`ewb_plant.actuator`, the
+same code the single plant runs). The law is the run's own law built for N scenarios
+(:func:`ewb_controller.factory.make_array_controller`: the adaptive or fixed SMC of
+:mod:`ewb_controller.asmc` with either sliding law, estimator and reference, or an array-native
+plug-in), the very code a single run steps, so that a batch equals N single runs
+(:func:`ewb_sim.spec.run_spec`) to rounding (tested on random scenarios with every effect
+varied). Each scenario plays its own demand profile. The metrics are
+:func:`ewb_sim.metrics.compute_metrics` of each scenario's rows (kept for the batch while it runs:
+7 floats per scenario and period).
 
-What is batched: ``asmc`` and ``smc`` with either estimator and reference, a constant demand,
-any mu profile (a time-varying one costs one matrix exponential per scenario and period, as
-in the single run), every actuator effect. Anything else (another law, an open-loop voltage
-profile, a demand profile, an :class:`~ewb_controller.asmc.SMCConfig` option this module does
-not implement) is refused with :class:`BatchUnsupported` naming it; :func:`run_metrics` runs
-such scenarios one by one instead.
+What is not batched - a law that is not array-native (``full-smc``, ``pi``, a plug-in without
+``array_native = True``), an open-loop voltage profile, a scenario option this module does not
+read - is refused with :class:`BatchUnsupported` naming it; :func:`run_metrics` runs such
+scenarios one by one instead.
 """
 
 from __future__ import annotations
@@ -26,7 +26,11 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.linalg import expm
 
-from ewb_controller.asmc import ReducedSMC, SMCConfig
+from ewb_controller.asmc import SMCConfig
+from ewb_controller.base import NEEDS_CLAMP_FORCE, NEEDS_FULL_STATE, Measurement
+from ewb_controller.demand_profiles import parse_demand_profile
+from ewb_controller.factory import (ControllerError, controller_is_array_native,
+                                    make_array_controller)
 from ewb_plant.actuator import (ActuatorBank, EffectArrays, PeriodMatrices, caliper_force,
                                 needs_substeps)
 from ewb_plant.friction import ConstantMu
@@ -37,19 +41,12 @@ from ewb_sim.runner import DIVERGENCE_FACTOR
 from ewb_sim.spec import RunSpec, run_spec
 
 __all__ = ['BatchUnsupported', 'BatchResult', 'simulate_batch', 'run_metrics',
-           'BATCH_CONTROLLERS', 'check_batchable']
+           'check_batchable']
 
-#: Laws the batch implements.
-BATCH_CONTROLLERS = ('asmc', 'smc')
-#: SMCConfig fields the batched law implements (any other must stay at its default).
-_IMPLEMENTED = {'lambda_per_s', 'switching_gain', 'boundary_layer_ratio', 'adaptation_gain',
-                'normalised_adaptation', 'adaptation_reference_force_N',
-                'adaptation_floor_force_N', 'adaptive', 'estimator', 'reference', 'rise_time_s',
-                'pad_mu_min', 'pad_mu_max'}
 #: RunSpec fields the batch reads; another one away from its default is refused.
 _SPEC_FIELDS = {'controller', 'reference', 'force_N', 'mu_profile', 'eta', 'estimator',
                 'duration_s', 'rate_hz', 'params_path', 'supply_limit_V', 'voltage_profile',
-                'param_overrides', 'plant_caliper_stiffness_N_m'}
+                'param_overrides', 'plant_caliper_stiffness_N_m', 'demand', 'sliding_law'}
 
 
 class BatchUnsupported(ValueError):
@@ -65,11 +62,16 @@ class BatchResult:
     traces: list[Trace] | None = None
 
 
-def check_batchable(spec: RunSpec, smc: SMCConfig | None = None) -> None:
+def check_batchable(spec: RunSpec) -> None:
     """Raise :class:`BatchUnsupported` naming what the batch cannot compute for ``spec``."""
-    if spec.controller not in BATCH_CONTROLLERS:
-        raise BatchUnsupported(f'controller={spec.controller!r}: the batch runs '
-                               f'{", ".join(BATCH_CONTROLLERS)}')
+    try:
+        native = controller_is_array_native(spec.controller)
+    except ControllerError as exc:
+        raise BatchUnsupported(f'controller {exc}') from None
+    if not native:
+        raise BatchUnsupported(f'controller={spec.controller!r}: not array-native (the batch '
+                               'runs laws that step N scenarios at once: asmc, smc, plug-ins '
+                               'with array_native = True); run such scenarios singly')
     if spec.voltage_profile is not None:
         raise BatchUnsupported('voltage_profile: open-loop runs are not batched')
     defaults = RunSpec()
@@ -77,18 +79,25 @@ def check_batchable(spec: RunSpec, smc: SMCConfig | None = None) -> None:
         if f.name not in _SPEC_FIELDS and getattr(spec, f.name) != getattr(defaults, f.name):
             raise BatchUnsupported(f'{f.name}={getattr(spec, f.name)!r}: not implemented by '
                                    'the batch (its default is; run such scenarios singly)')
-    cfg = SMCConfig() if smc is None else smc
-    base = SMCConfig()
-    for f in dataclasses.fields(SMCConfig):
-        if f.name not in _IMPLEMENTED and getattr(cfg, f.name) != getattr(base, f.name):
-            raise BatchUnsupported(f'SMCConfig.{f.name}={getattr(cfg, f.name)!r}: not '
-                                   'implemented by the batched law (only its default is)')
 
 
 def _law_config(spec: RunSpec, smc: SMCConfig | None) -> SMCConfig:
-    base = SMCConfig() if smc is None else smc
-    return dataclasses.replace(base, adaptive=spec.controller == 'asmc',
-                               estimator=spec.estimator, reference=spec.reference)
+    """The SMC settings of ``spec``'s run (``smc``, where given, in place of the defaults)."""
+    return SMCConfig(sliding_law=spec.sliding_law) if smc is None else smc
+
+
+def _demand_table(specs: Sequence[RunSpec], steps: int, dt: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Each distinct demand profile on the control grid ``t_k = k dt`` (as the single run
+    evaluates it), shape (profiles, steps), and each scenario's row in it."""
+    rows: dict[str, int] = {}
+    index = np.array([rows.setdefault(s.demand_profile, len(rows)) for s in specs],
+                     dtype=np.intp)
+    table = np.empty((len(rows), steps))
+    for text, i in rows.items():
+        demand = parse_demand_profile(text)
+        table[i] = [float(demand(k * dt)) for k in range(steps)]
+    return table, index
 
 
 def _stack_zoh(A: np.ndarray, B: np.ndarray, dt: float) -> PeriodMatrices:
@@ -123,71 +132,6 @@ def _models(plants: Sequence[EWBParams], mus: Sequence[float] | np.ndarray,
         if wedge_input:
             B[j, 1, 1] = 1.0 / p.wedge_mass_kg
     return A, B
-
-
-@dataclasses.dataclass
-class _Law:
-    """Constants of N reduced-model SMCs (one per scenario), as the single law has them."""
-
-    adaptive: bool
-    normalised: bool
-    modified: bool
-    taylor: bool
-    period: float
-    rise: float
-    lam: float
-    eps: float
-    p: np.ndarray
-    r: np.ndarray
-    k: np.ndarray
-    phi: np.ndarray
-    u_max: np.ndarray
-    q0: np.ndarray
-    q_min: np.ndarray
-    q_max: np.ndarray
-    theta_norm: np.ndarray
-    theta_floor: np.ndarray
-    ell: np.ndarray
-    kd0: np.ndarray
-    f0: np.ndarray
-    df0: np.ndarray
-    ka: np.ndarray
-    kc_tan: np.ndarray
-    tan: np.ndarray
-    gain_den: np.ndarray
-
-    @classmethod
-    def build(cls, designs: Sequence[EWBParams], cfg: SMCConfig, period: float) -> '_Law':
-        laws: dict[EWBParams, ReducedSMC] = {}
-        rows = []
-        for p in designs:
-            law = laws.get(p)
-            if law is None:
-                law = laws[p] = ReducedSMC(p, cfg, period)
-            est = law.estimator
-            kd0, ka = est.k_drive_origin, p.axial_stiffness_N_m
-            rows.append((
-                law._coeffs.p, law._coeffs.r, law.k, law.phi, law.u_max, est.q_origin,
-                law._q_min, law._q_max, law._theta_norm, law._theta_floor, est.ell, kd0,
-                kd0 * ka / (kd0 + ka), ka ** 2 / (kd0 + ka) ** 2, ka,
-                p.caliper_stiffness_N_m * p.tan_alpha, p.tan_alpha,
-                p.screw_lead_m * p.caliper_stiffness_N_m * p.tan_alpha))
-        a = np.array(rows, dtype=float).T
-        return cls(cfg.adaptive, cfg.normalised_adaptation, cfg.reference == 'modified',
-                   cfg.estimator == 'taylor', float(period), cfg.rise_time_s,
-                   cfg.lambda_per_s, cfg.adaptation_gain, *a)
-
-    def k_drive(self, q: np.ndarray) -> np.ndarray:
-        """K_D-hat from q-hat: eq 58 (Taylor) or the exact inversion of eq 52-54."""
-        if self.taylor:
-            return self.kd0 + (q / self.ell - self.f0) / self.df0
-        y = q / self.ell
-        with np.errstate(divide='ignore', invalid='ignore'):
-            return np.where(y >= self.ka, np.inf, y * self.ka / (self.ka - y))
-
-    def gain(self, kd: np.ndarray) -> np.ndarray:
-        """eq 41 per newton (motor_angle_for_clamp_force at 1 N), in the single law's order."""
-        return 1.0 * (kd + self.ka) / self.ka * 2.0 * math.pi / self.gain_den
 
 
 class _ParamsCache:
@@ -225,20 +169,23 @@ class _ParamsCache:
 
 def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
                cache: _ParamsCache) -> tuple[list[dict[str, Any]], list[Trace] | None]:
-    """One batch of scenarios that share law, reference, estimator, rate, duration and the
-    plant's integration (exact step, or ``plant_substeps`` sub-steps)."""
+    """One batch of scenarios that share law, sliding law, reference, estimator, rate, duration
+    and the plant's integration (exact step, or ``plant_substeps`` sub-steps)."""
     first = specs[0]
     n = len(specs)
     scenario = first.scenario()
     dt = scenario.period_s
     steps = scenario.steps
-    cfg = _law_config(first, smc)
     designs = [cache.design(s) for s in specs]
     plants = [cache.plant(s) for s in specs]
-    law = _Law.build(designs, cfg, 1.0 / first.rate_hz)
+    law = make_array_controller(first.controller, designs, period_s=1.0 / first.rate_hz,
+                                estimator=first.estimator, reference=first.reference,
+                                smc=_law_config(first, smc))
+    needs_force = NEEDS_CLAMP_FORCE in law.needs
+    needs_state = NEEDS_FULL_STATE in law.needs
     profiles = [s.friction() for s in specs]
     etas = np.array([float(s.eta) for s in specs])
-    demand = np.array([float(s.force_N) for s in specs])
+    demands, demand_row = _demand_table(specs, steps, dt)
     varying = np.array([not isinstance(pr, ConstantMu) for pr in profiles])
     var_idx = np.flatnonzero(varying)
     substeps = needs_substeps(plants[0])
@@ -263,68 +210,38 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
     if record:
         cols.update({name: np.empty((steps, n)) for name in (
             'motor_angle_rad', 'motor_rate_rad_s', 'current_A', 'sliding')})
-    q_hat = law.q0.copy()
-    rate_prev = np.zeros(n)
-    # The modified reference: one quintic from rest to the demand over rise_time (planned at
-    # t = 0, as ModifiedReference plans it on its first update).
-    T = law.rise
-    c3 = (20 * demand - (12 * 0.0 + 3 * 0.0 * T) * T) / (2 * T ** 3)
-    c4 = (-30 * demand + (16 * 0.0 + 3 * 0.0 * T) * T) / (2 * T ** 4)
-    c5 = (12 * demand - (6 * 0.0 + 0.0 * T) * T) / (2 * T ** 5)
-    c0 = c1 = c2 = 0.0
     peak_demand = np.zeros(n)
     supply_model = bank is not None and fx.any_supply
-    lam = law.lam
+    # The plant's own clock, accumulated period by period as the single plant keeps it (its mu
+    # profile and supply EMF are read at mid-period on it); the law's time is k * dt.
+    t_plant = 0.0
     for k in range(steps):
         t = k * dt
+        demand = demands[demand_row, k]
         peak_demand = np.maximum(peak_demand, np.abs(demand))
         # -- the plant's outputs at t_k ---------------------------------------------------------
         if bank is not None and fx.nonlinear_force:
             force = caliper_force(x[0], fx)
         else:
             force = fx.kc_tan * x[0]
+        # The bank refills its reading in place, and a law may keep what it is given: a copy
+        # (x itself is replaced, never written, from one period to the next).
         if bank is not None:
-            theta, omega = bank.reading
+            theta, omega = (v.copy() for v in bank.reading)
         else:
             theta, omega = x[2], x[3]
-        # -- the law (ReducedSMC.update, eq 50, 68, 69) -----------------------------------------
-        if k > 0 and law.adaptive:
-            q_hat = np.minimum(np.maximum(q_hat + law.period * rate_prev, law.q_min), law.q_max)
-        if law.modified:
-            tau = min(max(t - 0.0, 0.0), T)
-            value = c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5))))
-            if t - 0.0 >= T:
-                rate = accel = np.zeros(n)
-            else:
-                rate = c1 + tau * (2 * c2 + tau * (3 * c3 + tau * (4 * c4 + tau * 5 * c5)))
-                accel = 2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5))
-        else:
-            value, rate, accel = demand, np.zeros(n), np.zeros(n)
-        kd_hat = law.k_drive(q_hat)
-        gain = law.gain(kd_hat)
-        theta_d, theta_d_rate, theta_d_accel = gain * value, gain * rate, gain * accel
-        s = (omega - theta_d_rate) + lam * (theta - theta_d)
-        switching = np.minimum(np.maximum(s / law.phi, -1.0), 1.0)
-        u_raw = ((law.p - lam) * omega + q_hat * theta - law.k * switching
-                 + theta_d_accel + lam * theta_d_rate) / law.r
+        # -- the law, reading what the single run's law reads ----------------------------------
+        supply: np.ndarray | float = math.nan
         if supply_model:
             assert bank is not None
-            v = bank.bus_V
-            ok = np.isfinite(v) & (v > 0.0) & fx.supply_on
-            limit = np.where(ok, np.minimum(v, law.u_max), law.u_max)
-        else:
-            limit = law.u_max
-        u_cmd = np.minimum(np.maximum(u_raw, -limit), limit)
-        saturated = np.abs(u_raw) > limit
-        if law.adaptive:
-            eps = law.eps
-            if law.normalised:
-                eps = eps * (law.theta_norm / np.maximum(np.abs(theta_d), law.theta_floor)) ** 2
-            rate_prev = np.where(saturated, 0.0, -eps * s * theta)
-        mu_hat = law.tan - law.k_drive(q_hat) / law.kc_tan
+            supply = np.where(fx.supply_on, bank.bus_V, math.nan)
+        out = law.update(t, Measurement(
+            theta, omega, clamp_force_N=force if needs_force else math.nan,
+            full_state=x.copy() if needs_state else None, supply_voltage_V=supply), demand)
+        u_cmd = _per_scenario(out.voltage_V, n, 'voltage_V', first.controller)
         # -- the plant's step over [t_k, t_k+1) -------------------------------------------------
         if var_idx.size and k > 0:
-            t_mid = t + 0.5 * dt
+            t_mid = t_plant + 0.5 * dt
             for j in var_idx:
                 mu_now[j] = check_pad_mu(plants[j], profiles[j](t_mid), 'pad_mu')
             A, B = _models([plants[j] for j in var_idx], mu_now[var_idx], etas[var_idx],
@@ -334,7 +251,7 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
                 getattr(mats, name)[..., var_idx] = getattr(part, name)
         x_before = x
         if bank is not None:
-            emf = bank.emf(t + 0.5 * dt)
+            emf = bank.emf(t_plant + 0.5 * dt)
         if substeps:
             assert bank is not None
             x, u_applied, energy, u_last = bank.integrate_period(x, u_cmd, mats, mu_now, emf)
@@ -344,6 +261,7 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
             energy = u_applied * mats.current_integral(x, u_applied, None)
             x = mats.apply(x, u_applied, None)
             u_last = u_applied
+        t_plant += dt
         if bank is not None:
             bank.sample(x, dt, u_last, emf)
         rows_done[active] = k + 1
@@ -351,12 +269,12 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
         cols['voltage_V'][k] = u_applied
         cols['energy'][k] = energy
         cols['mu_true'][k] = mu_now
-        cols['mu_hat'][k] = mu_hat
+        cols['mu_hat'][k] = out.pad_mu_hat
         if record:
             cols['motor_angle_rad'][k] = x_before[2]
             cols['motor_rate_rad_s'][k] = x_before[3]
             cols['current_A'][k] = x_before[4]
-            cols['sliding'][k] = s
+            cols['sliding'][k] = out.sliding_variable
         # -- divergence (the single run stops there) --------------------------------------------
         force_after = caliper_force(x[0], fx) if (bank is not None and fx.nonlinear_force) \
             else fx.kc_tan * x[0]
@@ -379,7 +297,7 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
 
         def column(name: str, sc: int = sc, m: int = m) -> np.ndarray:
             return cols[name][:m, sc].copy() if name in cols else zeros
-        trace = Trace(t=t_all[:m].copy(), demand_N=np.full(m, demand[sc]),
+        trace = Trace(t=t_all[:m].copy(), demand_N=demands[demand_row[sc], :m].copy(),
                       clamp_force_N=column('clamp_force_N'), voltage_V=column('voltage_V'),
                       motor_angle_rad=column('motor_angle_rad'),
                       motor_rate_rad_s=column('motor_rate_rad_s'),
@@ -393,23 +311,35 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
     return metrics, (traces if record else None)
 
 
+def _per_scenario(value: Any, n: int, field: str, controller: str) -> np.ndarray:
+    """A law's output as (N,) floats; a float broadcasts, another shape is the law's error."""
+    out = np.asarray(value, dtype=float)
+    if out.shape == (n,):
+        return out
+    if out.shape == ():
+        return np.full(n, float(out))
+    raise ValueError(f'controller {controller!r}: update returned {field} of shape {out.shape} '
+                     f'for {n} scenarios, expected ({n},)')
+
+
 def _group_key(spec: RunSpec, cache: _ParamsCache) -> tuple:
     plant = cache.plant(spec)
-    return (spec.controller, spec.reference, spec.estimator, float(spec.rate_hz),
-            float(spec.duration_s), needs_substeps(plant), plant.plant_substeps)
+    return (spec.controller, spec.sliding_law, spec.reference, spec.estimator,
+            float(spec.rate_hz), float(spec.duration_s), needs_substeps(plant),
+            plant.plant_substeps)
 
 
 def simulate_batch(specs: Sequence[RunSpec], smc: SMCConfig | None = None,
                    record: bool = False) -> BatchResult:
     """Simulate every scenario of ``specs`` (validated RunSpecs) in batches.
 
-    Scenarios are grouped by law, reference, estimator, rate, duration and plant integration;
-    each group is stepped as one array. ``smc`` overrides the law's gains (the controller
-    name still chooses adaptive or fixed). ``record`` keeps every trace (memory: 9 floats per
-    scenario and period).
+    Scenarios are grouped by law, sliding law, reference, estimator, rate, duration and plant
+    integration; each group is stepped as one array. ``smc`` replaces the SMC's settings,
+    sliding law included (the controller name still chooses adaptive or fixed; other laws
+    ignore it). ``record`` keeps every trace (memory: 9 floats per scenario and period).
     """
     for spec in specs:
-        check_batchable(spec, smc)
+        check_batchable(spec)
     cache = _ParamsCache()
     groups: dict[tuple, list[int]] = {}
     for i, spec in enumerate(specs):

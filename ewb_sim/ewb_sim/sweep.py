@@ -22,12 +22,15 @@ parameter file (``ewb_plant/config/ewb_nominal.yaml``, the actuator effects incl
 are drawn with numpy's PCG64 from ``seed``, axis by axis in the order written; scenario
 ``i * G + g`` is sample i crossed with grid point g (G grid points).
 
-The scenarios are cut into chunks; each chunk is one task that runs batched
-(:mod:`ewb_sim.batch`) on a Dask worker: an embedded ``LocalCluster`` by default, or any running
-scheduler (``--scheduler tcp://HOST:8786``: ``dask scheduler`` and ``dask worker`` on several
-hosts, dask-jobqueue, dask-kubernetes). The scheduler re-runs the chunk of a worker that dies.
-Each finished chunk is written to ``DIR/chunks/<spec hash>/`` as it arrives, so a re-run of the
-same spec computes only the chunks that are missing.
+The scenarios are cut into chunks; each chunk is one task on a Dask worker that runs its
+scenarios batched (:mod:`ewb_sim.batch`) where the law is array-native (``asmc``, ``smc``, a
+plug-in that declares ``array_native = True``) and one by one otherwise (``pi``, ``full-smc``,
+any other plug-in, an open-loop voltage profile). The workers are an embedded ``LocalCluster``
+by default, or those of any running scheduler (``--scheduler tcp://HOST:8786``: ``dask
+scheduler`` and ``dask worker`` on several hosts, dask-jobqueue, dask-kubernetes). The
+scheduler re-runs the chunk of a worker that dies. Each finished chunk is written to
+``DIR/chunks/<spec hash>/`` as it arrives, so a re-run of the same spec computes only the
+chunks that are missing.
 
 Output: ``DIR/results.parquet`` (one row per scenario: ``scenario``, each varied value, every
 key of metrics.json, ``error`` (why a sampled scenario is not simulable, else null), ``pass``
@@ -385,7 +388,8 @@ def _scenario_error(run: RunSpec, cache: Any) -> str | None:
 
 
 def run_chunk(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Run one chunk (a Dask task): each row's metrics, batched; the invalid ones named.
+    """Run one chunk (a Dask task): each row's metrics, batched where the law is array-native
+    and one run each otherwise; the invalid ones named.
 
     Returns ``{'metrics': [dict or None], 'error': [str or None], 'wall_s': float}``.
     """
