@@ -124,7 +124,7 @@ def _floats(option: str, text: str) -> list[float]:
 def add_bode_parser(sub: Any) -> None:
     """The ``bode`` subcommand of ``ewb-sim``."""
     from ewb_controller.asmc import SLIDING_LAWS
-    from ewb_controller.factory import CONTROLLERS
+    from ewb_controller.factory import controller_names
     p = sub.add_parser('bode', help='closed-loop frequency response of clamp force to a sine '
                        'demand (PNG and JSON), next to the supply-limited frequency')
     p.add_argument('--mean', type=float, default=15000.0, metavar='N',
@@ -138,8 +138,9 @@ def add_bode_parser(sub: Any) -> None:
     p.add_argument('--sliding-law', default=','.join(SLIDING_LAWS), metavar='LAW[,LAW...]',
                    help=f'SMC sliding law(s), one line style each: {", ".join(SLIDING_LAWS)} '
                    '[%(default)s]')
-    p.add_argument('--controller', choices=CONTROLLERS, default='asmc',
-                   help='control law [%(default)s]')
+    p.add_argument('--controller', default='asmc', metavar='LAW',
+                   help=f'control law: {", ".join(controller_names())}, or a plug-in '
+                   'package.module:Class [%(default)s]')
     p.add_argument('--reference', choices=('step', 'modified'), default='step',
                    help='reference shaping (the modified one is a step shaper: it smooths a '
                    'sine away) [%(default)s]')

@@ -16,7 +16,8 @@ import yaml
 from ewb_controller.asmc import SLIDING_LAWS, SMCConfig
 from ewb_controller.base import Controller
 from ewb_controller.demand_profiles import PROFILE_GRAMMAR, parse_demand_profile, step_spec
-from ewb_controller.factory import CONTROLLERS, make_controller
+from ewb_controller.factory import (ControllerError, check_controller, controller_names,
+                                    make_controller)
 from ewb_sim.metrics import Trace
 from ewb_sim.runner import Scenario, simulate, simulate_open_loop
 from ewb_plant.friction import FrictionProfile, parse_mu_profile
@@ -103,8 +104,10 @@ def _check_positive(name: str, value: float) -> None:
 
 def validate(spec: RunSpec) -> RunSpec:
     """Check every field; raise :class:`SpecError` naming the first bad one."""
-    if spec.controller not in CONTROLLERS:
-        raise SpecError(f'--controller={spec.controller!r}: expected one of {CONTROLLERS}')
+    try:
+        check_controller(spec.controller)
+    except ControllerError as exc:
+        raise SpecError(f'--controller {exc}') from None
     if spec.reference not in ('step', 'modified'):
         raise SpecError(f'--reference={spec.reference!r}: expected step or modified')
     if spec.estimator not in ('taylor', 'exact'):
@@ -203,10 +206,12 @@ def add_run_arguments(parser: argparse.ArgumentParser, per_corner: bool = False)
                         help='asmc/smc: the sliding law of the paper (eq 68/69/50), or the '
                         'time-optimal one (braking-curve surface; not in the paper) '
                         '[%(default)s]')
-    parser.add_argument('--controller', choices=CONTROLLERS, default=d.controller,
-                        help='control law: adaptive SMC (eq 45/50/69), fixed SMC (eq 44), '
-                        'full-model SMC (eq 22, needs the full state and ~50 kHz), '
-                        'PI state-feedback baseline (needs a force sensor) [%(default)s]')
+    parser.add_argument('--controller', default=d.controller, metavar='LAW',
+                        help=f'control law, one of {", ".join(controller_names())} (adaptive '
+                        'SMC eq 45/50/69, fixed SMC eq 44, full-model SMC eq 22 needing the full '
+                        'state and ~50 kHz, PI baseline needing a force sensor, then those '
+                        'registered as entry points ewb.controllers), or a plug-in '
+                        'package.module:Class [%(default)s]')
     parser.add_argument('--reference', choices=('step', 'modified'), default=d.reference,
                         help='step demand, or the 0.2 s modified reference of section 6.3 '
                         '(asmc/smc) [%(default)s]')
