@@ -21,8 +21,9 @@ the same with the realistic actuator of the campaign (1024-count encoder, 9-12 V
 20 mOhm, so the plant takes 8 sub-steps per period); and both with the time-optimal sliding law
 (batched only). Written to ``out/bench/batch.json``.
 
-``--quick``: batched rates and the law's cost only (no looped runs, no sweep), for alternating
-two versions of the code on a shared machine; a set the code cannot batch is reported as such.
+``--quick``: one batched pass of each set and the law's cost only (no looped runs, no sweep),
+for alternating two versions of the code on a shared machine; a set the code cannot batch, or
+a law on floats only, is reported as such.
 """
 
 from __future__ import annotations
@@ -86,9 +87,9 @@ def _specs(doc: dict) -> list[RunSpec]:
             for i in range(sweep.total)]
 
 
-def _batched(specs: list[RunSpec]) -> list[float]:
+def _batched(specs: list[RunSpec], repeats: int) -> list[float]:
     rates = []
-    for _ in range(REPEATS):
+    for _ in range(repeats):
         t0 = time.perf_counter()
         for start in range(0, len(specs), CHUNK):
             simulate_batch(specs[start:start + CHUNK])
@@ -103,7 +104,7 @@ def measure(name: str, doc: dict, quick: bool = False) -> dict:
     except BatchUnsupported as exc:
         print(f'{name}: not batched by this code ({exc})')
         return {'scenarios': len(specs), 'batched_one_process_per_s': None, 'why': str(exc)}
-    batched = _batched(specs)
+    batched = _batched(specs, 1 if quick else REPEATS)
     report: dict[str, Any] = {'scenarios': len(specs), 'scenario_seconds_each': 1.0,
                               'rate_hz': 1000, 'batched_one_process_per_s': _stats(batched)}
     if quick:
@@ -156,7 +157,7 @@ def law_cost(sliding_law: str) -> dict:
                      constant_demand(force), Scenario(1.0, 1000.0))
     samples = [(float(a), float(b)) for a, b in zip(trace.motor_angle_rad,
                                                     trace.motor_rate_rad_s)]
-    out = {}
+    out: dict[str, Any] = {}
     for kind in ('floats', 'arrays_of_one'):
         meas: list[Measurement[Any]]
         demand: Any
@@ -166,6 +167,11 @@ def law_cost(sliding_law: str) -> dict:
         else:
             meas = [Measurement(np.array([a]), np.array([b])) for a, b in samples]
             demand = np.array([force])
+            try:
+                ReducedSMC([params], cfg, 1e-3)
+            except (TypeError, AttributeError):
+                out[f'{kind}_us_per_update'] = None        # a law on floats only
+                continue
         per = []
         for _ in range(REPEATS + 2):
             law = ReducedSMC(params if kind == 'floats' else [params], cfg, 1e-3)
@@ -174,10 +180,10 @@ def law_cost(sliding_law: str) -> dict:
                 law.update(k * 1e-3, m, demand)
             per.append((time.perf_counter() - t0) / len(meas) * 1e6)
         out[f'{kind}_us_per_update'] = _stats(per)
-    print(f'law ({sliding_law}): {out["floats_us_per_update"]["min"]:.1f}-'
-          f'{out["floats_us_per_update"]["max"]:.1f} us per update on floats, '
-          f'{out["arrays_of_one_us_per_update"]["min"]:.0f}-'
-          f'{out["arrays_of_one_us_per_update"]["max"]:.0f} us on (1,) arrays')
+    floats, ones = out['floats_us_per_update'], out['arrays_of_one_us_per_update']
+    print(f'law ({sliding_law}): {floats["min"]:.1f}-{floats["max"]:.1f} us per update on '
+          'floats' + (f', {ones["min"]:.0f}-{ones["max"]:.0f} us on (1,) arrays' if ones
+                      else ''))
     return out
 
 

@@ -319,6 +319,7 @@ class ReducedSMC:
                     p.motor_resistance_ohm)
         (self._p, self._r, self.k, self.phi, self.u_max, mu_top, self._km,
          self._rm) = per_scenario(params, design)
+        self._minus_u_max = -self.u_max
         est = self.estimator
         # q decreases with mu, so mu_max gives the lower bound on q-hat.
         self._q_min = est.q_from_mu(mu_top)
@@ -381,21 +382,23 @@ class ReducedSMC:
             new._prediction = self._prediction
         return new
 
-    def _limit(self, measurement: Measurement[Any]) -> Any:
-        """The saturation level: the measured supply where there is one, else U_max."""
+    def _limits(self, measurement: Measurement[Any]) -> tuple[Any, Any]:
+        """(-limit, limit), the saturation levels: the measured supply where there is one,
+        else U_max."""
         m = self._ops
         v = measurement.supply_voltage_V
         measured = m.isfinite(v) & (v > 0.0)
         if not m.any(measured):
-            return self.u_max
-        return m.where(measured, m.minimum(v, self.u_max), self.u_max)
+            return self._minus_u_max, self.u_max
+        limit = m.where(measured, m.minimum(v, self.u_max), self.u_max)
+        return -limit, limit
 
     def hold_voltage(self, measurement: Measurement[Any]) -> Any:
         """Equilibrium voltage ``q_hat theta / r`` (saturated) that holds the measured angle
         under the current model (eq 39 at rest); holds the adaptation as well."""
         self.hold_adaptation()
-        limit = self._limit(measurement)
-        u = self._ops.clip(self.q_hat * measurement.motor_angle_rad / self._r, -limit, limit)
+        low, high = self._limits(measurement)
+        u = self._ops.clip(self.q_hat * measurement.motor_angle_rad / self._r, low, high)
         self._u_prev = u
         return u
 
@@ -434,15 +437,15 @@ class ReducedSMC:
         ref = self.reference.update(t_s, demand_N)
         est = self.estimator
         kd_hat = est.k_drive_from_q(self.q_hat)
-        gain = est.motor_angle_for_force(kd_hat, 1.0)                  # eq 41 per newton
+        gain = est.motor_angle_per_newton(kd_hat)                      # eq 41
         theta_d, theta_d_rate, theta_d_accel = gain * ref.value, gain * ref.rate, gain * ref.accel
 
         s = (omega - theta_d_rate) + lam * (theta - theta_d)                    # eq 68
         switching = m.clip(s / self.phi, -1.0, 1.0)
         u_raw = ((self._p - lam) * omega + self.q_hat * theta - self.k * switching
                  + theta_d_accel + lam * theta_d_rate) / self._r                 # eq 69
-        limit = self._limit(measurement)
-        u = m.clip(u_raw, -limit, limit)
+        minus_limit, limit = self._limits(measurement)
+        u = m.clip(u_raw, minus_limit, limit)
         saturated = abs(u_raw) > limit
 
         if cfg.adaptive:
@@ -512,9 +515,9 @@ class ReducedSMC:
         ref = self.reference.update(t_s, demand_N)
         est = self.estimator
         kd_hat = est.k_drive_from_q(self.q_hat)
-        gain = est.motor_angle_for_force(kd_hat, 1.0)                  # eq 41 per newton
+        gain = est.motor_angle_per_newton(kd_hat)                      # eq 41
         theta_d, theta_d_rate, theta_d_accel = gain * ref.value, gain * ref.rate, gain * ref.accel
-        limit = self._limit(measurement)
+        minus_limit, limit = self._limits(measurement)
         q_hat = self.q_hat
         # Deceleration the supply gives beyond the holding load at the target (item 1).
         r_lim = self._r * limit
@@ -540,15 +543,15 @@ class ReducedSMC:
                                           decel_up, decel_down, wanted)
             return (omega_free + b1u * u) - rate_next - f_next - s_next, b1u + slope * b0u
 
-        low, _ = miss(-limit, True)
+        low, _ = miss(minus_limit, True)
         high, _ = miss(limit, True)
         at_low = low >= 0.0
         at_high = m.logical_not(at_low) & (high <= 0.0)
         inside = m.logical_not(at_low | at_high)             # low < 0 < high: a root between
         saturated = (at_low & (low > 0.0)) | (at_high & (high < 0.0))
-        lo, hi = -limit, limit
+        lo, hi = minus_limit, limit
         u = m.where(inside, lo + (hi - lo) * low / m.where(inside, low - high, 1.0),
-                    m.where(at_low, -limit, limit))
+                    m.where(at_low, minus_limit, limit))
         # Safeguarded Newton in the bracket, each scenario until its own miss is below 1e-9.
         active = inside
         for _ in range(40):

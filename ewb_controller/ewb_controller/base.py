@@ -143,7 +143,6 @@ class ScalarOps:
     operand of a division or a logarithm where it is not used, never branch around it.
     """
 
-    scalar = True
     inf = math.inf
 
     @staticmethod
@@ -183,7 +182,6 @@ class ScalarOps:
 class ArrayOps:
     """The operations of :class:`ScalarOps` on ndarrays of shape (N,) (N scenarios)."""
 
-    scalar = False
     inf = math.inf
 
     @staticmethod
@@ -208,13 +206,14 @@ class ArrayOps:
         """A copy: the caller may refill its measurement arrays in place after the call."""
         return np.array(value, dtype=float)
 
+    # The method of the array, where it is one: np.any's dispatch costs as much as the test.
     @staticmethod
     def any(mask: Any) -> bool:
-        return bool(np.any(mask))
+        return bool(mask.any()) if isinstance(mask, np.ndarray) else bool(mask)
 
     @staticmethod
     def all(mask: Any) -> bool:
-        return bool(np.all(mask))
+        return bool(mask.all()) if isinstance(mask, np.ndarray) else bool(mask)
 
 
 Ops = type[ScalarOps] | type[ArrayOps]

@@ -23,6 +23,7 @@ from ewb_plant.params import EWBParams
 
 #: Estimator names: the paper's first-order Taylor form, or exact inversion of eq 52-54.
 ESTIMATORS = ('taylor', 'exact')
+_TWO_PI = 2.0 * math.pi
 
 __all__ = ['ESTIMATORS', 'MuEstimator', 'TaylorMuEstimator', 'ExactMuEstimator',
            'make_estimator']
@@ -50,11 +51,13 @@ class MuEstimator:
             mu0 = p.pad_mu_nominal if pad_mu_origin is None else pad_mu_origin
             c = reduced_coefficients(p, mu0)
             t = p.tan_alpha
-            return (mu0, c.ell, c.k_drive, c.q, p.caliper_stiffness_N_m * t,
-                    p.axial_stiffness_N_m, t,
-                    p.screw_lead_m * p.caliper_stiffness_N_m * t, p.screw_lead_m)
+            kc_tan = p.caliper_stiffness_N_m * t
+            return (mu0, c.ell, c.k_drive, c.q, kc_tan, p.axial_stiffness_N_m, t,
+                    p.screw_lead_m * p.caliper_stiffness_N_m * t, p.screw_lead_m,
+                    kc_tan * p.axial_stiffness_N_m)
         (self.pad_mu_origin, self.ell, self.k_drive_origin, self.q_origin, self._kc_tan,
-         self._ka, self._tan, self._lead_kc_tan, self._lead) = per_scenario(params, design)
+         self._ka, self._tan, self._lead_kc_tan, self._lead,
+         self._kc_ka) = per_scenario(params, design)
         # ell is the controller's eta (eq 52); k_drive_origin K_D(mu_0); q_origin q(mu_0), the
         # adaptation's start value.
 
@@ -82,10 +85,15 @@ class MuEstimator:
         return (clamp_force_N * (k_drive_N_m + self._ka) / self._ka * 2.0 * math.pi
                 / self._lead_kc_tan)
 
+    def motor_angle_per_newton(self, k_drive_N_m: Any) -> Any:
+        """:meth:`motor_angle_for_force` at 1 N, rad/N: the same numbers in two operations
+        fewer (a product by 1 and the doubling of 2 pi are exact)."""
+        return (k_drive_N_m + self._ka) / self._ka * _TWO_PI / self._lead_kc_tan
+
     def clamp_force_for_angle(self, k_drive_N_m: Any, motor_angle_rad: Any) -> Any:
         """``F_N = K_C tan(alpha) K_A/(K_D+K_A) L/(2 pi) theta`` in N (eq 5, 35)."""
-        return (self._kc_tan * self._ka / (k_drive_N_m + self._ka) * self._lead
-                / (2.0 * math.pi) * motor_angle_rad)
+        return (self._kc_ka / (k_drive_N_m + self._ka) * self._lead / _TWO_PI
+                * motor_angle_rad)
 
     def clamp_force_estimate(self, q_hat: Any, motor_angle_rad: Any) -> Any:
         """Encoder-only clamp force ``F_N-hat`` from eq 35 and eq 5 with K_D-hat, in N."""

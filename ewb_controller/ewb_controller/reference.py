@@ -109,8 +109,9 @@ class ModifiedReference:
 
     def update(self, t_s: float, demand: Any) -> ReferenceSample[Any]:
         m = self._ops
-        new = m.logical_not(self._target == demand)
-        if m.any(new):
+        same = self._target == demand
+        if not m.all(same):
+            new = m.logical_not(same)
             # A scenario with a plan starts from where that plan is now, one without from rest
             # at the initial value.
             planned = m.logical_not(self._target != self._target)

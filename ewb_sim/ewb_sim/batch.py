@@ -210,15 +210,21 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
     if record:
         cols.update({name: np.empty((steps, n)) for name in (
             'motor_angle_rad', 'motor_rate_rad_s', 'current_A', 'sliding')})
-    peak_demand = np.zeros(n)
     supply_model = bank is not None and fx.any_supply
+    every_supply = supply_model and bool(fx.supply_on.all())
+    # Demands that hold from t = 0 (a --force step) are one array for the whole run.
+    steady_demand = demands[demand_row, 0] if bool(np.all(demands == demands[:, :1])) else None
+    peak_demand = np.zeros(n) if steady_demand is None else np.abs(steady_demand)
     # The plant's own clock, accumulated period by period as the single plant keeps it (its mu
     # profile and supply EMF are read at mid-period on it); the law's time is k * dt.
     t_plant = 0.0
     for k in range(steps):
         t = k * dt
-        demand = demands[demand_row, k]
-        peak_demand = np.maximum(peak_demand, np.abs(demand))
+        if steady_demand is None:
+            demand = demands[demand_row, k]
+            peak_demand = np.maximum(peak_demand, np.abs(demand))
+        else:
+            demand = steady_demand
         # -- the plant's outputs at t_k ---------------------------------------------------------
         if bank is not None and fx.nonlinear_force:
             force = caliper_force(x[0], fx)
@@ -234,7 +240,8 @@ def _run_group(specs: Sequence[RunSpec], smc: SMCConfig | None, record: bool,
         supply: np.ndarray | float = math.nan
         if supply_model:
             assert bank is not None
-            supply = np.where(fx.supply_on, bank.bus_V, math.nan)
+            supply = bank.bus_V if every_supply else np.where(fx.supply_on, bank.bus_V,
+                                                               math.nan)
         out = law.update(t, Measurement(
             theta, omega, clamp_force_N=force if needs_force else math.nan,
             full_state=x.copy() if needs_state else None, supply_voltage_V=supply), demand)
