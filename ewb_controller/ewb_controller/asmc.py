@@ -13,7 +13,7 @@ Departures from the paper, each a standard practice the paper leaves open:
 * q-hat is projected onto the interval that maps to [mu_min, mu_max], so the estimate stays sane;
 * optional normalised adaptation ``eps_eff = eps (theta_norm / theta_d)^2``: the fixed-eps rate
   scales with theta^2, ~40x slower at 5 kN than at 30 kN; normalising keeps the 30 kN tuning at
-  every demand level (DESIGN.md section 3).
+  every demand level.
 
 Time-optimal law (``sliding_law='time-optimal'``; not in the paper, the default stays ``paper``)
 ---------------------------------------------------------------------------------------------
@@ -100,7 +100,8 @@ SLIDING_LAWS = ('paper', 'time-optimal')
 
 @dataclasses.dataclass(frozen=True)
 class SMCConfig:
-    """Gains and options of the reduced-model SMC (defaults: DESIGN.md section 3, 1 kHz).
+    """Gains and options of the reduced-model SMC (defaults tuned for the nominal parameters at
+    1 kHz).
 
     Parameters
     ----------
