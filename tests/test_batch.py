@@ -99,8 +99,13 @@ def _scales(spec: RunSpec) -> dict[str, float]:
             'tracking_peak_error_N': spec.force_N, 'mu_max_abs_error': 1.0}
 
 
-def test_batch_equals_single_runs_on_60_random_scenarios_with_every_effect(report):
-    specs = random_scenarios(60, seed=10)
+#: Scenarios in the equality set: 24 already cover every effect, both sliding laws and every
+#: demand profile (asserted below).
+EQUALITY_SCENARIOS = 24
+
+
+def test_batch_equals_single_runs_on_random_scenarios_with_every_effect(report):
+    specs = random_scenarios(EQUALITY_SCENARIOS, seed=10)
     used = {k for s in specs for k, _ in s.param_overrides}
     assert len(used) == 13               # every effect key appears in the set
     assert {s.sliding_law for s in specs} == {'paper', 'time-optimal'}
@@ -127,7 +132,7 @@ def test_batch_equals_single_runs_on_60_random_scenarios_with_every_effect(repor
                 worst_metric = max(worst_metric, abs(metrics[key] - ms[key])
                                    / max(abs(ms[key]), scale_k))
         assert metrics['diverged'] == ms['diverged']
-    report(f'batch vs 60 single runs (both sliding laws, demand profiles, every effect): trace '
+    report(f'batch vs {len(specs)} single runs (both sliding laws, demand profiles, every effect): trace '
            f'{worst_trace:.1e}, metrics {worst_metric:.1e} (relative)')
 
 

@@ -35,15 +35,17 @@ def driver(params):
 
 
 # -- the watchdog's boundary --------------------------------------------------------------------
-# A command whose age equals command_timeout_s is still in force; one ulp older it is stale.
-# The times are chosen so that ``t_step - t_command`` is exact: the boundary is the driver's
-# comparison, not the rounding of a subtraction.
+# A command whose age equals command_timeout_s is still in force; one nanosecond older (the
+# stamps' resolution) it is stale. Times resolve to the nanosecond, so an age one ulp past the
+# timeout is *at* it: the boundary is the driver's comparison, not the rounding of a float.
 STALE_CASES = {
     'age equals the timeout: in force': (0.0, 0.01, 0.01, False),
     'one ulp short of the timeout: in force': (0.0, 0.01, down(0.01), False),
-    'one ulp past the timeout: stale': (0.0, 0.01, up(0.01), True),
+    'one ulp past the timeout (below a nanosecond): in force': (0.0, 0.01, up(0.01), False),
+    'one nanosecond past the timeout: stale': (0.0, 0.01, 0.01 + 1e-9, True),
+    'on the period grid, 0.399 - 0.299: in force': (0.299, 0.1, 0.399, False),
     'dyadic times, age equals the timeout: in force': (0.5, 2.0 ** -7, 0.5 + 2.0 ** -7, False),
-    'dyadic times, one ulp past: stale': (0.5, 2.0 ** -7, up(0.5 + 2.0 ** -7), True),
+    'dyadic times, one nanosecond past: stale': (0.5, 2.0 ** -7, 0.5 + 2.0 ** -7 + 1e-9, True),
     'long after: stale': (0.25, 0.01, 0.5, True),
 }
 
@@ -61,6 +63,44 @@ def test_stale_exactly_past_the_timeout(params, t_command, timeout, t_step, stal
         assert out.voltage_V == 0.0       # released position, at rest: the loop asks nothing
     else:
         assert (out.mode, out.entered_failsafe, out.voltage_V) == (NORMAL, False, 2.5)
+
+
+def test_the_timeout_boundary_on_the_lockstep_grid_is_the_same_at_every_period(params):
+    """The lockstep plant's times are k * 1e6 * 1e-9: a command exactly ten periods old is in
+    force and eleven periods old is stale at every k (on floats the tie fell either way, for
+    about half of all k), and a gap of exactly the timeout never restarts the recovery."""
+    d = MotorDriver(params, DriverConfig(command_timeout_s=0.01, command_recovery_s=0.05))
+    t = [k * 1_000_000 * 1e-9 for k in range(100_012)]
+    wrong = []
+    for k in range(0, 100_000, 7):
+        d.reset()
+        d.command(2.5, t[k])
+        d.step(t[k], 0.0, 0.0)
+        at, past = d.step(t[k + 10], 0.0, 0.0).mode, d.step(t[k + 11], 0.0, 0.0).mode
+        if (at, past) != (NORMAL, FAILSAFE):
+            wrong.append((k, at, past))
+    assert not wrong, wrong[:5]
+
+
+def test_a_time_that_is_not_finite_never_keeps_a_command_in_force(params):
+    d = MotorDriver(params)
+    with pytest.raises(ValueError, match='now_s=nan'):
+        d.command(2.5, NAN)
+    d.command(2.5, 0.0)
+    assert d.step(0.0, 0.0, 0.0).mode is NORMAL
+    out = d.step(NAN, 0.0, 0.0)                   # a clock that cannot be read: fail safe
+    assert (out.mode, out.entered_failsafe) == (FAILSAFE, True)
+
+
+@pytest.mark.parametrize('theta, omega', [(NAN, 0.0), (1.0, NAN), (INF, 0.0)])
+def test_an_encoder_that_cannot_be_read_switches_the_bridge_off(params, theta, omega):
+    """No angle, no guard: 0 V, in normal operation (here a lying +12 V) and in the fail-safe."""
+    d = MotorDriver(params)
+    d.command(12.0, 0.0)
+    out = d.step(0.0, theta, omega)
+    assert (out.mode, out.voltage_V, out.guarded) == (NORMAL, 0.0, True)
+    out = d.step(1.0, theta, omega)
+    assert (out.mode, out.voltage_V) == (FAILSAFE, 0.0)
 
 
 # -- before the first command -------------------------------------------------------------------
@@ -160,9 +200,9 @@ def test_after_the_ramp_the_target_stays_at_zero(driver, after_s):
 
 
 # -- recovery and the latch ---------------------------------------------------------------------
-# On a dyadic time grid (period 2^-10 s) with the timeout and the recovery whole periods, every
-# age is exact and each boundary is decided by the driver, not by rounding.
-DT = 2.0 ** -10
+# On the 1 kHz period grid, with the timeout and the recovery whole periods: the driver decides
+# on the stamps' nanoseconds, so every age is exact and each boundary is the driver's rule.
+DT = 1e-3
 TIMEOUT_PERIODS, RECOVERY_PERIODS = 10, 20
 
 
@@ -382,21 +422,32 @@ def test_guard_transparent_to_a_controller_below_the_guard_angle(params, mu):
 
 
 # -- DriverConfig validation --------------------------------------------------------------------
+# Each field's declared range (the node's parameter range too) is the one rule.
 BAD_CONFIGS = [
-    ('command_timeout_s', 0.0, '> 0'), ('command_timeout_s', -0.01, '> 0'),
-    ('command_timeout_s', NAN, 'finite'), ('command_timeout_s', INF, 'finite'),
-    ('command_recovery_s', 0.0, '> 0'), ('command_recovery_s', NAN, 'finite'),
-    ('failsafe_release_s', 0.0, '> 0'), ('failsafe_release_s', -INF, 'finite'),
-    ('loop_bandwidth_rad_s', -150.0, '> 0'), ('loop_bandwidth_rad_s', NAN, 'finite'),
-    ('implausible_voltage_factor', 0.0, '> 0'), ('implausible_voltage_factor', INF, 'finite'),
-    ('guard_pad_mu_max', -0.1, '>= 0'), ('guard_pad_mu_max', NAN, '>= 0'),
-    ('guard_pad_mu_max', INF, '>= 0'),
-    ('guard_screw_efficiency_min', 0.0, '(0, 1]'),
-    ('guard_screw_efficiency_min', 1.01, '(0, 1]'),
-    ('guard_screw_efficiency_min', NAN, '(0, 1]'),
-    ('guard_margin', 0.0, '(0, 1]'), ('guard_margin', 1.5, '(0, 1]'),
-    ('guard_margin', NAN, '(0, 1]'),
+    ('command_timeout_s', 0.0, '[0.0001, 10]'), ('command_timeout_s', -0.01, '[0.0001, 10]'),
+    ('command_timeout_s', NAN, '[0.0001, 10]'), ('command_timeout_s', INF, '[0.0001, 10]'),
+    ('command_recovery_s', -1e-3, '[0, 10]'), ('command_recovery_s', NAN, '[0, 10]'),
+    ('failsafe_release_s', 0.0, '[0.001, 10]'), ('failsafe_release_s', -INF, '[0.001, 10]'),
+    ('loop_bandwidth_rad_s', -150.0, '[1, 500]'), ('loop_bandwidth_rad_s', NAN, '[1, 500]'),
+    # From ~700 rad/s the loop chatters at 1 kHz and a release at mu 0.6 does not finish.
+    ('loop_bandwidth_rad_s', 700.0, '[1, 500]'),
+    ('implausible_voltage_factor', 0.5, '[1, 1e+06]'),   # would refuse commands within U_max
+    ('implausible_voltage_factor', INF, '[1, 1e+06]'),
+    ('guard_pad_mu_max', -0.1, '[0, 2]'), ('guard_pad_mu_max', NAN, '[0, 2]'),
+    ('guard_pad_mu_max', 20.0, '[0, 2]'),
+    ('guard_screw_efficiency_min', 0.0, '[0.01, 1]'),
+    ('guard_screw_efficiency_min', 1.01, '[0.01, 1]'),
+    ('guard_screw_efficiency_min', NAN, '[0.01, 1]'),
+    ('guard_margin', 0.0, '[0.01, 1]'), ('guard_margin', 1.5, '[0.01, 1]'),
+    ('guard_margin', NAN, '[0.01, 1]'),
 ]
+
+
+def test_every_bound_of_a_declared_range_is_accepted(params):
+    import dataclasses
+    for field in dataclasses.fields(DriverConfig):
+        for bound in field.metadata.get('range', ()):
+            MotorDriver(params, DriverConfig(**{field.name: bound}))   # builds, no error
 
 
 @pytest.mark.parametrize('field, value, reason', BAD_CONFIGS,

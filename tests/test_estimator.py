@@ -39,7 +39,7 @@ def test_taylor_map_is_the_integral_of_eq62(params):
     np.testing.assert_allclose([est.mu_from_q(v) for v in q], mu, rtol=1e-12)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(st.floats(min_value=0.0, max_value=1.5))
 def test_exact_estimator_inverts_eq52_53(params, mu):
     est = ExactMuEstimator(params)
@@ -47,7 +47,7 @@ def test_exact_estimator_inverts_eq52_53(params, mu):
     assert est.mu_from_q(reduced_coefficients(params, mu).q) == pytest.approx(mu, abs=1e-9)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True, database=None)
 @given(st.floats(min_value=0.0, max_value=1.5))
 def test_taylor_q_from_mu_is_its_inverse(params, mu):
     est = TaylorMuEstimator(params)

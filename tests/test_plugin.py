@@ -202,7 +202,7 @@ def test_the_example_law_runs_in_ewb_sim_run_from_a_module_outside_the_repositor
     r = ewb_sim(bin_dir, plugin_dir, 'run', '--controller', 'byo_pd:AnglePD', '--force', '20000',
                 '--mu', '0.35', '--duration', '0.4', '--out', str(out), '--no-plot')
     assert r.returncode == 0, r.stderr
-    assert 'controller=byo_pd:AnglePD' in r.stdout
+    assert 'scenario: byo_pd:AnglePD,' in r.stdout
     m = json.loads((out / 'metrics.json').read_text())
     # At mu_c the PD settles within 1.1x the 12 V bound; it has no adaptation, so nothing else.
     assert m['settling_time_s'] is not None and m['settling_to_bound'] <= 1.1

@@ -43,13 +43,19 @@ import math
 from ewb_plant.model import k_drive, motor_angle_for_clamp_force, reduced_coefficients
 from ewb_plant.params import EWBParams
 
-__all__ = ['DriverConfig', 'DriverMode', 'MotorDriver', 'DriverStep', 'TIME_RESOLUTION_S']
+__all__ = ['DriverConfig', 'DriverMode', 'MotorDriver', 'DriverStep', 'TIME_RESOLUTION_S',
+           'stamp_ns']
 
-#: Supervision times are stamps, resolved to the nanosecond: an age within this of a timeout is
-#: *at* the timeout, not past it. Why: ages on the period grid are differences of floats
-#: (0.399 - 0.299 is 0.10000000000000003), and a decision must not fall a period earlier on
-#: the rounding of one subtraction.
+#: Supervision times are stamps, resolved to the nanosecond as on the wire: the driver decides
+#: on integer nanoseconds, so an age is exactly at, below or past a timeout. Why: ages on the
+#: period grid are differences of floats (0.399 - 0.299 is 0.10000000000000003), and a decision
+#: must not fall a period earlier on the rounding of one subtraction.
 TIME_RESOLUTION_S = 1e-9
+
+
+def stamp_ns(t_s: float) -> int | None:
+    """``t_s`` on the nanosecond grid; None for a time that is not finite (never in force)."""
+    return round(t_s * 1e9) if math.isfinite(t_s) else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,7 +98,7 @@ class DriverConfig:
                'resume.'})
     loop_bandwidth_rad_s: float = dataclasses.field(default=150.0, metadata={
         'doc': "Bandwidth of the driver's own angle loop (release, over-force guard), "
-               'rad/s.', 'range': (1.0, 2000.0)})
+               'rad/s.', 'range': (1.0, 500.0)})
     guard_pad_mu_max: float = dataclasses.field(default=0.6, metadata={
         'doc': 'Highest pad friction the over-force guard allows for.', 'range': (0.0, 2.0)})
     guard_screw_efficiency_min: float = dataclasses.field(default=0.585, metadata={
@@ -106,18 +112,15 @@ class DriverConfig:
                'clipped).', 'range': (1.0, 1e6)})
 
     def __post_init__(self) -> None:
-        for name in ('command_timeout_s', 'command_recovery_s', 'failsafe_release_s',
-                     'loop_bandwidth_rad_s', 'implausible_voltage_factor'):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{name}={v!r}: must be a finite number > 0')
-        if not (math.isfinite(self.guard_pad_mu_max) and self.guard_pad_mu_max >= 0):
-            raise ValueError(f'guard_pad_mu_max={self.guard_pad_mu_max!r}: must be >= 0')
-        if not 0 < self.guard_screw_efficiency_min <= 1:
-            raise ValueError(f'guard_screw_efficiency_min={self.guard_screw_efficiency_min!r}: '
-                             'must lie in (0, 1]')
-        if not 0 < self.guard_margin <= 1:
-            raise ValueError(f'guard_margin={self.guard_margin!r}: must lie in (0, 1]')
+        # One rule, the declared range, so the node's parameter and the dataclass agree.
+        for field in dataclasses.fields(self):
+            bounds = field.metadata.get('range')
+            if bounds is None:
+                continue
+            v = getattr(self, field.name)
+            lo, hi = bounds
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f'{field.name}={v!r}: must lie in [{lo:g}, {hi:g}]')
 
 
 class DriverMode(enum.Enum):
@@ -171,13 +174,16 @@ class MotorDriver:
         no_return = self.u_max * worst.r / -worst.q if worst.q < 0 else math.inf
         self.limit_angle_rad = min(force_limit, no_return)
         self.guard_angle_rad = cfg.guard_margin * self.limit_angle_rad
+        self._timeout_ns = round(cfg.command_timeout_s * 1e9)
+        self._recovery_ns = round(cfg.command_recovery_s * 1e9)
         self.reset()
 
     def reset(self) -> None:
         self.mode = DriverMode.WAITING
         self._command_V = 0.0
         self._command_s = -math.inf
-        self._valid_since_s: float | None = None
+        self._command_ns: int | None = None
+        self._valid_since_ns: int | None = None
         self._fault_s = 0.0
         self._release_from = 0.0
         self._latched = False
@@ -192,11 +198,22 @@ class MotorDriver:
         """A valid command from the bound controller arrived at ``now_s`` (plausible, finite)."""
         if not self.plausible(voltage_V):
             raise ValueError(f'voltage={voltage_V!r}: not a plausible command')
-        if self._command_s < now_s - self.config.command_timeout_s - TIME_RESOLUTION_S \
-                or self._valid_since_s is None:
-            self._valid_since_s = now_s       # commands (re)start flowing
+        now_ns = stamp_ns(now_s)
+        if now_ns is None:
+            raise ValueError(f'now_s={now_s!r}: a command needs a finite time')
+        # The same rule as the watchdog's (step): a gap that makes a command stale restarts
+        # the recovery; a gap of exactly the timeout does not.
+        if self._valid_since_ns is None or self._stale(now_ns):
+            self._valid_since_ns = now_ns     # commands (re)start flowing
         self._command_V = float(voltage_V)
         self._command_s = now_s
+        self._command_ns = now_ns
+
+    def _stale(self, now_ns: int | None) -> bool:
+        """The last command is older than the timeout at ``now_ns`` (or there is none, or the
+        time is not finite: the watchdog fails safe on a time it cannot read)."""
+        return (now_ns is None or self._command_ns is None
+                or now_ns - self._command_ns > self._timeout_ns)
 
     def clear_latch(self) -> bool:
         """Leave a latched fail-safe (once commands flow again); False if none was latched."""
@@ -215,19 +232,20 @@ class MotorDriver:
         """The voltage to apply over the period starting at ``now_s``, given the encoder."""
         cfg = self.config
         age = now_s - self._command_s
-        stale = age > cfg.command_timeout_s + TIME_RESOLUTION_S
+        now_ns = stamp_ns(now_s)
+        stale = self._stale(now_ns)
         entered = left = False
         if self.mode is DriverMode.NORMAL and stale:
             self.mode, entered = DriverMode.FAILSAFE, True
             self.failsafe_entries += 1
             self._fault_s, self._release_from = now_s, max(theta, 0.0) * self._release_start
-            self._valid_since_s = None
+            self._valid_since_ns = None
             self._latched = cfg.failsafe_latch
         elif self.mode is DriverMode.WAITING and not stale:
             self.mode = DriverMode.NORMAL
         elif (self.mode is DriverMode.FAILSAFE and not stale and not self._latched
-              and self._valid_since_s is not None
-              and now_s - self._valid_since_s >= cfg.command_recovery_s - TIME_RESOLUTION_S):
+              and self._valid_since_ns is not None and now_ns is not None
+              and now_ns - self._valid_since_ns >= self._recovery_ns):
             self.mode, left = DriverMode.NORMAL, True
 
         clipped = guarded = False
@@ -244,5 +262,9 @@ class MotorDriver:
             u = self.angle_loop(target, theta, omega)
         else:
             u = 0.0
+        if not (math.isfinite(theta) and math.isfinite(omega)):
+            # No angle, no guard and no release loop: the bridge is switched off (0 V), a motor
+            # driver's safe state, rather than any voltage computed from what cannot be read.
+            u, guarded = 0.0, True
         return DriverStep(u, self.mode, guarded, clipped, entered, left,
                           age if math.isfinite(age) else math.inf)
