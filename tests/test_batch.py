@@ -132,8 +132,8 @@ def test_batch_equals_single_runs_on_random_scenarios_with_every_effect(report):
                 worst_metric = max(worst_metric, abs(metrics[key] - ms[key])
                                    / max(abs(ms[key]), scale_k))
         assert metrics['diverged'] == ms['diverged']
-    report(f'batch vs {len(specs)} single runs (both sliding laws, demand profiles, every effect): trace '
-           f'{worst_trace:.1e}, metrics {worst_metric:.1e} (relative)')
+    report(f'batch vs {len(specs)} single runs (both sliding laws, demand profiles, every '
+           f'effect): trace {worst_trace:.1e}, metrics {worst_metric:.1e} (relative)')
 
 
 def test_batch_recognises_divergence_like_the_single_run():

@@ -217,6 +217,37 @@ def test_the_example_law_runs_in_ewb_sim_run_from_a_module_outside_the_repositor
            f'{m["overshoot_pct"]:.2f} %')
 
 
+def test_the_example_law_through_the_nodes_equals_its_offline_run(plugin_dir, ewb_run,
+                                                                   ewb_offline):
+    """The same module outside the repository, found through PYTHONPATH, run by the controller
+    node (``-p controller:=byo_pd:AnglePD``, which ewb-bringup passes) in lockstep over DDS:
+    every step equal to ``ewb-sim run`` with the same options."""
+    from ewb_testing import assert_same_run
+    env = {**os.environ, 'PYTHONPATH': str(plugin_dir)}
+    args = ('--controller', 'byo_pd:AnglePD', '--force', '20000', '--mu', '0.3',
+            '--duration', '0.3')
+    ros = ewb_run(*args, env=env).check()
+    off = ewb_offline(*args, env=env).check()
+    assert_same_run(ros, off)
+    assert ros.metrics['settling_time_s'] == pytest.approx(off.metrics['settling_time_s'],
+                                                           rel=1e-9)
+    assert 'byo_pd:AnglePD' in ros.stdout
+
+
+def test_the_controller_node_refuses_a_bad_plugin_in_one_line(plugin_dir, bin_dir):
+    """A law that cannot be loaded: the node names the value and why, exit 2, before any
+    topic is created."""
+    env = {**os.environ, 'PYTHONPATH': str(plugin_dir)}
+    for value, why in (('byo_pd:Nope', "has no class 'Nope'"),
+                       ('byo_raises:Law', 'nonexistent_dependency_of_a_law')):
+        r = subprocess.run([str(bin_dir / 'ewb-controller'), '--ros-args', '-p',
+                            f'controller:={value}'], capture_output=True, text=True,
+                           timeout=60, stdin=subprocess.DEVNULL, env=env)
+        assert r.returncode == 2, (value, r.stdout + r.stderr)
+        assert value in r.stderr and why in r.stderr, r.stderr
+        assert 'Traceback' not in r.stderr
+
+
 def test_the_example_law_misses_the_force_off_mu_c_having_no_adaptation(on_path):
     """The example law has no adaptation: off mu_c it misses the force by the model error
     (the reason for the paper's law), and the suite reports it as it is."""

@@ -7,6 +7,7 @@ started, nothing written).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -19,7 +20,7 @@ single_threaded_blas()
 from ewb_bringup.progress import Progress  # noqa: E402
 from ewb_bringup.run import Scenario, run_scenario  # noqa: E402
 from ewb_bringup.scenario import corner_list, corner_specs  # noqa: E402
-from ewb_sim.spec import SpecError, add_run_arguments, out_dir_ok  # noqa: E402
+from ewb_sim.spec import RunSpec, SpecError, add_run_arguments, out_dir_ok  # noqa: E402,E501
 
 __all__ = ['main', 'build_parser', 'LIVE_PORT']
 
@@ -36,6 +37,17 @@ def build_parser() -> argparse.ArgumentParser:
     from ewb_runtime.signals import version_of
     parser.add_argument('--version', action='version', version=version_of('ewb_bringup'))
     add_run_arguments(parser, per_corner=True)
+    from ewb_controller.factory import controller_names
+    for action in parser._actions:
+        if action.dest == 'controller':
+            # The node runs every law but the one that needs the full state at ~50 kHz.
+            names = [n for n in controller_names() if n != 'full-smc']
+            action.help = (f'control law: one of {", ".join(names)}, a plug-in '
+                           'package.module:Class (the controller node imports it), or external'
+                           '[:NODE] - a controller node you run yourself, any language: '
+                           'ewb-bringup starts everything else and waits (--timeout) for a '
+                           'writer on ewb/motor_voltage (that node, or the first) to answer '
+                           'the encoder [%(default)s]')
     parser.add_argument('--corners', default='', metavar='LIST',
                         help='corner namespaces, e.g. fl,fr,rl,rr (default: one corner, no '
                         'namespace: the topics are /ewb/...)')
@@ -64,6 +76,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: ``--controller external[:NODE]``: a controller node the user runs, not the suite.
+EXTERNAL = 'external'
+
+
+def external_controller(value: str) -> str | None:
+    """The external controller a ``--controller`` value names: None (not external), ''
+    (the first writer on ewb/motor_voltage) or its node name."""
+    if value != EXTERNAL and not value.startswith(EXTERNAL + ':'):
+        return None
+    name = value[len(EXTERNAL) + 1:]
+    if name and not all(part and (part[0].isalpha() or part[0] == '_') and
+                        part.replace('_', 'a').isalnum() for part in name.lstrip('/').split('/')):
+        raise SpecError(f'--controller={value!r}: {name!r} is not a node name')
+    return name
+
+
+def _check_external(specs: dict[str, RunSpec], external: str) -> None:
+    """Faults the suite's controller acts out, or that need its process, cannot hit a
+    controller the suite did not start."""
+    from ewb_runtime.faults import parse_faults
+    for f in parse_faults(next(iter(specs.values())).faults):
+        if f.kind == 'lie' or (f.target == 'controller' and f.kind in ('kill', 'stop')):
+            raise SpecError(f'--fault={f.text!r}: the controller is external (ewb-bringup did '
+                            'not start it, so it cannot kill, stop or make it lie)')
+        if f.kind == 'rogue-voltage' and f.spoof and not external:
+            raise SpecError(f"--fault={f.text!r}: spoofing needs the controller's name "
+                            '(--controller external:NODE)')
+
+
 def _say(msg: str) -> None:
     print(f'ewb-bringup: {msg}', file=sys.stderr, flush=True)
 
@@ -72,10 +113,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        external = external_controller(args.controller)
+        if external is not None:
+            args.controller = 'asmc'        # what the options are checked with; not started
         out = out_dir_ok(args.out, overwrite=args.overwrite)
         corners = corner_list(args.corners)
         specs = corner_specs(args, corners, {'mu': float, 'mu_profile': str, 'eta': float,
                                              'force': float, 'demand': str})
+        if external is not None:
+            _check_external(specs, external)
+            label = EXTERNAL + (f':{external}' if external else '')
+            specs = {ns: dataclasses.replace(spec, controller=label)
+                     for ns, spec in specs.items()}
         for ns, spec in specs.items():
             if spec.controller == 'full-smc':
                 raise SpecError('--controller=full-smc: needs the full state at ~50 kHz; '
@@ -91,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.record is not None and Path(args.record).exists():
         parser.error(f'--record={args.record!r}: exists already (a bag is never overwritten)')
     demand = {ns: spec.demand_profile for ns, spec in specs.items()}
-    sc = Scenario(specs, args.mode, demand, args.cpu_latency_us)
+    sc = Scenario(specs, args.mode, demand, args.cpu_latency_us, external)
     record = Path(args.record) if args.record is not None else None
 
     # On a terminal: one line of simulated time, real-time factor, late periods; else quiet.

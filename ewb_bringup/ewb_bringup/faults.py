@@ -38,6 +38,7 @@ Realtime: the same faults at wall-clock instants after the run started (the benc
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 import signal
 import time
 from typing import Any, Callable
@@ -151,23 +152,23 @@ class FaultDriver:
                 out.append(_Action(end, 'plant',
                                    lambda: self._cont('controller', ('plant', ALL)), str(f)))
             elif f.kind == 'kill' and f.target == 'plant':
-                out.append(_Action(f.start_ns, 'plant', lambda t=f.start_ns: self._kill_plant(t),
+                out.append(_Action(f.start_ns, 'plant', partial(self._kill_plant, f.start_ns),
                                    str(f)))
             elif f.kind in ('kill', 'stop') and f.target == 'demand':
                 stop = f.kind == 'stop'
                 out.append(_Action(f.start_ns, 'demand',
-                                   lambda stop=stop: self._player_gone(stop), str(f)))
+                                   partial(self._player_gone, stop), str(f)))
                 if stop and end is not None:
                     out.append(_Action(end, 'plant', self._player_back, str(f)))
             elif f.kind in ('drop', 'stale-stamp') and f.target in ('encoder', 'demand'):
                 link = f.target
                 out.append(_Action(f.start_ns, 'plant',
-                                   lambda link=link: self._await(link, False), str(f)))
+                                   partial(self._await, link, False), str(f)))
                 if end is not None:
                     out.append(_Action(end, 'plant',
-                                       lambda link=link: self._await(link, True), str(f)))
+                                       partial(self._await, link, True), str(f)))
             elif f.kind in ('rogue-voltage', 'rogue-demand'):
-                out.append(_Action(f.start_ns, 'plant', lambda f=f: self._rogue(f), str(f)))
+                out.append(_Action(f.start_ns, 'plant', partial(self._rogue, f), str(f)))
         return sorted(out, key=lambda a: a.at_ns)
 
     def holds(self, node: str) -> str:

@@ -54,9 +54,12 @@ class Scenario:
     """What to run: corners (namespaces, ``''`` for none) and each corner's RunSpec."""
 
     def __init__(self, specs: dict[str, RunSpec], mode: str, demand: dict[str, str],
-                 cpu_latency_us: int | None = None) -> None:
+                 cpu_latency_us: int | None = None, external: str | None = None) -> None:
         from ewb_runtime.faults import parse_faults
         self.specs = specs
+        #: An external controller: None (the suite starts its own), '' (the first writer on
+        #: each corner's ewb/motor_voltage), or its node name (relative to the corner).
+        self.external = external
         self.mode = mode
         self.demand = demand          #: per corner: the demand player's profile spec
         self.corners = list(specs)
@@ -143,18 +146,17 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
             'pad_mu': spec.mu_profile, 'screw_efficiency': float(spec.eta),
             'rate_hz': float(spec.rate_hz), 'mode': sc.mode,
             'duration_s': float(spec.duration_s), 'autostart': False, 'linger': True,
-            'clock': 'corner' if several else 'global', **faults('plant')})]
-        out[f'{tag}controller'] = [str(find_executable('ewb_controller', 'controller')),
-                                   *_ros_args(ns, {
-                                       **_params_file(spec, out_dir, f'{tag}controller', False),
-                                       **prio, 'controller': spec.controller,
-                                       'estimator': spec.estimator,
-                                       'sliding_law': spec.sliding_law,
-                                       'supply_measurement': spec.params().supply_emf_V > 0
-                                       or bool(spec.params().supply_emf_profile),
-                                       'reference': spec.reference, 'mode': sc.mode,
-                                       'rate_hz': float(spec.rate_hz),
-                                       **faults('controller')})]
+            'clock': 'corner' if several else 'global', **faults('plant'),
+            **({} if sc.external is None else {'command_source': sc.external})})]
+        if sc.external is None:
+            law = {**_params_file(spec, out_dir, f'{tag}controller', False), **prio,
+                   'controller': spec.controller, 'estimator': spec.estimator,
+                   'sliding_law': spec.sliding_law, 'reference': spec.reference,
+                   'supply_measurement': spec.params().supply_emf_V > 0
+                   or bool(spec.params().supply_emf_profile),
+                   'mode': sc.mode, 'rate_hz': float(spec.rate_hz), **faults('controller')}
+            out[f'{tag}controller'] = [str(find_executable('ewb_controller', 'controller')),
+                                       *_ros_args(ns, law)]
         out[f'{tag}demand'] = [str(find_executable('ewb_controller', 'demand')),
                                *_ros_args(ns, {
                                    'profile': sc.demand[ns], 'mode': sc.mode,
@@ -277,6 +279,8 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         for ns in sc.corners:
             signals.check()
             watch.start(ifc.topic_in(ns, 'ewb_plant'))
+        if sc.external is not None:
+            _wait_first_answers(sc, watch, procs, deadline, signals.check)
         mark('run_started_s')
         t_run = time.monotonic()
         t_run_wall[0] = time.time()
@@ -397,8 +401,9 @@ def _writers_reaching(sc: Scenario, watch: Any) -> list[str]:
     that is lost beyond the writer's history - the first demands of a lockstep run, for a
     recorder matched one announcement period late."""
     from ewb_runtime.node import READERS_PREFIX, WRITERS_PREFIX
-    nodes = [ifc.topic_in(ns, node) for ns in sc.corners
-             for node in ('ewb_plant', 'ewb_controller', 'ewb_demand')]
+    ours = ('ewb_plant', 'ewb_demand') if sc.external is not None else (
+        'ewb_plant', 'ewb_controller', 'ewb_demand')
+    nodes = [ifc.topic_in(ns, node) for ns in sc.corners for node in ours]
     nodes.append('/ewb_recorder')
     if _clock_node(sc):
         nodes.append('/ewb_clock')
@@ -432,25 +437,40 @@ def _clock_node(sc: Scenario) -> bool:
     return len(sc.corners) > 1 and sc.mode != 'realtime'
 
 
+def external_controller(sc: Scenario, ns: str) -> str | None:
+    """The external controller's node name in corner ``ns``; None for the first writer."""
+    if not sc.external:
+        return None
+    return sc.external if sc.external.startswith('/') else ifc.topic_in(ns, sc.external)
+
+
 def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: float,
                     check: Callable[[], None]) -> None:
     """Until every reader of the run is in the graph - by node, not by count (a stranger's
     reader must not stand in for the recorder) - and every writer has matched every reader
-    the graph shows (:func:`_writers_reaching`)."""
+    the graph shows (:func:`_writers_reaching`). An external controller named is waited for by
+    name; unnamed, any node that writes the commands and reads the encoder."""
     needs: list[tuple[str, str, set[str]]] = []
+    anyone: list[tuple[str, str]] = []          # (topic, pub/sub): any node but the suite's
     rec = '/ewb_recorder'
     for ns in sc.corners:
         t = lambda name, ns=ns: ifc.topic_in(ns, name)  # noqa: E731
-        plant, ctrl, demand = t('ewb_plant'), t('ewb_controller'), t('ewb_demand')
-        needs += [(t(ifc.ENCODER), 'sub', {ctrl, rec}),
-                  (t(ifc.MOTOR_VOLTAGE), 'sub', {plant, rec}),
-                  (t(ifc.MOTOR_VOLTAGE), 'pub', {ctrl}),
+        plant, demand = t('ewb_plant'), t('ewb_demand')
+        ctrl = t('ewb_controller') if sc.external is None else external_controller(sc, ns)
+        needs += [(t(ifc.ENCODER), 'sub', {rec}), (t(ifc.MOTOR_VOLTAGE), 'sub', {plant, rec}),
                   (t(ifc.CLAMP_FORCE_DEMAND), 'pub', {demand}),
-                  (t(ifc.CLAMP_FORCE_DEMAND), 'sub', {ctrl, rec}),
+                  (t(ifc.CLAMP_FORCE_DEMAND), 'sub', {rec}),
                   (t(ifc.CLAMP_FORCE), 'sub', {rec}), (t(ifc.PAD_MU_ESTIMATE), 'sub', {rec})]
+        if ctrl is not None:
+            needs += [(t(ifc.ENCODER), 'sub', {ctrl}), (t(ifc.MOTOR_VOLTAGE), 'pub', {ctrl})]
+            if sc.external is None:
+                needs.append((t(ifc.CLAMP_FORCE_DEMAND), 'sub', {ctrl}))
+        else:
+            anyone += [(t(ifc.ENCODER), 'sub'), (t(ifc.MOTOR_VOLTAGE), 'pub')]
         if _clock_node(sc):
             needs += [(t(ifc.CORNER_CLOCK), 'sub', {'/ewb_clock'}),
                       (ifc.CLOCK, 'sub', {demand})]
+    suite = {rec, '/ewb_live', '/ewb_bringup'}
     while True:
         check()
         _check_dead(procs, 'before the run')
@@ -461,12 +481,39 @@ def _wait_connected(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: fl
             if not nodes <= have:
                 missing.append(f'{", ".join(sorted(nodes - have))} not yet '
                                f'{"reading" if kind == "sub" else "writing"} {topic}')
+        for topic, kind in anyone:
+            have = (watch.subscriber_nodes(topic) if kind == 'sub'
+                    else watch.publisher_nodes(topic))
+            if not have - suite:
+                verb = 'reading' if kind == 'sub' else 'writing'
+                missing.append(f'no external controller {verb} {topic} yet')
         if not missing:
             missing = _writers_reaching(sc, watch)
             if not missing:
                 break
         if time.monotonic() > deadline:
-            raise _Failure(f'nodes did not connect: {"; ".join(missing[:3])}')
+            hint = (' (start the controller node; its writer of ewb/motor_voltage must be '
+                    'reliable and transient-local, its readers reliable)'
+                    if sc.external is not None else '')
+            raise _Failure(f'nodes did not connect: {"; ".join(missing[:3])}{hint}')
+        watch.poll(0.02)
+
+
+def _wait_first_answers(sc: Scenario, watch: Any, procs: NodeProcesses, deadline: float,
+                        check: Callable[[], None]) -> None:
+    """An external controller is connected; until it answers each corner's first encoder
+    sample (what an answer is: a command stamped like the sample it answers)."""
+    seen = {ns: watch.watch_first(ifc.Vector3Stamped, ifc.topic_in(ns, ifc.MOTOR_VOLTAGE))
+            for ns in sc.corners}
+    while not all(s() for s in seen.values()):
+        check()
+        _check_dead(procs, 'before the first answer')
+        if time.monotonic() > deadline:
+            silent = [ifc.topic_in(ns, ifc.MOTOR_VOLTAGE) for ns, s in seen.items() if not s()]
+            who = sc.external or 'the first writer'
+            raise _Failure(f'the external controller ({who}) did not answer the first encoder '
+                           f'sample: nothing on {", ".join(silent)} (an answer is a '
+                           'Vector3Stamped stamped like the sample it answers)')
         watch.poll(0.02)
 
 

@@ -7,7 +7,7 @@ recorder node, not collected here - this process stays off the two cores the loo
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Callable
 
 import rclpy
 from rclpy.node import Node
@@ -47,6 +47,24 @@ class GraphWatch:
                                           {kv.key: kv.value for kv in st.values}, now)
             if level >= 2:
                 self.errors.append((now, st.name, st.message))
+
+    def watch_first(self, msg_type: Any, topic: str) -> Callable[[], bool]:
+        """Whether a sample has come on ``topic`` (transient-local: one published before this
+        reader matched counts too); the reader is dropped as soon as it has (the launcher stays
+        off the control topics)."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        got: list[int] = []
+        sub = self.loop.subscribe(msg_type, topic, QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL), lambda data, info: got.append(1))
+        live = [True]
+
+        def seen() -> bool:
+            if got and live[0]:
+                live[0] = False
+                self.loop.unsubscribe(sub)
+            return bool(got)
+        return seen
 
     def poll(self, timeout_s: float) -> None:
         self.loop.spin_once(timeout_s)

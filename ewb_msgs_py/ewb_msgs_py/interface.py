@@ -78,9 +78,9 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
     'topic_in', 'corner_of_topic', 'relative_topic', 'CONTROL_QOS', 'LATCHED_QOS',
     'DEEP_DEMAND_QOS', 'demand_qos', 'REALTIME_CONTROL_QOS', 'control_qos',
-    'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_RELIABLE_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
-    'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
-    'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
+    'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_RELIABLE_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns',
+    'ns_to_stamp', 'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite',
+    'DiagnosticArray', 'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
     'message_class_of_type', 'qos_for', 'qos_for_writer', 'DECLINE_FLAG', 'is_decline']
 
 #: The control loop: every sample matters (lockstep depends on it, bags must be complete), so

@@ -210,6 +210,22 @@ class Pacer:
     def spin(self, timeout_s: float) -> None:
         self.loop.spin_once(timeout_s)
 
+    # -- the three loops, one per role (each mode's pacer has them) ----------------------------
+    def run_source(self, src: Source, await_name: str = 'command') -> None:
+        raise NotImplementedError
+
+    def answered(self, stamp_ns: int) -> None:
+        raise NotImplementedError
+
+    def run_responder(self, resp: Responder, inbox: list[Any],
+                      process: Callable[[Any, Callable[[int], None]], None],
+                      clock: bool = True) -> None:
+        raise NotImplementedError
+
+    def run_follower(self, fol: Follower, lookahead_s: float, max_catch_up_s: float,
+                     on_jump: Callable[[str, int], None], clock_qos: Any = None) -> None:
+        raise NotImplementedError
+
 
 class LockstepPacer(Pacer):
     """Simulated time (see the module docstring)."""

@@ -85,6 +85,12 @@ class TakeLoop:
         self._wait_set = None
         return sub
 
+    def unsubscribe(self, sub: Subscription) -> None:
+        """Stop serving ``sub`` and destroy it (the loop's own thread, between two spins)."""
+        self._subs = [entry for entry in self._subs if entry[0] is not sub]
+        self._wait_set = None
+        self._node.destroy_subscription(sub)
+
     def wake(self) -> None:
         """End the current wait now (from any thread)."""
         self._wake_guard.trigger()

@@ -50,10 +50,11 @@ def ewb_domain() -> Iterator[int]:
 def ewb_run(tmp_path: Path, ewb_domain: int) -> Callable[..., Run]:
     count = [0]
 
-    def run(*args: str, name: str | None = None, timeout: float = 300.0) -> Run:
+    def run(*args: str, name: str | None = None, timeout: float = 300.0,
+            env: dict[str, str] | None = None) -> Run:
         count[0] += 1
         return bringup(tmp_path / (name or f'ros{count[0]}'), *args, domain=ewb_domain,
-                       timeout=timeout)
+                       timeout=timeout, env=env)
     return run
 
 
@@ -61,9 +62,9 @@ def ewb_run(tmp_path: Path, ewb_domain: int) -> Callable[..., Run]:
 def ewb_offline(tmp_path: Path) -> Callable[..., Run]:
     count = [0]
 
-    def run(*args: str, name: str | None = None) -> Run:
+    def run(*args: str, name: str | None = None, env: dict[str, str] | None = None) -> Run:
         count[0] += 1
-        return offline(tmp_path / (name or f'offline{count[0]}'), *args)
+        return offline(tmp_path / (name or f'offline{count[0]}'), *args, env=env)
     return run
 
 

@@ -89,10 +89,12 @@ def bringup(out: Path, *args: str, domain: int | None = None, timeout: float = 3
     return _run(command, out, e, timeout)
 
 
-def offline(out: Path, *args: str, timeout: float = 120.0) -> Run:
-    """``ewb-sim run ARGS --out OUT --no-plot``."""
+def offline(out: Path, *args: str, timeout: float = 120.0,
+            env: dict[str, str] | None = None) -> Run:
+    """``ewb-sim run ARGS --out OUT --no-plot`` (``env``: its environment, e.g. a PYTHONPATH
+    that finds a plug-in law)."""
     return _run([str(BIN / 'ewb-sim'), 'run', *args, '--out', str(out), '--no-plot',
-                 '--overwrite'], out, None, timeout)
+                 '--overwrite'], out, env, timeout)
 
 
 def _relative_error(a: np.ndarray, b: np.ndarray) -> float:
