@@ -78,19 +78,17 @@ from ewb_testing.probe import (NodeProcess, Probe, all_finite, floats_of,  # noq
 
 
 def pause_node_during_run(proc: subprocess.Popen, node: str, at_sim_s: float,
-                          pause_s: float = 0.3,
-                          timeout: float = 300.0) -> tuple[str, str, float]:
-    """SIGSTOP the node process ``node`` of an ``ewb-bringup`` run (``proc``) for ``pause_s``
-    - as this VM stops processes by itself - once /clock has passed ``at_sim_s`` (simulated),
-    and wait for the run to end. Returns its stdout, stderr, and when the stop began (s after
-    this call). Needs rclpy initialised (the ``ros`` fixture). Timed by the run's own clock,
-    not from the launch: connecting 14 processes took 1-4 s here, and a stop timed from the
-    launch once fell before the run began."""
+                          until_sim_s: float,
+                          timeout: float = 300.0) -> tuple[str, str, float, float]:
+    """SIGSTOP the node process ``node`` of an ``ewb-bringup`` run (``proc``) once /clock has
+    passed ``at_sim_s``, SIGCONT it once /clock has passed ``until_sim_s`` (simulated, as this
+    VM stops processes by itself), and wait for the run to end. Returns its stdout, stderr and
+    the simulated times of the stop and the resumption. Needs rclpy initialised (the ``ros``
+    fixture). Timed by the run's own clock: the pause lies inside the run by construction."""
     from ewb_msgs_py import interface as ifc
     clock = Probe([ifc.CLOCK])
     try:
-        t0 = time.monotonic()
-        deadline = t0 + 120.0
+        deadline = time.monotonic() + 120.0
         while node not in node_children(proc.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
         pid = node_children(proc.pid)[node]
@@ -98,19 +96,24 @@ def pause_node_during_run(proc: subprocess.Popen, node: str, at_sim_s: float,
         def sim_s() -> float:
             msgs = clock.messages(ifc.CLOCK)
             return msgs[-1][1].clock.sec + 1e-9 * msgs[-1][1].clock.nanosec if msgs else -1.0
-        while sim_s() < at_sim_s and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.005)
-        assert proc.poll() is None, 'the run ended before the stop'
-        stopped = time.monotonic() - t0
+
+        def wait_until(t_s: float) -> float:
+            while sim_s() < t_s and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.002)
+            assert proc.poll() is None, f'the run ended before {t_s} s'
+            return sim_s()
+        stopped = wait_until(at_sim_s)
         os.kill(pid, signal.SIGSTOP)
-        time.sleep(pause_s)
-        os.kill(pid, signal.SIGCONT)
+        try:
+            resumed = wait_until(until_sim_s)
+        finally:
+            os.kill(pid, signal.SIGCONT)
         out, err = proc.communicate(timeout=timeout)
     finally:
         clock.close()
         if proc.poll() is None:
             proc.kill()
-    return out, err, stopped
+    return out, err, stopped, resumed
 
 
 def set_parameters(node_name: str, values: dict[str, Any], timeout: float = 10.0):

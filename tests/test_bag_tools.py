@@ -91,8 +91,8 @@ def test_info_of_a_reference_bag_gives_its_1_khz_control_rate():
     r = run('ewb-bag', 'info', str(bag))
     assert r.returncode == 0, r.stderr
     row = _row(r.stdout, '/ewb/encoder')
-    # Recorded over several wall seconds (start-up included); simulated: 1 s at 1 kHz.
-    assert f'{count / wall_s:9.1f} Hz' in row and wall_s > 2.0
+    # The wall-clock rate is whatever the host gave the run; simulated: 1 s at 1 kHz.
+    assert f'{count / wall_s:9.1f} Hz' in row
     assert re.search(r'0\.000 to +1\.000 s +1000\.0 Hz', row), row
 
 

@@ -26,7 +26,7 @@ NODE = HERE / 'external_controller.py'
 ARGS = ('--force', '20000', '--mu', '0.3', '--duration', '0.3')
 
 #: The external node's law as a plug-in, for the offline twin of the run.
-TWIN = '''
+TWIN = """
     import math
 
     from ewb_controller.base import NEEDS_ENCODER, ControlOutput
@@ -47,7 +47,7 @@ TWIN = '''
             u = voltage(m.motor_angle_rad, m.motor_rate_rad_s, demand_N)
             return ControlOutput(u, abs(u) >= 12.0, math.nan, math.nan, math.nan, math.nan,
                                  math.nan)
-    '''
+    """
 
 
 def test_the_external_controller_imports_nothing_of_the_suite():

@@ -1,5 +1,5 @@
 """A sine demand through the ROS nodes (lockstep over DDS) equals ``ewb-sim run`` at every
-step (issue 12): ``ewb-bringup --demand`` reaches the demand player, which plays the same
+step: ``ewb-bringup --demand`` reaches the demand player, which plays the same
 profile on the control-rate grid."""
 
 from __future__ import annotations
@@ -56,25 +56,24 @@ def test_lockstep_sine_demand_equals_the_offline_run_at_every_step(tmp_path):
 
 
 def test_a_recorder_stopped_mid_run_loses_no_demand(ros, tmp_path):
-    """The recorder stopped (SIGSTOP) for 0.3 s while the lockstep runs on: every sample of
-    every topic reaches the bag afterwards (the writers' histories hold what its transport
-    dropped meanwhile), so the trace still equals the offline run. This VM stops processes for
-    up to ~140 ms by itself (bench/hiccup.py); the demand's writer once kept too few samples."""
+    """The recorder stopped (SIGSTOP) from 1.5 s to 2.5 s of simulated time while the lockstep
+    runs on: every sample of every topic reaches the bag afterwards (the writers' histories
+    hold what its transport dropped meanwhile), so the trace still equals the offline run.
+    This VM stops processes for up to ~140 ms by itself; the demand's writer once kept too few
+    samples."""
     common = ['--demand', SINE, '--reference', 'step', '--mu', '0.6', '--duration', '5.0']
     run = subprocess.Popen([str(BIN / 'ewb-bringup'), *common, '--mode', 'lockstep',
-                            '--out', str(tmp_path / 'ros')], stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-    out, err, stopped = pause_node_during_run(run, 'recorder', 1.5)
+                            '--out', str(tmp_path / 'ros'), '--no-plot'],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           stdin=subprocess.DEVNULL)
+    out, err, stopped, resumed = pause_node_during_run(run, 'recorder', 1.5, 2.5)
     assert run.returncode == 0, out + err
-    overhead = json.loads((tmp_path / 'ros' / 'overhead.json').read_text())
+    assert 1.5 <= stopped < 2.5 <= resumed < 5.0        # the pause lay inside the run
     a, b = _against_offline(tmp_path, common, 5000)
     for name in ('demand_N', 'clamp_force_N', 'voltage_V', 'mu_hat', 'motor_angle_rad'):
         i = TRACE_COLUMNS.index(name)
         scale = np.maximum(np.abs(b[:, i]), 1e-6 * np.max(np.abs(b[:, i])))
         assert np.max(np.abs(a[:, i] - b[:, i]) / scale) <= 1e-9, name
-    # The stop really fell inside the run (the launcher's phase stamps count from its own
-    # start, a little after the helper's clock starts).
-    assert overhead['run_started_s'] < stopped < overhead['run_ended_s'] - 0.3, overhead
     assert ros_processes_of_this_session() == []
 
 

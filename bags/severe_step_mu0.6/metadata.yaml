@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 5304534172
+    nanoseconds: 1628057266
   starting_time:
-    nanoseconds_since_epoch: 1797183939241390871
-  message_count: 8250
+    nanoseconds_since_epoch: 1797938237487305789
+  message_count: 8243
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -51,7 +51,7 @@ rosbag2_bagfile_information:
         liveliness_lease_duration: *id001
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 20
+    message_count: 13
   - topic_metadata:
       name: /ewb/encoder
       type: sensor_msgs/msg/JointState
@@ -67,7 +67,7 @@ rosbag2_bagfile_information:
         liveliness_lease_duration: *id001
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 1001
+    message_count: 1002
   - topic_metadata:
       name: /ewb/clamp_force
       type: geometry_msgs/msg/WrenchStamped
@@ -117,22 +117,6 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
     message_count: 1001
   - topic_metadata:
-      name: /clock
-      type: rosgraph_msgs/msg/Clock
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: transient_local
-        deadline: *id001
-        lifespan: *id001
-        liveliness: automatic
-        liveliness_lease_duration: *id001
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 201
-  - topic_metadata:
       name: /ewb/motor_voltage
       type: geometry_msgs/msg/Vector3Stamped
       serialization_format: cdr
@@ -147,7 +131,7 @@ rosbag2_bagfile_information:
         liveliness_lease_duration: *id001
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-    message_count: 1002
+    message_count: 1001
   - topic_metadata:
       name: /ewb/clamp_force_demand
       type: geometry_msgs/msg/WrenchStamped
@@ -196,6 +180,22 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
     message_count: 1001
+  - topic_metadata:
+      name: /clock
+      type: rosgraph_msgs/msg/Clock
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline: *id001
+        lifespan: *id001
+        liveliness: automatic
+        liveliness_lease_duration: *id001
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
+    message_count: 201
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -203,9 +203,9 @@ rosbag2_bagfile_information:
   files:
   - path: ewb_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797183939241390871
+      nanoseconds_since_epoch: 1797938237487305789
     duration:
-      nanoseconds: 5304534172
-    message_count: 8250
+      nanoseconds: 1628057266
+    message_count: 8243
   custom_data: {}
   ros_distro: jazzy

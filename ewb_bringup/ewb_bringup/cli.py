@@ -67,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--record', default=None, metavar='DIR',
                         help='keep the recording of every topic as this bag directory '
                         '(rosbag2 layout, MCAP; must not exist)')
+    parser.add_argument('--no-plot', action='store_true', help='skip plot.png')
     parser.add_argument('--timeout', type=float, default=600.0, metavar='S',
                         help='give up (exit 1) after this much wall time [%(default)s]')
     parser.add_argument('--live', nargs='?', const=LIVE_PORT, default=None, type=int,
@@ -141,6 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f'--record={args.record!r}: exists already (a bag is never overwritten)')
     demand = {ns: spec.demand_profile for ns, spec in specs.items()}
     sc = Scenario(specs, args.mode, demand, args.cpu_latency_us, external)
+    sc.plot = not args.no_plot
     record = Path(args.record) if args.record is not None else None
 
     # On a terminal: one line of simulated time, real-time factor, late periods; else quiet.

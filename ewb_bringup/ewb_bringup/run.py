@@ -60,6 +60,8 @@ class Scenario:
         #: An external controller: None (the suite starts its own), '' (the first writer on
         #: each corner's ewb/motor_voltage), or its node name (relative to the corner).
         self.external = external
+        #: Also plot each corner's run (plot.png), as ewb-sim run does.
+        self.plot = True
         self.mode = mode
         self.demand = demand          #: per corner: the demand player's profile spec
         self.corners = list(specs)
@@ -334,6 +336,9 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         for n, c in bad.items():
             say(f'node {n} ended abnormally: {describe_exit(c)} (log: {procs.log_path(n)})')
         status = 1
+    _write_scenario(sc, out)
+    if record is not None and bag.is_dir():
+        _write_scenario(sc, bag)       # a bag that says what ran: ewb-bag metrics' bound
     if (bag / 'metadata.yaml').is_file():
         _write_outputs(sc, bag, out, finals, say, drivers, t_run_wall[0])
     elif 'recorder' in lost and any(bag.glob('*.mcap')):
@@ -362,6 +367,12 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         phases.get('run_ended_s', 0.0) - phases.get('run_started_s', 0.0))
     (out / 'overhead.json').write_text(json.dumps(phases, indent=2) + '\n')
     return status
+
+
+def _write_scenario(sc: Scenario, where: Path) -> None:
+    from ewb_sim.spec import SCENARIO_FILE, spec_to_json
+    (where / SCENARIO_FILE).write_text(json.dumps(
+        {ns: spec_to_json(spec) for ns, spec in sc.specs.items()}, indent=2) + '\n')
 
 
 def _said(watch: Any, node: str, message: str) -> bool:
@@ -520,10 +531,13 @@ def _wait_first_answers(sc: Scenario, watch: Any, procs: NodeProcesses, deadline
 def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
                    say: Callable[[str], None], drivers: dict[str, Any] | None = None,
                    t_run_wall: float = math.nan, salvaged: bool = False) -> None:
+    plot = sc.plot
     from rclpy.serialization import deserialize_message
     from ewb_recorder.bag import read_raw, read_raw_salvaged
     from ewb_sim.io import write_metrics_json, write_trace_csv
+    from ewb_sim.bound import bound_for_spec
     from ewb_sim.metrics import compute_metrics
+    from ewb_sim.summary import format_summary, scenario_line
     from ewb_sim.trace import TraceAssembler
     # Rows go to a spool file per corner, not to memory: a run of any length.
     asm = TraceAssembler(spool_dir=out)
@@ -564,7 +578,9 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
             say(f'{ns or "corner"}: the trace holds {len(trace.t)} of the run\'s {steps[ns]} '
                 f'periods (to {trace.t[-1]:.3f} s): metrics of that part')
         traces[ns] = trace
-        metrics = compute_metrics(trace)
+        spec = sc.specs[ns]
+        # The same metrics as ewb-sim run's, the settling bound included.
+        metrics = compute_metrics(trace, bound_for_spec(spec))
         n = len(trace.t)
         answered = int(sum(math.isfinite(v) for v in trace.voltage_V))
         timing.update(periods=n, missing_commands=n - answered)
@@ -574,15 +590,16 @@ def _write_outputs(sc: Scenario, bag: Path, out: Path, finals: dict[str, Any],
         write_trace_csv(out / f'trace{suffix}.csv', trace)
         metrics_all[ns] = metrics
         timing_all[ns] = timing
-        spec = sc.specs[ns]
-        print(f'ewb-bringup: {sc.mode}, {ns + ": " if ns else ""}controller={spec.controller}, '
-              f'mu={spec.mu_profile}, {n} periods')
-        for key, value in metrics.items():
-            print(f'  {key:<22} {value:.6g}' if isinstance(value, float)
-                  else f'  {key:<22} {value}')
-        print(f'  {"missing_periods":<22} {timing["missing_commands"]}')
-        if sc.mode == 'realtime' and 'late_share' in timing:
-            print(f'  {"late_share":<22} {timing["late_share"]:.4f}')
+        print(f'{ns + ": " if ns else ""}{sc.mode} over DDS, {n} periods, '
+              f'{timing["missing_commands"]} without a command'
+              + (f', {100 * timing["late_share"]:.2f} % of the periods late'
+                 if sc.mode == 'realtime' and 'late_share' in timing else ''))
+        print(format_summary(metrics, spec, trace))
+        if plot:
+            from ewb_sim.plots import plot_run
+            name = f'plot{suffix}.png'
+            plot_run(trace, out / name, scenario_line(spec), metrics)
+            print(f'plot: {out / name}')
     if several:
         write_metrics_json(out / 'metrics.json', metrics_all)
         (out / 'timing.json').write_text(json.dumps(timing_all, indent=2) + '\n')

@@ -124,9 +124,28 @@ def _traces(bag: Path, corner: str | None = None) -> dict[str, Any]:
     return traces
 
 
+def _bounds(bag: Path) -> dict[str, float | None]:
+    """Each corner's settling bound, from the scenario ewb-bringup left in the bag (none in a
+    bag recorded otherwise: the bound needs the scenario, not just its topics)."""
+    from ewb_sim.bound import bound_for_spec
+    from ewb_sim.spec import SCENARIO_FILE, SpecError, spec_from_json
+    path = bag / SCENARIO_FILE
+    if not path.is_file():
+        return {}
+    try:
+        specs = {c: spec_from_json(v, check=False)
+                 for c, v in json.loads(path.read_text()).items()}
+    except (ValueError, TypeError, SpecError) as exc:
+        print(f'ewb-bag: {path}: {exc}; metrics without the settling bound', file=sys.stderr)
+        return {}
+    return {c: bound_for_spec(spec) for c, spec in specs.items()}
+
+
 def cmd_metrics(bag: Path, as_json: bool, corner: str | None) -> int:
     from ewb_sim.metrics import compute_metrics
-    per_corner = {c: compute_metrics(t) for c, t in _traces(bag, corner).items()}
+    bounds = _bounds(bag)
+    per_corner = {c: compute_metrics(t, bounds.get(c))
+                  for c, t in _traces(bag, corner).items()}
     metrics: Any = (next(iter(per_corner.values())) if len(per_corner) == 1
                     else per_corner)
     if as_json:

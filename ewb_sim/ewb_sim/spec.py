@@ -26,7 +26,11 @@ from ewb_plant.simulator import EWBSimulator
 from ewb_plant.time_table import read_time_table
 
 __all__ = ['RunSpec', 'SpecError', 'add_run_arguments', 'spec_from_args', 'run_spec',
-           'load_voltage_profile']
+           'load_voltage_profile', 'spec_to_json', 'spec_from_json', 'SCENARIO_FILE']
+
+#: A run's scenario beside its outputs (and in the bag ewb-bringup records): its RunSpec per
+#: corner, as JSON (:func:`spec_to_json`).
+SCENARIO_FILE = 'scenario.json'
 
 
 class SpecError(ValueError):
@@ -99,6 +103,27 @@ class RunSpec:
                                period_s=1.0 / self.rate_hz, estimator=self.estimator,
                                reference=self.reference,
                                smc=SMCConfig(sliding_law=self.sliding_law))
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def spec_to_json(spec: RunSpec) -> dict[str, Any]:
+    """The scenario as JSON values (``scenario.json``; :func:`spec_from_json` reads it)."""
+    return dataclasses.asdict(spec)
+
+
+def spec_from_json(values: dict[str, Any], check: bool = True) -> RunSpec:
+    """A scenario written by :func:`spec_to_json`, validated unless ``check`` is false (a law
+    that is not installed here, an external controller); SpecError naming a bad field, an
+    unknown field too."""
+    known = {f.name for f in dataclasses.fields(RunSpec)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise SpecError(f'scenario: unknown field {unknown[0]!r}')
+    spec = RunSpec(**{k: _tuples(v) for k, v in values.items()})
+    return validate(spec) if check else spec
 
 
 def _check_positive(name: str, value: float) -> None:

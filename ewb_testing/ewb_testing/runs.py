@@ -77,15 +77,16 @@ def _run(command: list[str], out: Path, env: dict[str, str] | None, timeout: flo
 
 
 def bringup(out: Path, *args: str, domain: int | None = None, timeout: float = 300.0,
-            env: dict[str, str] | None = None) -> Run:
+            env: dict[str, str] | None = None, plot: bool = False) -> Run:
     """``ewb-bringup ARGS --out OUT`` (lockstep unless ARGS say ``--mode realtime``), on DDS
-    domain ``domain`` (default: the environment's), discovery on this host only."""
+    domain ``domain`` (default: the environment's), discovery on this host only; ``plot``:
+    also its plot.png."""
     e = dict(os.environ if env is None else env)
     if domain is not None:
         e['ROS_DOMAIN_ID'] = str(domain)
     e.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     command = [str(BIN / 'ewb-bringup'), *args, '--out', str(out), '--overwrite',
-               '--timeout', str(max(30.0, timeout - 10.0))]
+               '--timeout', str(max(30.0, timeout - 10.0)), *([] if plot else ['--no-plot'])]
     return _run(command, out, e, timeout)
 
 
