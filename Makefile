@@ -64,11 +64,11 @@ bench: setup faults
 faults: setup
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_faults.py --repeat 5
 
-# Bounded memory over a 10 min realtime run with the recorder (issue 7): out/bench/longrun.json.
+# Bounded memory over a 10 min realtime run with the recorder: out/bench/longrun.json.
 longrun: setup
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_longrun.py --minutes 10
 
-# The robustness campaign of the README (issue 10): 1e5+ scenarios on a local Dask cluster.
+# The robustness campaign of the README: 1e5+ scenarios on a local Dask cluster.
 # Resumes where it stopped; out/campaign/summary.json and map_*.png hold the answer.
 campaign: setup
 	$(VENV)/bin/ewb-sim sweep --spec ewb_sim/ewb_sim/specs/campaign.yaml --out out/campaign

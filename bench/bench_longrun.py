@@ -1,4 +1,4 @@
-"""Benchmark (not a test): bounded memory over a long realtime run (issue 7, item 5).
+"""Benchmark (not a test): bounded memory over a long realtime run.
 
 A realtime 1 kHz run through ``ewb-bringup`` with the recorder on, for ``--minutes`` (default 10).
 Every 10 s the resident set size of every process of the run (the launcher and each node) is

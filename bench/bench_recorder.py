@@ -19,14 +19,14 @@ Rows (``out/bench/recorder.json``):
 Where the time goes (py-spy on the recorder, per-process CPU from /proc, this file's stage
 rows; 2 cores, Fast DDS over shared memory; figures of one quiet run, 2026-12-14):
 
-* Before (the recorder of issue 9): at 40 k msg/s py-spy put ~45 % of the recorder's busy
+* Before (the earlier recorder): at 40 k msg/s py-spy put ~45 % of the recorder's busy
   samples in ``take_message``, ~10 % in the wait and ~45 % in the bag:
   ``mcap.writer.Writer.add_message`` (a Message object, statistics through name-mangled
   attributes, the record written field by field: 4.1 us) under ``BagWriter.write`` (a split
   check and per-file bookkeeping per message: 6.0 us in all, 165 k msg/s in this process), and
   three writes - three fsyncs - per chunk, in the thread that takes. The old benchmark's
   publisher sent ``JointState`` objects (rclpy converts each to C) with one sleep per message
-  and could not itself pass ~36 k msg/s with a reader matched: issue 9's 35.6 k "best lossless"
+  and could not itself pass ~36 k msg/s with a reader matched: the earlier 35.6 k "best lossless"
   was the publisher's ceiling as much as the recorder's.
 * Changed: ``BagWriter`` writes through its own chunked MCAP writer
   (``ewb_recorder.bag._ChunkedMcap``: one ``struct`` call per message into the open chunk;
@@ -44,7 +44,7 @@ rows; 2 cores, Fast DDS over shared memory; figures of one quiet run, 2026-12-14
   compression and fsync about a tenth. Results of that run: bare subscriber lossless up to
   80 k msg/s (0.27 of the bare writer; at 100 k the publisher itself falls to ~56 k/s and
   the reader overflows), recorder lossless up to 56 k msg/s (0.19 of the bare writer, 0.70 of
-  the bare subscriber; 1.6x issue 9's figure), lost at 80 k where publisher and recorder
+  the bare subscriber; 1.6x the earlier figure), lost at 80 k where publisher and recorder
   together need both cores. (A later run, with other sessions busy on the machine: the
   publisher itself stopped near 40 k msg/s, and recorder and bare subscriber were both
   lossless up to it - 0.14 of the bare writer, 1.0 of the bare subscriber.) Even a reader

@@ -1,5 +1,5 @@
 """Benchmark (not a test): the ROS loop against the middleware's own limits, same run, same
-machine (issue 9). Every row is reported next to its baseline and written to
+machine. Every row is reported next to its baseline and written to
 ``out/bench/ros.json``.
 
 Rows
@@ -20,7 +20,7 @@ echo (baseline)
     idle CPUs kept polling, the CPU latency request ewb-bringup's realtime loops hold, this
     process holding it meanwhile; ``cpu_latency_granted`` says whether it was granted). Also
     with idle CPUs halting (``echo_take_loop_halting``: the default lockstep's baseline, and
-    the echo as the issue measured it).
+    the echo as it was first measured).
     Also through rclpy's default executor, and over UDPv4 on loopback only
     (``fastdds_udpv4_loopback.xml``), for the cost of that choice.
 pattern floor (baseline)

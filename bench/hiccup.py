@@ -1,4 +1,4 @@
-"""The machine's own scheduling hiccups (a bench helper, issue 9): a process with one thread
+"""The machine's own scheduling hiccups (a bench helper): a process with one thread
 at SCHED_FIFO above every node's priority sleeps to each 1 ms deadline and records how late it
 woke - cyclictest's measurement, in Python (``python hiccup.py SECONDS [PRIORITY] [CPU]``;
 JSON on stdout, also when ended early by SIGTERM). It has one thread (no GIL contention),

@@ -1,4 +1,4 @@
-"""The lockstep's message pattern without its work (a bench helper, issue 9): what the
+"""The lockstep's message pattern without its work (a bench helper): what the
 middleware alone costs per period when a period carries what the nodes' period carries.
 
 Roles, one process each (``python pattern_floor.py ROLE SECONDS [RATE_HZ [CORNERS]]``; CORNERS

@@ -42,7 +42,8 @@ def bin_dir() -> Path:
 
 
 def pytest_configure(config):
-    """Isolate DDS: one domain per test session, discovery on this host only (DESIGN.md 6).
+    """Isolate DDS: one domain per test session, discovery on this host only (docs/design.md
+    section 6).
 
     Set before anything imports rclpy, so the test process and every node it spawns share it.
     """

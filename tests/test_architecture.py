@@ -1,4 +1,4 @@
-"""The package graph is one-way, and each layer imports only what it may (issue 8).
+"""The package graph is one-way, and each layer imports only what it may.
 
 Read from the source with ``ast`` (nothing is imported): every module's imports, resolved to
 the suite's modules and packages.

@@ -1,4 +1,4 @@
-"""Bad files, for every CLI and node that reads one (issue 7, item 8).
+"""Bad files, for every CLI and node that reads one.
 
 Each case asserts the exit code, that stderr is one line naming the file and the reason (never
 a traceback), and that the input is byte-for-byte what it was.

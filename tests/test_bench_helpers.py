@@ -1,4 +1,4 @@
-"""The bench's two baselines built for issue 9 (bench/hiccup.py, bench/pattern_floor.py) do
+"""The bench's two baselines (bench/hiccup.py, bench/pattern_floor.py) do
 what their docstrings say: the figures of `make bench` rest on them."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The physical bounds of ewb_sim.bound against brute force and the simulator (issue 12)."""
+"""The physical bounds of ewb_sim.bound against brute force and the simulator."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``ewb-sim`` as a user runs it: the console script in a subprocess (issue 2, acceptance 7)."""
+"""``ewb-sim`` as a user runs it: the console script in a subprocess."""
 
 from __future__ import annotations
 

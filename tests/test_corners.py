@@ -1,4 +1,4 @@
-"""Four corner modules on one ROS graph (issue 8): namespaces, names, crosstalk, one time base."""
+"""Four corner modules on one ROS graph: namespaces, names, crosstalk, one time base."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Live view in Foxglove (issue 11, parts 1 and 3): ewb-live over a real WebSocket, and the
+"""Live view in Foxglove: ewb-live over a real WebSocket, and the
 progress line of ewb-bringup.
 
 The client here is the ``websockets`` package speaking the foxglove-sdk protocol

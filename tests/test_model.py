@@ -1,4 +1,4 @@
-"""The paper's models against its printed equations (issue 2, acceptance 6)."""
+"""The paper's models against its printed equations."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def test_full_model_matches_eq13_with_errata(params, mu, eta):
     np.testing.assert_array_equal(m.B[:, 0], [0, 0, 0, 0, 1 / params.motor_inductance_H])
     np.testing.assert_allclose(m.C[0], [params.caliper_stiffness_N_m * params.tan_alpha,
                                         0, 0, 0, 0], rtol=1e-15)
-    # DESIGN.md: A21 error of order 1e5 for mu 0.35 -> 0.4.
+    # docs/design.md section 2: A21 error of order 1e5 for mu 0.35 -> 0.4.
     if mu == 0.4:
         da21 = m.A[1, 0] - full_model(params, 0.35, eta).A[1, 0]
         assert 1e5 <= abs(da21) < 1e6

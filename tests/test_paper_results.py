@@ -1,4 +1,4 @@
-"""The paper's results from the offline runner (issue 2, acceptance 1-5)."""
+"""The paper's results from the offline runner."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Parameter file loading and validation (issue 2: every bad field is named with its value)."""
+"""Parameter file loading and validation (every bad field is named with its value)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def test_nominal_set_gives_the_design_magnitudes(params):
     c = {mu: reduced_coefficients(params, mu) for mu in (0.2, 0.35, 0.4, 0.6)}
     assert c[0.35].p == pytest.approx(100.5)
     assert c[0.35].r == pytest.approx(5000.0)
-    # DESIGN.md section 3: q ~ +368, +31.7, -82, -545 1/s^2.
+    # docs/design.md section 3: q ~ +368, +31.7, -82, -545 1/s^2.
     assert [round(c[mu].q) for mu in (0.2, 0.35, 0.4, 0.6)] == [368, 32, -82, -545]
 
 

@@ -1,4 +1,4 @@
-"""The actuator effects of issue 10: each off by default, each acting when on, and the
+"""The actuator effects beyond the paper: each off by default, each acting when on, and the
 integration of the nonlinear ones against solve_ivp."""
 
 from __future__ import annotations

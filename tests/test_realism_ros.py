@@ -1,4 +1,4 @@
-"""The realistic actuator through the ROS nodes (issue 10, section 1): the plant node exposes
+"""The realistic actuator through the ROS nodes: the plant node exposes
 every effect as a parameter, publishes the measured supply, and a lockstep run with effects on
 is still equal to ``ewb-sim run`` at every step."""
 

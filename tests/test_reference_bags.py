@@ -1,4 +1,4 @@
-"""The reference bags in bags/ reach the paper-level results (issue 4, acceptance 6)."""
+"""The reference bags in bags/ reach the paper-level results."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""ewb-bringup over real DDS, nodes in separate processes (issue 3, acceptance 1, 2, 7)."""
+"""ewb-bringup over real DDS, nodes in separate processes."""
 
 from __future__ import annotations
 

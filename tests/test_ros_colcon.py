@@ -1,4 +1,4 @@
-"""colcon build of the repository and `ros2 run`-style start of every node (issue 3, acc. 6).
+"""colcon build of the repository and `ros2 run`-style start of every node.
 
 ros2cli is not installable here; `ros2 run PKG EXE` is resolved the way it does it: the package
 prefix from the ament index on AMENT_PREFIX_PATH, then ``<prefix>/lib/<pkg>/<exe>``.

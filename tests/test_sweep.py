@@ -1,4 +1,4 @@
-"""``ewb-sim sweep`` on Dask distributed (issue 10, section 3): an embedded cluster, a real
+"""``ewb-sim sweep`` on Dask distributed: an embedded cluster, a real
 ``dask scheduler`` with two ``dask worker`` processes, a worker killed mid-sweep, resume, and
 bad specs refused."""
 

@@ -1,4 +1,4 @@
-"""Demand tracking (issue 12): profiles everywhere, the time-optimal law against the 12 V bound,
+"""Demand tracking: profiles everywhere, the time-optimal law against the 12 V bound,
 sine and ABS-like demands, the frequency response. Offline; the ROS side is
 test_tracking_ros.py."""
 
@@ -158,7 +158,7 @@ def test_step_settling_within_1_1x_of_the_12v_bound(step_grid, report):
 
 def test_the_paper_law_is_the_default_and_is_slow_at_small_demands(params, report):
     """The default stays the paper's (Tables 1-2 unchanged); at 5 kN it takes ~2x the bound,
-    which is what the issue measured and the time-optimal law removes."""
+    which is what was measured before and the time-optimal law removes."""
     assert SMCConfig().sliding_law == 'paper'
     m = compute_metrics(run_spec(RunSpec(reference='step', force_N=5000.0,
                                          mu_profile='0.35', duration_s=0.3)))

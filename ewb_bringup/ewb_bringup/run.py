@@ -360,7 +360,7 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         shutil.rmtree(bag, ignore_errors=True)
     signals.restore()
     mark('outputs_written_s')
-    # Where the wall time went (issue 9's scenario overhead): the run itself is
+    # Where the wall time went (the scenario's overhead): the run itself is
     # run_ended - run_started; everything else is overhead.
     phases['total_wall_s'] = time.monotonic() - t_begin
     phases['overhead_s'] = phases['total_wall_s'] - (

@@ -1,4 +1,4 @@
-"""Actuator effects beyond the paper (issue 10): encoder, pad contact, progressive caliper
+"""Actuator effects beyond the paper: encoder, pad contact, progressive caliper
 stiffness, current limit, supply with internal resistance and sag, measurement delay and noise.
 
 Each effect is a key of the parameter file (:data:`ewb_plant.params.EFFECT_KEYS`), off by

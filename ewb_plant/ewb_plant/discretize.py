@@ -2,7 +2,7 @@
 
 The wedge mode (~1.6 kHz) and the electrical pole (~3.9e3 rad/s) are far above a 1 kHz control
 rate, so an explicit fixed-step scheme would need a tiny step; with the input held constant over
-a period the exact solution is one matrix-vector product (DESIGN.md section 3).
+a period the exact solution is one matrix-vector product (docs/design.md section 3).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ A real corner module's power stage supervises its commands independently of the 
 it sees only the commands that reach it and the motor encoder. This class is that supervision,
 stepped once per period by the plant (``step(now_s, theta, omega)``); it never reads a clock.
 
-Why the fail-safe is an active release, not 0 V nor the last command (DESIGN.md section 7):
+Why the fail-safe is an active release, not 0 V nor the last command (docs/design.md section 7):
 above tan(alpha) the wedge self-locks (q < 0), so an unpowered (shorted) motor is pulled further
 in and the clamp force runs away towards wheel lock; below it 0 V releases abruptly; and the
 last command of a ramp keeps driving the wedge in. A corner that loses its braking can be

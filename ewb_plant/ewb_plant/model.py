@@ -4,7 +4,7 @@ State of the full model ``x = [x_w, v_w, theta_M, omega_M, i_M]`` (m, m/s, rad, 
 input the motor voltage ``u_M`` (V), output the clamp force ``F_N`` (N, eq 5).
 State of the reduced model ``x = [theta_M, omega_M]``.
 
-Errata applied (DESIGN.md section 2): ``B = [0, 0, 0, 0, 1/L_M]^T``; the wedge row uses
+Errata applied (docs/design.md section 2): ``B = [0, 0, 0, 0, 1/L_M]^T``; the wedge row uses
 ``a2 = L / (2 pi)`` (eq 6), not ``L / (2 pi cos(alpha))``, so that the reduced model is the
 full model's static limit.
 """
@@ -67,7 +67,7 @@ def k_drive(params: EWBParams, pad_mu: float) -> float:
 
 def full_model(params: EWBParams, pad_mu: float, screw_efficiency: float | None = None
                ) -> StateSpace:
-    """Full 5th-order EWB model (eq 12-13, with the errata of DESIGN.md section 2).
+    """Full 5th-order EWB model (eq 12-13, with the errata of docs/design.md section 2).
 
     Parameters
     ----------

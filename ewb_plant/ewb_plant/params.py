@@ -1,10 +1,10 @@
-"""Physical parameter set of the EWB corner module (paper section 2.1, DESIGN.md section 3).
+"""Physical parameter set of the EWB corner module (paper section 2.1, docs/design.md section 3).
 
 One frozen dataclass holds every physical constant in SI units. It is loaded from a YAML file
 whose keys are the dataclass field names; loading validates every field and raises
 :class:`ParameterError` naming the offending field and value.
 
-The physical constants are required keys. The actuator effects beyond the paper (issue 10:
+The physical constants are required keys. The actuator effects beyond the paper (the
 encoder, pad contact, progressive caliper stiffness, power stage, measurement delay; see
 :mod:`ewb_plant.actuator`) are optional keys of the same file, listed in :data:`EFFECT_KEYS`;
 each defaults to off, and with every one off the plant is the paper's.
@@ -130,7 +130,7 @@ class EWBParams:
     screw_lead_m: float
     supply_voltage_max_V: float
     max_clamp_force_N: float
-    # Actuator effects (issue 10): optional keys, each off at its default (the paper's plant).
+    # Actuator effects: optional keys, each off at its default (the paper's plant).
     encoder_counts_per_rev: int = _effect(
         0, 'Encoder counts per motor revolution; 0 is the ideal encoder (exact angle and rate).',
         int)
@@ -358,5 +358,5 @@ def load_params(path: str | Path | None = None) -> EWBParams:
 
 
 def nominal_params() -> EWBParams:
-    """The shipped nominal parameter set (DESIGN.md section 3)."""
+    """The shipped nominal parameter set (docs/design.md section 3)."""
     return load_params(None)

@@ -5,7 +5,7 @@ simulator integrates (the full model of eq 12-13, zero-order hold at the control
 any law's figures can be put next to them:
 
 * :func:`settling_bound` - the least settling time, as the project measures it (the last
-  sample outside +-2 % of the demand, DESIGN.md section 4), of any input sequence with
+  sample outside +-2 % of the demand, docs/design.md section 4), of any input sequence with
   ``|u| <= U_max`` from rest, with the same overshoot limit the laws are held to. For a fixed
   number of steps N the sampled clamp force is linear in the inputs, so "settled from sample N
   on and at rest after ``hold_periods`` more" is a linear feasibility problem; the least
@@ -40,7 +40,7 @@ __all__ = ['SettlingBound', 'settling_bound', 'max_force_after', 'sine_tracking_
            'hold_voltage', 'bound_for_spec', 'add_bound_parser', 'main_bound', 'MAX_OVERSHOOT',
            'HOLD_PERIODS']
 
-#: Overshoot the laws are held to (issue 12): the bound obeys it too.
+#: Overshoot the laws are held to: the bound obeys it too.
 MAX_OVERSHOOT = 0.01
 #: Periods after settling at whose end the plant must be at rest on the demand.
 HOLD_PERIODS = 30

@@ -22,7 +22,7 @@ METRIC_KEYS = ('settling_time_s', 'overshoot_pct', 'steady_state_error_N', 'max_
                'input_energy_J', 'mu_true_final', 'mu_hat_final', 'mu_error_final',
                'mu_rms_error', 'diverged', 'settling_bound_s', 'settling_to_bound',
                *TRACKING_KEYS)
-SETTLING_BAND = 0.02     #: +-2 % of the final demand (DESIGN.md section 4)
+SETTLING_BAND = 0.02     #: +-2 % of the final demand (docs/design.md section 4)
 MU_RMS_FROM_S = 0.5      #: mu RMS error is taken after this time (skips the initial spike)
 STEADY_WINDOW = 0.05     #: steady-state error: mean over the last 5 % of the run
 
@@ -163,7 +163,7 @@ def tracking_figures(t: np.ndarray, demand: np.ndarray, force: np.ndarray,
 
 
 def compute_metrics(trace: Trace, settling_bound_s: float | None = None) -> dict[str, Any]:
-    """Metrics of DESIGN.md section 4 and the issue's ``metrics.json`` (SI units).
+    """The metrics of docs/design.md section 4: the keys of ``metrics.json`` (SI units).
 
     ``settling_time_s`` is the last time the clamp force is outside +-2 % of the final demand
     (0 if never outside, ``None`` if still outside at the end). ``overshoot_pct`` is the peak

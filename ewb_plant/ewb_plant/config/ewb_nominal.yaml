@@ -1,4 +1,4 @@
-# Nominal EWB corner-module parameter set (DESIGN.md section 3).
+# Nominal EWB corner-module parameter set (docs/design.md section 3).
 # The paper states alpha, eta and mu_c only; the rest are chosen so that the magnitudes the
 # paper states hold and Tables 1-2 are reproduced (they depend on K_C*tan(alpha)/K_A and eta).
 wedge_angle_deg: 20.0            # alpha, paper section 6
@@ -16,7 +16,7 @@ motor_damping_N_m_s_rad: 1.0e-5  # d_M
 screw_lead_m: 4.0e-4             # L, lead per motor revolution
 supply_voltage_max_V: 12.0       # U_max, the power stage clips here
 max_clamp_force_N: 60000.0       # no single fault may exceed it; demands above are refused
-# Actuator effects beyond the paper (issue 10; ewb_plant/actuator.py). Optional keys, all off
+# Actuator effects beyond the paper (ewb_plant/actuator.py). Optional keys, all off
 # here: with every one off the plant is the paper's, bit for bit.
 encoder_counts_per_rev: 0        # 0: ideal encoder (exact angle and rate); e.g. 4096
 encoder_rate_filter_hz: 0.0      # low-pass on the differenced rate, Hz; 0: none

@@ -1,4 +1,4 @@
-# The robustness campaign of the README (issue 10, section 4): `make campaign`.
+# The robustness campaign of the README: `make campaign`.
 # The paper's encoder-only adaptive SMC (modified reference, Taylor estimator, default gains)
 # on a realistic actuator, over the ranges it will meet in a car:
 #   mu_p in [0.2, 0.6], eta_p +-10 %, K_C +-20 % (the plant's: the law keeps its design
