@@ -31,7 +31,6 @@ the process' own stalls (:mod:`ewb_runtime.run_clock`).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from typing import Any, Callable, Iterable, Protocol, Sequence
@@ -39,20 +38,17 @@ from typing import Any, Callable, Iterable, Protocol, Sequence
 from std_srvs.srv import Trigger
 
 from ewb_msgs_py import cdr, interface as ifc
-from ewb_runtime.config import CommonConfig, param
+from ewb_runtime.config import ALL, CommonConfig, PacerConfig, holds_ns
 from ewb_runtime.process import running
 from ewb_runtime.reporter import StatusReporter
 from ewb_runtime.status import Level
 from ewb_runtime.take_loop import Handler, TakeLoop
-from ewb_runtime.timebase import (ClockFollower, RunTime, SimTime, STAMP_TOLERANCE_S,
-                                  STAMP_WINDOW_S)
+from ewb_runtime.timebase import (ClockFollower, RunTime, SimTime)
 
 __all__ = ['PacerConfig', 'Pacer', 'LockstepPacer', 'RealtimePacer', 'make_pacer', 'Source',
            'Responder', 'Follower', 'RESUME_SERVICE', 'ALL']
 
 RESUME_SERVICE = '~/resume'
-#: ``lockstep_awaits`` default: everything the node has.
-ALL = '*'
 #: Realtime: a source this many periods behind the wall clock lives them all; further behind,
 #: the gap is skipped and reported.
 MAX_CATCH_UP = 200
@@ -61,54 +57,6 @@ OVERRUN_REPORT_S = 0.005
 #: Realtime: the least a follower sleeps between two periods, s (under SCHED_FIFO it must
 #: never run busy; it bounds a follower to ~2 kHz).
 MIN_IDLE_S = 0.0005
-
-
-@dataclasses.dataclass(frozen=True)
-class PacerConfig:
-    mode: str = dataclasses.field(default='lockstep', metadata=param(
-        'lockstep (deterministic, simulated time) or realtime (wall clock).',
-        choices=ifc.MODES))
-    rate_hz: float = dataclasses.field(default=1000.0, metadata=param(
-        'The control rate: one period of work per 1/rate_hz, Hz.', range=(1.0, 100000.0)))
-    lockstep_timeout_s: float = dataclasses.field(default=2.0, metadata=param(
-        'Lockstep: wall time to wait for what a period awaits before going on without it, s.',
-        range=(0.001, 3600.0)))
-    lockstep_awaits: str = dataclasses.field(default=ALL, metadata=param(
-        "Lockstep: comma-separated inputs a period waits for ('*': all the node has; a "
-        'harness removes a peer it killed).', runtime=True))
-    lockstep_holds_s: str = dataclasses.field(default='', metadata=param(
-        'Lockstep: comma-separated simulated times at which the node holds before that '
-        "period's work until ~/resume is called (fault injection at an exact instant).",
-        runtime=True))
-    stamp_tolerance_s: float = dataclasses.field(default=STAMP_TOLERANCE_S, metadata=param(
-        "Realtime: how far a stamp may lead this node's clock (clock offset between hosts), "
-        's.', range=(0.0, 10.0)))
-    stamp_window_s: float = dataclasses.field(default=STAMP_WINDOW_S, metadata=param(
-        'Realtime: a sample stamped further in the past than this is refused, s.',
-        range=(0.001, 3600.0)))
-
-    def __post_init__(self) -> None:
-        holds_ns(self.lockstep_holds_s)
-
-    @property
-    def period_s(self) -> float:
-        return 1.0 / self.rate_hz
-
-
-def holds_ns(text: str) -> list[int]:
-    """``lockstep_holds_s`` as sorted nanoseconds (ValueError naming a bad entry)."""
-    out = []
-    for item in text.split(','):
-        if not item.strip():
-            continue
-        try:
-            t = float(item)
-        except ValueError:
-            raise ValueError(f'lockstep_holds_s={text!r}: {item!r} is not a time') from None
-        if not (math.isfinite(t) and t >= 0.0):
-            raise ValueError(f'lockstep_holds_s={text!r}: {item!r} must be >= 0 s')
-        out.append(int(round(t * 1e9)))
-    return sorted(out)
 
 
 class Source(Protocol):

@@ -35,6 +35,7 @@ from ewb_plant.discretize import zoh_discretize
 from ewb_plant.model import full_model
 from ewb_plant.params import EWBParams
 from ewb_sim.metrics import SETTLING_BAND
+from ewb_sim.runner import CONTROL_RATE_HZ
 
 __all__ = ['SettlingBound', 'settling_bound', 'max_force_after', 'sine_tracking_limit',
            'hold_voltage', 'bound_for_spec', 'add_bound_parser', 'main_bound', 'MAX_OVERSHOOT',
@@ -111,7 +112,7 @@ def _supply(params: EWBParams, supply_V: float | None) -> float:
 
 
 def settling_bound(params: EWBParams, pad_mu: float, demand_N: float, *,
-                   screw_efficiency: float | None = None, rate_hz: float = 1000.0,
+                   screw_efficiency: float | None = None, rate_hz: float = CONTROL_RATE_HZ,
                    supply_V: float | None = None, band: float = SETTLING_BAND,
                    max_overshoot: float = MAX_OVERSHOOT,
                    hold_periods: int = HOLD_PERIODS) -> SettlingBound:
@@ -168,7 +169,7 @@ def settling_bound(params: EWBParams, pad_mu: float, demand_N: float, *,
 
 
 def max_force_after(params: EWBParams, pad_mu: float, steps: int, *,
-                    screw_efficiency: float | None = None, rate_hz: float = 1000.0,
+                    screw_efficiency: float | None = None, rate_hz: float = CONTROL_RATE_HZ,
                     supply_V: float | None = None) -> tuple[float, np.ndarray]:
     """The largest sampled clamp force at sample ``steps`` from rest under ``|u| <= U_max``,
     and the inputs that reach it (bang-bang: a linear objective on a box)."""

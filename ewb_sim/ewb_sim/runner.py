@@ -11,6 +11,7 @@ import numpy as np
 from ewb_controller.base import Controller, Measurement, NEEDS_CLAMP_FORCE, NEEDS_FULL_STATE
 from ewb_sim.metrics import Trace
 from ewb_plant.simulator import EWBSimulator
+from ewb_runtime.config import PacerConfig, default_of
 
 __all__ = ['Scenario', 'simulate', 'simulate_open_loop', 'constant_demand', 'DIVERGENCE_FACTOR']
 
@@ -23,10 +24,14 @@ def constant_demand(force_N: float) -> Callable[[float], float]:
     return lambda t_s: force_N
 
 
+#: The control rate, Hz: the nodes' (their pacer's) default, written there once.
+CONTROL_RATE_HZ: float = default_of(PacerConfig, 'rate_hz')
+
+
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     duration_s: float = 1.0
-    rate_hz: float = 1000.0
+    rate_hz: float = CONTROL_RATE_HZ
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):

@@ -14,6 +14,9 @@ import numpy as np
 import yaml
 
 from ewb_controller.asmc import SLIDING_LAWS, SMCConfig
+from ewb_controller.config import ControllerConfig
+from ewb_plant.config import PlantConfig
+from ewb_runtime.config import PacerConfig, default_of
 from ewb_controller.base import Controller
 from ewb_controller.demand_profiles import PROFILE_GRAMMAR, parse_demand_profile, step_spec
 from ewb_controller.factory import (ControllerError, check_controller, controller_names,
@@ -45,14 +48,18 @@ class SpecError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
-    controller: str = 'asmc'
-    reference: str = 'modified'
+    """One scenario of a corner (``ewb-sim run``'s options; ``ewb-bringup`` gives each node its
+    part). The defaults the nodes have are taken from their configurations, where they are
+    written once."""
+
+    controller: str = default_of(ControllerConfig, 'controller')
+    reference: str = default_of(SMCConfig, 'reference')
     force_N: float = 30000.0
-    mu_profile: str = '0.35'
-    eta: float = 0.65
-    estimator: str = 'taylor'
+    mu_profile: str = default_of(PlantConfig, 'pad_mu')
+    eta: float = default_of(PlantConfig, 'screw_efficiency')
+    estimator: str = default_of(SMCConfig, 'estimator')
     duration_s: float = 1.0
-    rate_hz: float = 1000.0
+    rate_hz: float = default_of(PacerConfig, 'rate_hz')
     params_path: str | None = None
     supply_limit_V: float | None = None
     voltage_profile: str | None = None
@@ -63,7 +70,7 @@ class RunSpec:
     #: Demand profile (``--demand``, the demand player's grammar); None: ``force_N`` from t = 0.
     demand: str | None = None
     #: The SMC's sliding law (``--sliding-law``): the paper's, or the time-optimal one.
-    sliding_law: str = 'paper'
+    sliding_law: str = default_of(SMCConfig, 'sliding_law')
     #: The fault schedule (``--fault``, :mod:`ewb_runtime.faults`), one string per fault.
     faults: tuple[str, ...] = ()
     #: Seed of the schedule's random losses (``--fault-seed``).

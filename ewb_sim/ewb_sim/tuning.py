@@ -16,7 +16,7 @@ from ewb_controller.pi_baseline import PIConfig, PIStateFeedback
 from ewb_plant.params import EWBParams
 from ewb_plant.simulator import EWBSimulator
 from ewb_sim.metrics import compute_metrics
-from ewb_sim.runner import Scenario, constant_demand, simulate
+from ewb_sim.runner import CONTROL_RATE_HZ, Scenario, constant_demand, simulate
 
 __all__ = ['energy_matched_bandwidth']
 
@@ -24,7 +24,7 @@ __all__ = ['energy_matched_bandwidth']
 @functools.lru_cache(maxsize=16)
 def energy_matched_bandwidth(params: EWBParams, pair_damping: float = 0.7,
                              pair_ratio: float = 1.0, demand_N: float = 30000.0,
-                             duration_s: float = 1.0, rate_hz: float = 1000.0) -> float:
+                             duration_s: float = 1.0, rate_hz: float = CONTROL_RATE_HZ) -> float:
     """Bandwidth (rad/s) at which the baseline's input energy at mu_p = mu_c, step reference,
     equals the adaptive SMC's (section 6: "consume the same input energy")."""
     scenario = Scenario(duration_s, rate_hz)
