@@ -336,9 +336,9 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
         for n, c in bad.items():
             say(f'node {n} ended abnormally: {describe_exit(c)} (log: {procs.log_path(n)})')
         status = 1
-    _write_scenario(sc, out)
-    if record is not None and bag.is_dir():
-        _write_scenario(sc, bag)       # a bag that says what ran: ewb-bag metrics' bound
+    _write_scenario(sc, out, say)
+    if record is not None and bag.is_dir() and 'recorder' not in lost:
+        _write_scenario(sc, bag, say)  # a bag that says what ran: ewb-bag metrics' bound
     if (bag / 'metadata.yaml').is_file():
         _write_outputs(sc, bag, out, finals, say, drivers, t_run_wall[0])
     elif 'recorder' in lost and any(bag.glob('*.mcap')):
@@ -369,10 +369,14 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
     return status
 
 
-def _write_scenario(sc: Scenario, where: Path) -> None:
+def _write_scenario(sc: Scenario, where: Path, say: Callable[[str], None]) -> None:
     from ewb_sim.spec import SCENARIO_FILE, spec_to_json
-    (where / SCENARIO_FILE).write_text(json.dumps(
-        {ns: spec_to_json(spec) for ns, spec in sc.specs.items()}, indent=2) + '\n')
+    path = where / SCENARIO_FILE
+    try:
+        path.write_text(json.dumps({ns: spec_to_json(spec) for ns, spec in sc.specs.items()},
+                                   indent=2) + '\n')
+    except OSError as exc:
+        say(f'could not write {path}: {exc.strerror or exc}')
 
 
 def _said(watch: Any, node: str, message: str) -> bool:
