@@ -151,6 +151,9 @@ def _damage(bag: Path, how: str) -> Path:
     if how == 'truncated':
         data = mcap.read_bytes()
         mcap.write_bytes(data[:len(data) // 2])
+    elif how == 'no_footer':
+        data = mcap.read_bytes()
+        mcap.write_bytes(data[:len(data) - 32])     # the footer record and the closing magic
     elif how == 'zero_byte':
         mcap.write_bytes(b'')
     elif how == 'garbage_metadata':
@@ -222,8 +225,9 @@ def test_repair_keeps_every_damaged_file_and_reports_recovery(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (bag / 'ewb_0.mcap.damaged').read_bytes() == damaged_bytes
     assert int(r.stdout.split('recovered ')[1].split()[0]) > 0
-    # Damage it again and repair again: the first .damaged is never overwritten.
-    _damage(bag, 'truncated')
+    # Damage it again (its end cut off: the repaired file is one chunk, which a cut in half
+    # would leave nothing of) and repair again: the first .damaged is never overwritten.
+    _damage(bag, 'no_footer')
     second = (bag / 'ewb_0.mcap').read_bytes()
     r2 = run([str(BIN / 'ewb-bag'), 'repair', str(bag)])
     assert r2.returncode == 0, r2.stderr
