@@ -137,6 +137,8 @@ def test_a_fault_in_lockstep_is_the_offline_fault_run(name, ewb_run, ewb_offline
     args = (*case.scenario, '--fault', case.fault)
     ros = ewb_run(*args).check()
     off = ewb_offline(*args).check()
+    # No wait of the lockstep run went on without its input (that path is the wall clock's).
+    assert not ros.given_up_waits()
     # Step for step, and the same figures exactly.
     assert_same_run(ros, off)
     assert_same_figures(ros, off)

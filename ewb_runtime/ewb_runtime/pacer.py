@@ -73,8 +73,9 @@ class Source(Protocol):
 
 
 class Responder(Protocol):
-    """What a responder's pacer asks of its core (the items it acts on have ``stamp_ns`` and
-    ``end_of_run``)."""
+    """What a responder's pacer asks of its core (the items it acts on have ``stamp_ns``,
+    ``end_of_run`` and ``timed``: False for a sample whose stamp was refused, which marks no
+    time and so waits for no input)."""
 
     def missing(self, stamp_ns: int) -> list[str]:
         """Inputs that have not reached ``stamp_ns`` yet."""
@@ -284,6 +285,11 @@ class LockstepPacer(Pacer):
             if not self.hold_if_due(t_ns):
                 return
             self.awaiting = set(src.publish_period(t_ns, t_ns))
+        if running():
+            # The last sample is answered too before the run is over (as offline): whether its
+            # answer comes before the peers are stopped is then no race.
+            self._wait(lambda: not self.awaiting or not self.awaits(await_name), 'answer',
+                       k * self.period_ns, in_sync)
 
     def answered(self, stamp_ns: int) -> None:
         """The bound writer answered (or declined) the sample stamped ``stamp_ns``."""
@@ -316,7 +322,7 @@ class LockstepPacer(Pacer):
             self.spin(0.1 if not inbox else 0.02)
             while inbox and running():
                 item = inbox[0]
-                if item.end_of_run or ready(item.stamp_ns):
+                if item.end_of_run or not item.timed or ready(item.stamp_ns):
                     inbox.pop(0)
                     process(item, advance)
                     patient = True

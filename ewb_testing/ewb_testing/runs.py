@@ -65,6 +65,14 @@ class Run:
         """``faults.json``: the fault figures (largest clamp force, ERROR onsets, counters)."""
         return dict(json.loads((self.out / 'faults.json').read_text()))
 
+    def given_up_waits(self) -> list[str]:
+        """The nodes' log lines where a lockstep wait ran out of patience and went on without
+        what it awaited: the one path of a lockstep run that depends on the wall clock, so a
+        run that took it proves nothing about determinism (empty for a sound run)."""
+        return [line.strip() for log in sorted(self.out.glob('*.log'))
+                for line in log.read_text(errors='replace').splitlines()
+                if 'going on without it' in line]
+
     def onset(self, key: str) -> float | None:
         """When ``role:condition`` (e.g. ``plant:command``) first reached ERROR, s."""
         return self.figures['onsets_s'].get(key)
