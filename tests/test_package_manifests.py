@@ -34,10 +34,24 @@ NO_KEY = {'distributed': 'distributed', 'dask': 'dask', 'pyarrow': 'pyarrow',
           'foxglove': 'foxglove-sdk', 'zstandard': 'zstandard', 'lz4': 'lz4'}
 
 
+def _type_checking_only(tree: ast.AST) -> set[int]:
+    """Nodes under ``if TYPE_CHECKING:``: the type checker reads them, an install never runs
+    them, so they need no run dependency."""
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, 'id', None) == 'TYPE_CHECKING':
+            skip |= {id(sub) for stmt in node.body for sub in ast.walk(stmt)}
+    return skip
+
+
 def _imports(pkg: str) -> set[str]:
     mods: set[str] = set()
     for path in (REPO / pkg / pkg).rglob('*.py'):
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        skip = _type_checking_only(tree)
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
             if isinstance(node, ast.Import):
                 mods |= {a.name.split('.')[0] for a in node.names}
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -96,3 +110,17 @@ def test_the_check_sees_a_missing_declaration(tmp_path, monkeypatch):
     monkeypatch.setattr(me, 'REPO', tmp_path)
     with pytest.raises(AssertionError, match='yaml'):
         test_every_import_is_declared('ewb_plant')
+
+
+def test_type_checking_imports_need_no_run_dependency(tmp_path, monkeypatch):
+    # An import the type checker alone reads is not a run dependency; one beside it still is.
+    import test_package_manifests as me
+    xml = (REPO / 'ewb_plant' / 'package.xml').read_text()
+    fake = tmp_path / 'ewb_plant'
+    (fake / 'ewb_plant').mkdir(parents=True)
+    (fake / 'ewb_plant' / 'x.py').write_text(
+        'from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import typing_extensions\n'
+        'else:\n    import yaml\n')
+    (fake / 'package.xml').write_text(xml.replace('<exec_depend>python3-yaml</exec_depend>', ''))
+    monkeypatch.setattr(me, 'REPO', tmp_path)
+    assert me._imports('ewb_plant') == {'yaml'}
