@@ -41,9 +41,13 @@ def start_recorder(tmp_path, bag, **params):
     return NodeProcess('recorder', 'ewb-recorder', {'output': str(bag), **params}, tmp_path)
 
 
-def wait_subscribed(pubs, timeout=30.0):
+def wait_subscribed(pubs, timeout=30.0, readers=1):
+    """Until each of ``pubs`` has matched ``readers`` readers. Count every reader the test
+    has: with a probe listening too, one match may be the probe's, and a recorder matched
+    after the burst gets it replayed from the writer's history meanwhile - stopped before the
+    replay ended, it held 256 of 400 samples, or none (2 runs in 6)."""
     deadline = time.monotonic() + timeout
-    while not all(p.get_subscription_count() > 0 for p in pubs):
+    while not all(p.get_subscription_count() >= readers for p in pubs):
         assert time.monotonic() < deadline, 'the recorder did not subscribe'
         time.sleep(0.05)
 
@@ -68,13 +72,13 @@ def wait_recorded(expected, timeout=60.0, name='/ewb_recorder'):
         probe.close()
 
 
-def publish_known_messages(probe_node, n_encoder=400, n_wrench=250):
-    """Publish distinct messages on two topics, all acknowledged by the recorder's readers;
-    returns the serialized bytes sent, per topic."""
+def publish_known_messages(probe_node, n_encoder=400, n_wrench=250, readers=1):
+    """Publish distinct messages on two topics, all acknowledged by the recorder's readers
+    (and the test's own, ``readers`` in all); returns the serialized bytes sent, per topic."""
     from rclpy.serialization import serialize_message
     pub_e = probe_node.create_publisher(ifc.JointState, ENCODER, ifc.CONTROL_QOS)
     pub_w = probe_node.create_publisher(ifc.WrenchStamped, CLAMP_FORCE, ifc.CONTROL_QOS)
-    wait_subscribed((pub_e, pub_w))
+    wait_subscribed((pub_e, pub_w), readers=readers)
     sent = {ENCODER: [], CLAMP_FORCE: []}
     for k in range(max(n_encoder, n_wrench)):
         if k < n_encoder:
@@ -102,7 +106,7 @@ def test_bag_reads_back_in_rosbags_and_mcap_identically(ros, tmp_path):
     probe = Probe((ENCODER, CLAMP_FORCE))
     node = rclpy.create_node('ewb_test_publisher')
     try:
-        sent = publish_known_messages(node)
+        sent = publish_known_messages(node, readers=2)   # the recorder and the probe
         # The recorder has written its own status into the bag too: it says so.
         wait_recorded({DIAGNOSTICS: 1})
         probe.wait_for(lambda: all(probe.count(t) == len(v) for t, v in sent.items()), 30,
