@@ -14,6 +14,7 @@ import pytest
 
 from ewb_sim.io import read_trace_csv
 from ewb_sim.metrics import TRACE_COLUMNS
+from ewb_testing import assert_same_run
 from ros_support import (BIN, node_children,
                          ros_processes_of_this_session)
 
@@ -231,3 +232,16 @@ def test_sigint_stops_the_nodes_and_keeps_what_was_recorded(ros, tmp_path):
     for name in children:
         log = (tmp_path / f'{name}.log').read_text(errors='replace')
         assert 'Traceback' not in log, (name, log[-2000:])
+
+
+def test_the_pi_baseline_runs_through_the_nodes_equal_to_its_offline_run(ewb_run, ewb_offline):
+    """The PI baseline reads the plant's clamp force, a wrench tagged with the pad's frame:
+    through the nodes it must get every sample (it was refused as a foreign writer and the run
+    timed out with no control period), step for step the offline run."""
+    args = ('--controller', 'pi', '--mu', '0.35', '--force', '20000', '--duration', '0.4')
+    ros = ewb_run(*args).check()
+    off = ewb_offline(*args).check()
+    assert not ros.given_up_waits()
+    assert_same_run(ros, off)
+    force = off.column('clamp_force_N')
+    assert abs(force[-1] - 20000.0) < 0.02 * 20000.0     # the baseline does track

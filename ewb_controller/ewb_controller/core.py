@@ -34,6 +34,7 @@ from typing import Any, Callable, Iterable
 from ewb_controller.base import NEEDS_CLAMP_FORCE, ControlOutput, Controller, Measurement
 from ewb_controller.inputs import DemandPolicy, DemandState, DemandWatch, StampedInput
 from ewb_msgs_py.cdr import END_OF_RUN
+from ewb_msgs_py.names import PAD_FRAME
 from ewb_plant.driver import TIME_RESOLUTION_S
 from ewb_plant.model import measurement_limits
 from ewb_plant.params import EWBParams
@@ -113,7 +114,10 @@ class ControllerCore:
         self.theta_max, self.omega_max = measurement_limits(params)
         self.encoder_gate = SourceGate(encoder_source, 'encoder')
         self.demand_gate = SourceGate(demand_source, 'demand')
-        self.force_gate = SourceGate(encoder_source, 'clamp_force')
+        # A wrench is tagged with the frame it is expressed in, not with its writer: the
+        # force sensor's samples must be the pad's. The supply is tagged by the plant.
+        self.aux_gates = {'force': SourceGate(PAD_FRAME, 'clamp_force'),
+                          'supply': SourceGate(encoder_source, 'supply_voltage')}
         self.encoder_stamps = time.periodic_gate('encoder sample', self.period_ns)
         self.demand_stamps = time.aperiodic_gate('demand')
         self.force_stamps = time.aperiodic_gate('clamp_force')
@@ -225,7 +229,7 @@ class ControllerCore:
         aux = self.aux.get(name)
         if aux is None:
             return
-        if self.force_gate.bound not in (None, source) or gate.check(stamp_ns) is not None:
+        if self.aux_gates[name].admit(source) or gate.check(stamp_ns) is not None:
             self.counts[f'refused_{name}'] += 1
             return
         aux.arrived(stamp_ns)

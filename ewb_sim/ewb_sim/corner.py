@@ -32,6 +32,7 @@ from ewb_controller.base import Controller
 from ewb_controller.core import Answer, ControllerCore
 from ewb_controller.inputs import DemandPolicy
 from ewb_controller.player import DemandPlayer
+from ewb_msgs_py.names import PAD_FRAME
 from ewb_plant.core import PlantCore
 from ewb_plant.driver import DriverConfig
 from ewb_plant.friction import FrictionProfile
@@ -238,7 +239,7 @@ class CornerLoop:
                 name = m[4] if len(m) > 4 else self.names[2]
                 self.controller.on_demand(m[1], name, m[2], m[3])
             elif m[0] == 'force':
-                self.controller.on_force(m[1], self.names[0], m[2])
+                self.controller.on_force(m[1], PAD_FRAME, m[2])     # as the plant tags it
             elif m[0] == 'supply':
                 self.controller.on_supply(m[1], self.names[0], m[2])
             else:
