@@ -113,6 +113,8 @@ def _play_clock(probe, qos, until_ms, played, what):
     before the reader knows the writer, so a single pass can be lost (CI, 2026-12-14)."""
     pub = probe.node.create_publisher(ifc.Clock, ifc.CLOCK, qos)
     probe.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the player on /clock')
+    # And the probe on the player's demand before any is played (its history is no replay).
+    probe.wait_writers(ifc.CLAMP_FORCE_DEMAND)
     # A pass lost before the reader knows this writer only delays the player: the first /clock
     # it takes has it publish every period from 0 on (a gap is no jump below max_catch_up_s).
     for k in range(0, until_ms + 1, 5):             # the plant's /clock: every 5 ms

@@ -71,6 +71,15 @@ class NodeProcess:
         return self.log_path.read_text(errors='replace')
 
 
+def _probe_qos(ifc: Any, topic: str) -> Any:
+    """How a probe reads ``topic``: as the nodes do, but the demand as deep as the control
+    topics - a probe records everything, and a burst of demands ahead of /clock overflowed
+    the nodes' 100-deep latched reader (141 samples wanted, fewer kept)."""
+    if ifc.relative_topic(topic) == ifc.CLAMP_FORCE_DEMAND:
+        return ifc.DEEP_DEMAND_QOS
+    return ifc.qos_for(topic)
+
+
 class Probe:
     """Reads ``topics`` (by name) and records (receive time, sample) in the background; can
     publish serialized samples too. Needs rclpy initialised (``context``: a context of its
@@ -86,7 +95,7 @@ class Probe:
         self.topics = list(topics)
         self.types = {t: ifc.message_class(t) for t in self.topics}
         self.loop = TakeLoop(self.node)
-        self.subs = {t: self.loop.subscribe(self.types[t], t, ifc.qos_for(t),
+        self.subs = {t: self.loop.subscribe(self.types[t], t, _probe_qos(ifc, t),
                                             lambda data, info, t=t: self._got(t, data, info))
                      for t in self.topics}
         self.raw: dict[str, list[tuple[float, bytes]]] = {t: [] for t in self.topics}
