@@ -48,7 +48,11 @@ def pytest_configure(config):
     Set before anything imports rclpy, so the test process and every node it spawns share it.
     """
     if 'ROS_DOMAIN_ID' not in os.environ or os.environ.get('EWB_TEST_KEEP_DOMAIN') != '1':
-        os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 90)
+        # Held by a file lock for the whole session: two sessions (two xdist workers, two
+        # engineers) never share a domain, where a pid-derived one collided 1 time in 90.
+        from ewb_testing.domains import SESSION_DOMAINS, private_domain
+        config.ewb_domain_hold = private_domain(SESSION_DOMAINS)
+        os.environ['ROS_DOMAIN_ID'] = str(config.ewb_domain_hold.__enter__())
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     # The middleware settings the nodes choose (ewb_runtime.middleware), for the test's own
@@ -58,6 +62,24 @@ def pytest_configure(config):
     from ewb_runtime.middleware import choose_middleware
     choose_middleware()
     config.ewb_reports = []
+
+
+def pytest_unconfigure(config):
+    hold = getattr(config, 'ewb_domain_hold', None)
+    if hold is not None:
+        hold.__exit__(None, None, None)
+
+
+def pytest_sessionfinish(session):
+    # An xdist worker hands its measurement lines to the controller, which prints them.
+    out = getattr(session.config, 'workeroutput', None)
+    if out is not None:
+        out['ewb_reports'] = list(getattr(session.config, 'ewb_reports', []))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    node.config.ewb_reports.extend(getattr(node, 'workeroutput', {}).get('ewb_reports', []))
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

@@ -42,17 +42,7 @@ def processes_in_groups(groups: set[int]) -> list[int]:
 
 def ros_processes_of_this_session() -> list[int]:
     """PIDs of live processes carrying this test session's ROS_DOMAIN_ID (orphan check)."""
-    mine = f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}'.encode()
-    found = []
-    for pid, entry in _processes():
-        try:
-            env = (entry / 'environ').read_bytes().split(b'\0')
-            state = stat_fields(pid)[0]
-        except OSError:
-            continue
-        if mine in env and state != 'Z':
-            found.append(pid)
-    return found
+    return processes_on_domain(os.environ['ROS_DOMAIN_ID'])
 
 
 def holds_cpu_latency_request(pid: int) -> bool:
@@ -74,7 +64,7 @@ def holds_cpu_latency_request(pid: int) -> bool:
 # The node processes an ewb-bringup started, by node name (shared with the long-run bench).
 from ewb_bringup.processes import node_children  # noqa: E402,F401
 from ewb_testing.probe import (NodeProcess, Probe, all_finite, floats_of,  # noqa: E402,F401
-                               status_values)
+                               processes_on_domain, status_values)
 
 
 def pause_node_during_run(proc: subprocess.Popen, node: str, at_sim_s: float,

@@ -13,19 +13,22 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ['private_domain', 'DOMAINS']
+__all__ = ['private_domain', 'DOMAINS', 'SESSION_DOMAINS']
 
 DOMAINS = range(101, 200)
+#: A whole test session's domain (each pytest-xdist worker is a session of its own).
+SESSION_DOMAINS = range(10, 100)
 _DIR = Path(tempfile.gettempdir()) / 'ewb_testing_domains'
 
 
 @contextlib.contextmanager
-def private_domain() -> Iterator[int]:
-    """A free domain id, held until the block ends (RuntimeError if all are taken)."""
+def private_domain(ids: range = DOMAINS) -> Iterator[int]:
+    """A free domain id of ``ids``, held until the block ends (RuntimeError if all are
+    taken)."""
     _DIR.mkdir(exist_ok=True)
-    start = os.getpid() % len(DOMAINS)
-    for i in range(len(DOMAINS)):
-        domain = DOMAINS[(start + i) % len(DOMAINS)]
+    start = os.getpid() % len(ids)
+    for i in range(len(ids)):
+        domain = ids[(start + i) % len(ids)]
         fh = open(_DIR / f'{domain}.lock', 'w')
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -38,4 +41,4 @@ def private_domain() -> Iterator[int]:
             fcntl.flock(fh, fcntl.LOCK_UN)
             fh.close()
         return
-    raise RuntimeError(f'every DDS domain id in {DOMAINS.start}-{DOMAINS.stop - 1} is in use')
+    raise RuntimeError(f'every DDS domain id in {ids.start}-{ids.stop - 1} is in use')
