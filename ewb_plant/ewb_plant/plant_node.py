@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from ewb_msgs_py import cdr, interface as ifc
 from ewb_plant.config import PlantConfig
-from ewb_plant.core import PlantCore
+from ewb_plant.core import PlantCore, PlantOutputs
 from ewb_plant.driver import DriverConfig
 from ewb_plant.friction import parse_mu_profile
 from ewb_plant.params import EFFECT_KEYS, EWBParams, ParameterError, load_params
@@ -35,7 +35,7 @@ from ewb_runtime.parameters import ParamSpec, specs_of
 from ewb_runtime.process import running
 from ewb_runtime.roundtrips import RoundTrips
 
-__all__ = ['PlantNode', 'main', 'plant_specs']
+__all__ = ['PlantNode', 'PlantWriters', 'take_command', 'wait_for_start', 'main', 'plant_specs']
 
 
 def effect_specs() -> list[ParamSpec]:
@@ -69,19 +69,74 @@ def plant_params(values: dict[str, Any]) -> EWBParams:
     return params.replace(**changes) if changes else params
 
 
-def wait_for_start(node: 'PlantNode') -> bool:
-    """Until ``~/start`` is called, or (``autostart``) a controller is connected - an encoder
-    reader and a voltage writer - and discovery has settled a moment; False if stopping."""
+def wait_for_start(node: Any) -> bool:
+    """Until ``~/start`` is called, or (``autostart``) ``node.connected()`` - its controllers
+    are there - and discovery has settled a moment; False if stopping."""
     from ewb_plant.discretize import warm_up
     warm_up()
     ready_since = None
     while running() and not node.started:
-        if node.cfg.autostart and node.pub_encoder.get_subscription_count() > 0 \
-                and node.sub_voltage.get_publisher_count() > 0:
+        if node.cfg.autostart and node.connected():
             ready_since = ready_since or time.monotonic()
             node.started = time.monotonic() - ready_since > 0.2
         node.pacer.spin(0.02)
     return running()
+
+
+class PlantWriters:
+    """The topics a corner's plant publishes every period, in the namespace of the node whose
+    status reporter makes them (each reader match goes into its status), with their writers
+    tagged ``source`` (the plant's fully qualified name)."""
+
+    def __init__(self, status: Any, source: str, qos: Any, supply: bool) -> None:
+        pub = status.publisher
+        self.encoder = pub(ifc.JointState, ifc.ENCODER, qos)
+        self.force = pub(ifc.WrenchStamped, ifc.CLAMP_FORCE, qos)
+        self.mu = pub(ifc.Vector3Stamped, ifc.PAD_MU, qos)
+        self.motor = pub(ifc.Vector3Stamped, ifc.PLANT_MOTOR, qos)
+        self.supply = pub(ifc.Vector3Stamped, ifc.SUPPLY_VOLTAGE, qos) if supply else None
+        self.source = source
+        self.encode_encoder = cdr.EncoderWriter(source)
+        self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
+        self.encode_vector = cdr.Vector3Writer(source)
+
+    def publish_encoder(self, out: PlantOutputs) -> list[int]:
+        """The encoder samples of the period (what a controller waits for: first); their
+        stamps."""
+        for e in out.encoder:
+            self.encoder.publish(self.encode_encoder(e.stamp_ns, e.motor_angle_rad,
+                                                     e.motor_rate_rad_s))
+        return [e.stamp_ns for e in out.encoder]
+
+    def publish_truth(self, out: PlantOutputs, wire_ns: int) -> None:
+        """Ground truth and the motor's report of the step that ended at the period."""
+        self.force.publish(self.encode_wrench(wire_ns, out.clamp_force_N, out.brake_force_N))
+        self.mu.publish(self.encode_vector(wire_ns, out.pad_mu))
+        self.motor.publish(self.encode_vector(wire_ns, out.current_A, out.voltage_applied_V,
+                                              out.step_energy_J))
+        if self.supply is not None:
+            self.supply.publish(self.encode_vector(wire_ns, out.supply_voltage_V,
+                                                   out.current_limit_A))
+
+    def end_of_run(self, core: PlantCore) -> None:
+        """In-band end of the stream: the controller reads the silence after it as the end."""
+        self.encoder.publish(cdr.encode_end_of_run(core.end_of_run_stamp(), self.source))
+
+
+def take_command(core: PlantCore, data: bytes, info: dict[str, Any], now_s: float
+                 ) -> int | None:
+    """A serialized ``ewb/motor_voltage`` sample to the plant's core at ``now_s``: the stamp it
+    answers when it came from the bound controller (an answer a lockstep pacer counts), else
+    None."""
+    try:
+        t_ns, source, volts, flag, _ = cdr.decode_vector3(data)
+    except ValueError as exc:
+        core.malformed(str(exc), now_s)
+        return None
+    if core.on_command(t_ns, source, info.get('publication_sequence_number'), volts,
+                       ifc.is_decline(flag), now_s):
+        return int(t_ns)
+    return None
 
 
 def plant_specs() -> list[ParamSpec]:
@@ -109,17 +164,8 @@ class PlantNode(Node):
         self.cfg, self.identity, self.started, self.finished_run = cfg, me, False, False
         self.steps_total = int(round(cfg.duration_s / pace.period_s))
         self.round_trips, self.published_at, self.t_run = RoundTrips(), 0.0, 0.0
-        self.encode_encoder = cdr.EncoderWriter(me)
-        self.encode_wrench = cdr.WrenchWriter(ifc.PAD_FRAME)
-        self.encode_vector = cdr.Vector3Writer(me)
         q = self.pacer.control_qos
-        pub = self.status.publisher
-        self.pub_encoder = pub(ifc.JointState, ifc.ENCODER, q)
-        self.pub_force = pub(ifc.WrenchStamped, ifc.CLAMP_FORCE, q)
-        self.pub_mu = pub(ifc.Vector3Stamped, ifc.PAD_MU, q)
-        self.pub_motor = pub(ifc.Vector3Stamped, ifc.PLANT_MOTOR, q)
-        self.pub_supply = (pub(ifc.Vector3Stamped, ifc.SUPPLY_VOLTAGE, q)
-                           if self.core.sim.has_supply_model else None)
+        self.writers = PlantWriters(self.status, me, q, self.core.sim.has_supply_model)
         self.sub_voltage = self.pacer.subscribe(ifc.Vector3Stamped, ifc.MOTOR_VOLTAGE, q,
                                                 self.on_voltage)
         self.create_service(Trigger, ifc.START_SERVICE, self._on_start)
@@ -172,15 +218,14 @@ class PlantNode(Node):
         return response
 
     # -- commands -------------------------------------------------------------------------------
+    def connected(self) -> bool:
+        """An encoder reader and a voltage writer are there."""
+        return self.writers.encoder.get_subscription_count() > 0 \
+            and self.sub_voltage.get_publisher_count() > 0
+
     def on_voltage(self, data: bytes, info: dict[str, Any]) -> None:
-        now = self.pacer.time.now()
-        try:
-            t_ns, source, volts, flag, _ = cdr.decode_vector3(data)
-        except ValueError as exc:
-            self.core.malformed(str(exc), now)
-            return
-        if self.core.on_command(t_ns, source, info.get('publication_sequence_number'), volts,
-                                ifc.is_decline(flag), now):
+        t_ns = take_command(self.core, data, info, self.pacer.time.now())
+        if t_ns is not None:
             if t_ns == self.core.last_sample_ns:
                 self.round_trips.add(time.monotonic() - self.published_at)
             self.pacer.answered(t_ns)
@@ -188,20 +233,12 @@ class PlantNode(Node):
     # -- the pacer's source ---------------------------------------------------------------------
     def publish_period(self, t_ns: int, wire_ns: int) -> Iterable[int]:
         out = self.core.outputs(wire_ns)
-        for e in out.encoder:       # the encoder first: it is what the controller waits for
-            self.pub_encoder.publish(self.encode_encoder(e.stamp_ns, e.motor_angle_rad,
-                                                         e.motor_rate_rad_s))
+        stamps = self.writers.publish_encoder(out)
         self.published_at = time.monotonic()
-        self.pub_force.publish(self.encode_wrench(wire_ns, out.clamp_force_N, out.brake_force_N))
-        self.pub_mu.publish(self.encode_vector(wire_ns, out.pad_mu))
-        self.pub_motor.publish(self.encode_vector(wire_ns, out.current_A, out.voltage_applied_V,
-                                                  out.step_energy_J))
-        if self.pub_supply is not None:
-            self.pub_supply.publish(self.encode_vector(wire_ns, out.supply_voltage_V,
-                                                       out.current_limit_A))
+        self.writers.publish_truth(out, wire_ns)
         if out.clock_ns is not None:
             self.pacer.publish_clock(out.clock_ns)
-        return [e.stamp_ns for e in out.encoder]
+        return stamps
 
     def step(self, now_s: float) -> None:
         self.core.step(now_s)
@@ -220,9 +257,7 @@ class PlantNode(Node):
                 self.finished_run = self.finished()
             failed = False
         finally:
-            # In-band end of the stream: the controller reads the silence after it as the end.
-            self.pub_encoder.publish(cdr.encode_end_of_run(self.core.end_of_run_stamp(),
-                                                           self.identity))
+            self.writers.end_of_run(self.core)
             if self.finished_run:
                 self.status.info(f'finished after {self.core.k} steps')
             self.status.finish('finished' if self.finished_run else 'stopped', failed)

@@ -47,7 +47,7 @@ import numpy as np
 
 __all__ = ['Fault', 'FaultError', 'parse_faults', 'format_faults', 'LinkFaults', 'NODES',
            'LINKS', 'KINDS', 'PROCESS_KINDS', 'FOREIGN_KINDS', 'for_corner',
-           'clock_driven_windows', 'unawaited_demand_windows', 'in_windows']
+           'clock_driven_windows', 'unawaited_demand_windows', 'in_windows', 'process_windows']
 
 #: Nodes a process fault can hit.
 NODES = ('controller', 'plant', 'demand')
@@ -348,3 +348,20 @@ def unawaited_demand_windows(faults: Iterable[Fault]) -> list[tuple[int, int | N
 
 def in_windows(windows: Iterable[tuple[int, int | None]], t_ns: int) -> bool:
     return any(a <= t_ns and (b is None or t_ns < b) for a, b in windows)
+
+
+def process_windows(faults: Iterable[Fault], node: str
+                    ) -> tuple[int | None, list[tuple[int, int]]]:
+    """When ``node`` is killed (the earliest kill, ns; None: never) and the windows
+    ``[start, end)`` (ns) in which it is stopped: what an offline loop needs to act as the
+    launcher does."""
+    kill = None
+    stops = []
+    for f in faults:
+        if f.target != node:
+            continue
+        if f.kind == 'kill':
+            kill = f.start_ns if kill is None else min(kill, f.start_ns)
+        elif f.kind == 'stop' and f.end_ns is not None:
+            stops.append((f.start_ns, f.end_ns))
+    return kill, sorted(stops)

@@ -112,9 +112,10 @@ def holds_ns(text: str) -> list[int]:
 
 
 class Source(Protocol):
-    def publish_period(self, t_ns: int, wire_ns: int) -> Iterable[int]:
+    def publish_period(self, t_ns: int, wire_ns: int) -> Iterable[Any]:
         """Publish the samples of the period at ``t_ns`` (wire stamp of a normal sample
-        ``wire_ns``); returns the wire stamps whose answers the period awaits."""
+        ``wire_ns``); returns the keys of the answers the period awaits (the wire stamps, or
+        a source's own keys: :meth:`LockstepPacer.run_source`)."""
         ...
 
     def step(self, now_s: float) -> None:
@@ -210,6 +211,23 @@ class Pacer:
     def spin(self, timeout_s: float) -> None:
         self.loop.spin_once(timeout_s)
 
+    # -- the shapes of work: each mode has its own ----------------------------------------------
+    def run_source(self, src: Source, await_name: str = 'command',
+                   name_of: Callable[[Any], str] | None = None) -> None:
+        raise NotImplementedError
+
+    def answered(self, key: Any) -> None:
+        raise NotImplementedError
+
+    def run_responder(self, resp: Responder, inbox: list[Any],
+                      process: Callable[[Any, Callable[[int], None]], None],
+                      clock: bool = True) -> None:
+        raise NotImplementedError
+
+    def run_follower(self, fol: Follower, lookahead_s: float, max_catch_up_s: float,
+                     on_jump: Callable[[str, int], None], clock_qos: Any = None) -> None:
+        raise NotImplementedError
+
 
 class LockstepPacer(Pacer):
     """Simulated time (see the module docstring)."""
@@ -295,9 +313,18 @@ class LockstepPacer(Pacer):
         return True
 
     # -- a source -------------------------------------------------------------------------------
-    def run_source(self, src: Source, await_name: str = 'command') -> None:
+    def run_source(self, src: Source, await_name: str = 'command',
+                   name_of: Callable[[Any], str] | None = None) -> None:
+        """Publish, wait for every awaited answer, step, period after period. The keys
+        ``publish_period`` returns are the answers' stamps, all of input ``await_name``; a
+        source of several streams returns keys of its own and ``name_of(key)`` names each
+        one's input (the vehicle: one per corner)."""
         self.enter_loop()
-        self.awaiting: set[int] = set()
+        self.awaiting: set[Any] = set()
+        input_of = name_of or (lambda _key: await_name)
+
+        def pending() -> bool:
+            return any(self.awaits(input_of(key)) for key in self.awaiting)
         in_sync = True
         k = 0
         self.time.advance(0.0)
@@ -306,13 +333,12 @@ class LockstepPacer(Pacer):
         self.awaiting = set(src.publish_period(0, 0))
         while running() and not src.finished():
             t_ns = k * self.period_ns
-            got = self._wait(lambda: not self.awaiting or not self.awaits(await_name),
-                             'answer', t_ns, in_sync)
+            got = self._wait(lambda: not pending(), 'answer', t_ns, in_sync)
             if not running():
                 return
-            if self.awaiting and self.awaits(await_name):
+            if pending():
                 self.status.count('late')
-            in_sync = got or not self.awaits(await_name)
+            in_sync = got or not pending()
             src.step(self.time.now())
             k += 1
             t_ns = k * self.period_ns
@@ -321,9 +347,10 @@ class LockstepPacer(Pacer):
                 return
             self.awaiting = set(src.publish_period(t_ns, t_ns))
 
-    def answered(self, stamp_ns: int) -> None:
-        """The bound writer answered (or declined) the sample stamped ``stamp_ns``."""
-        self.awaiting.discard(stamp_ns)
+    def answered(self, key: Any) -> None:
+        """The bound writer answered (or declined) the sample of ``key`` (its stamp, or the
+        source's own key)."""
+        self.awaiting.discard(key)
 
     # -- a responder ----------------------------------------------------------------------------
     def run_responder(self, resp: Responder, inbox: list[Any],
@@ -436,7 +463,8 @@ class RealtimePacer(Pacer):
         return int(self.node.get_clock().now().nanoseconds)
 
     # -- a source -------------------------------------------------------------------------------
-    def run_source(self, src: Source, await_name: str = 'command') -> None:
+    def run_source(self, src: Source, await_name: str = 'command',
+                   name_of: Callable[[Any], str] | None = None) -> None:
         """Step at every deadline with the newest command; a period whose answer had not
         arrived is late. The driver's clock is the loop's without this process' own stalls
         (a sample not published cannot be answered), and stops a period after the last
@@ -444,7 +472,7 @@ class RealtimePacer(Pacer):
         controller, so no answer can come - that is the simulator's overrun, not a lost
         command. It never goes back (the fail-safe's release ramp runs on it)."""
         self.enter_loop()
-        self.awaiting: set[int] = set()
+        self.awaiting: set[Any] = set()
         run = self.loop.clock
         t_start = time.monotonic()
         k = 0
@@ -484,8 +512,8 @@ class RealtimePacer(Pacer):
             self.awaiting = set(src.publish_period(k * self.period_ns, self._wall_ns()))
             published_run = run.at(time.monotonic())
 
-    def answered(self, stamp_ns: int) -> None:
-        self.awaiting.discard(stamp_ns)
+    def answered(self, key: Any) -> None:
+        self.awaiting.discard(key)
 
     def command_time(self) -> float:
         return self.loop.clock.now()

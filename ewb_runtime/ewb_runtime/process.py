@@ -73,6 +73,8 @@ def run_node_process(make_node: Callable[[], Node], args: list[str] | None = Non
         # middleware's teardown, bounded (see _bound_teardown).
         _bound_teardown()
         if node is not None:
+            for companion in getattr(node, 'companions', ()):
+                companion.destroy_node()
             node.destroy_node()
         rclpy.try_shutdown()
         _teardown_done()
@@ -122,9 +124,13 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _spin(node: Any) -> None:
-    """Spin ``node`` on an executor thread while ``node.run()`` runs in this one (Jazzy form)."""
+    """Spin ``node`` on an executor thread while ``node.run()`` runs in this one (Jazzy form).
+    A node that stands for several (the vehicle serves each corner's plant under the corner
+    plant's own name) lists them in ``companions``: they are spun alike."""
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    for companion in getattr(node, 'companions', ()):
+        executor.add_node(companion)
     closing = threading.Event()
     spinner = threading.Thread(target=_spin_quietly, args=(executor, closing), daemon=True,
                                name='ewb-executor')

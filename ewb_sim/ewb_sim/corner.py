@@ -36,7 +36,7 @@ from ewb_plant.core import PlantCore
 from ewb_plant.driver import DriverConfig
 from ewb_plant.friction import FrictionProfile
 from ewb_plant.params import EWBParams
-from ewb_runtime.faults import Fault, clock_driven_windows, in_windows
+from ewb_runtime.faults import Fault, clock_driven_windows, in_windows, process_windows
 from ewb_runtime.status import EventLog
 from ewb_runtime.timebase import ClockFollower, SimTime
 from ewb_sim.metrics import Trace
@@ -77,19 +77,6 @@ class CornerRun:
 
     def killed(self) -> list[str]:
         return list(self.killed_nodes)
-
-
-def _windows(faults: Iterable[Fault], node: str) -> tuple[int | None, list[tuple[int, int]]]:
-    kill = None
-    stops = []
-    for f in faults:
-        if f.target != node:
-            continue
-        if f.kind == 'kill':
-            kill = f.start_ns if kill is None else min(kill, f.start_ns)
-        elif f.kind == 'stop' and f.end_ns is not None:
-            stops.append((f.start_ns, f.end_ns))
-    return kill, sorted(stops)
 
 
 class CornerLoop:
@@ -157,8 +144,9 @@ class CornerLoop:
                                       int(round(max_catch_up_s * 1e9)))
         #: Periods the player has to publish but has not yet (it holds, or is stopped).
         self._player_due: list[int] = []
-        self.kill = {n: _windows(self.faults, n)[0] for n in ('plant', 'controller', 'demand')}
-        self.stops = {n: _windows(self.faults, n)[1] for n in ('plant', 'controller', 'demand')}
+        windows = {n: process_windows(self.faults, n) for n in ('plant', 'controller', 'demand')}
+        self.kill = {n: w[0] for n, w in windows.items()}
+        self.stops = {n: w[1] for n, w in windows.items()}
         #: What reached the controller and waits for it to run: ('demand', stamp, seq, value)
         #: or ('encoder', EncoderIn), in arrival order.
         self._inbox: list[tuple[Any, ...]] = []
