@@ -26,7 +26,7 @@ ROSDEP_KEY = {
 }
 #: Jazzy packages that rosdep resolves from distribution.yaml.
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'std_srvs',
-                'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs', 'rosgraph_msgs'}
+                'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'nav_msgs'}
 #: Keys verified to exist in rosdistro at the commit above.
 KNOWN_KEYS = set(ROSDEP_KEY.values()) | ROS_PACKAGES
 #: Imports with no rosdep key at all: pip only, pinned in requirements.txt (README says so).

@@ -19,7 +19,8 @@ from typing import Any
 __all__ = ['END_OF_RUN', 'encode_end_of_run', 'encode_encoder', 'decode_encoder', 'encode_vector3',
            'decode_vector3', 'encode_wrench', 'decode_wrench', 'decode_wrench_force',
            'encode_clock', 'decode_clock',
-           'decode_header', 'Vector3Writer', 'WrenchWriter', 'EncoderWriter']
+           'decode_header', 'Vector3Writer', 'WrenchWriter', 'EncoderWriter', 'JointStateWriter',
+           'decode_joint_state', 'OdometryWriter', 'decode_odometry', 'AccelWriter']
 
 _LE_HEADER = b'\x00\x01\x00\x00'        # CDR_LE encapsulation, options 0
 _BODY = 4                                # body offsets are counted after the encapsulation
@@ -105,6 +106,13 @@ class _Layout:
         self._off += len(raw)
         return self
 
+    def zeros(self, n: int) -> '_Layout':
+        """``n`` float64 that are always 0 (a covariance nobody fills)."""
+        self._pad(8)
+        self._fmt.append(f'{8 * n}x')
+        self._off += 8 * n
+        return self
+
     def build(self) -> tuple[struct.Struct, list[Any], list[int]]:
         self._pad(4)                 # as Fast DDS sends it: the body ends 4-aligned
         return struct.Struct(''.join(self._fmt)), self._args, self._vars
@@ -164,6 +172,57 @@ class WrenchWriter(_Writer):
                           float(tangential_N), float(lateral_N), float(normal_N), 0.0, 0.0, 0.0)
 
 
+class JointStateWriter(_Writer):
+    """sensor_msgs/JointState of fixed joints; each of position, velocity, effort either one
+    value per joint or empty. Called with the stamp and the values of the non-empty fields in
+    that order, joint by joint."""
+
+    def __init__(self, source: str, joints: tuple[str, ...], position: bool = False,
+                 velocity: bool = False, effort: bool = False) -> None:
+        lay = _stamped(source).const('I', 4, len(joints))
+        for joint in joints:
+            lay.string(joint)
+        for present in (position, velocity, effort):
+            lay.const('I', 4, len(joints) if present else 0)
+            if present:
+                for _ in joints:
+                    lay.var('d', 8)
+        super().__init__(lay)
+
+    def __call__(self, t_ns: int, *values: float) -> bytes:
+        return self._pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000, *values)
+
+
+class OdometryWriter(_Writer):
+    """nav_msgs/Odometry of straight-line motion: position x along the road, linear velocity
+    x, the orientation the identity, the covariances zero."""
+
+    def __init__(self, frame: str = 'odom', child: str = 'base_link') -> None:
+        lay = _stamped(frame).string(child)
+        lay.var('d', 8).const('d', 8, 0.0).const('d', 8, 0.0)            # position
+        for value in (0.0, 0.0, 0.0, 1.0):                                # orientation
+            lay.const('d', 8, value)
+        lay.zeros(36)
+        lay.var('d', 8).const('d', 8, 0.0).const('d', 8, 0.0)            # linear
+        lay.zeros(3).zeros(36)                                            # angular, covariance
+        super().__init__(lay)
+
+    def __call__(self, t_ns: int, x_m: float, vx_m_s: float) -> bytes:
+        return self._pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000, float(x_m),
+                          float(vx_m_s))
+
+
+class AccelWriter(_Writer):
+    """geometry_msgs/AccelStamped with linear x set (the angular part zero)."""
+
+    def __init__(self, source: str = '') -> None:
+        super().__init__(_stamped(source).var('d', 8).const('d', 8, 0.0).const('d', 8, 0.0)
+                         .zeros(3))
+
+    def __call__(self, t_ns: int, ax_m_s2: float) -> bytes:
+        return self._pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000, float(ax_m_s2))
+
+
 _CLOCK = struct.Struct('<4siI')
 
 #: Joint name of the encoder stream's end-of-run marker: a JointState with this one name and no
@@ -213,6 +272,36 @@ def decode_encoder(data: bytes | memoryview) -> tuple[int, str, tuple[str, ...],
     position, off = _doubles(data, off, e)
     velocity, off = _doubles(data, off, e)
     return t_ns, frame, tuple(names), position, velocity
+
+
+def decode_joint_state(data: bytes | memoryview
+                       ) -> tuple[int, str, tuple[str, ...], tuple[float, ...],
+                                  tuple[float, ...], tuple[float, ...]]:
+    """(stamp ns, frame_id, names, position, velocity, effort) of a sensor_msgs/JointState."""
+    t_ns, frame, names, position, velocity = decode_encoder(data)
+    _, _, off, e = decode_header(data)
+    off = _align(off, 4)
+    (n_names,) = struct.unpack_from(e + 'I', data, off)
+    off += 4
+    for _ in range(n_names):
+        _, off = _string(data, off, e)
+    for _ in range(2):
+        _, off = _doubles(data, off, e)
+    effort, _ = _doubles(data, off, e)
+    return t_ns, frame, names, position, velocity, effort
+
+
+def decode_odometry(data: bytes | memoryview) -> tuple[int, str, float, float]:
+    """(stamp ns, frame_id, pose position x, twist linear x) of a nav_msgs/Odometry."""
+    t_ns, frame, off, e = decode_header(data)
+    _, off = _string(data, off, e)
+    off = _align(off, 8)
+    (x,) = struct.unpack_from(e + 'd', data, off)
+    off += 8 * (3 + 4 + 36)
+    if off + 8 > len(data):
+        raise ValueError('CDR Odometry is truncated')
+    (vx,) = struct.unpack_from(e + 'd', data, off)
+    return t_ns, frame, x, vx
 
 
 def decode_vector3(data: bytes | memoryview) -> tuple[int, str, float, float, float]:

@@ -32,6 +32,25 @@ ewb/clock                    rosgraph_msgs/Clock          a corner plant's simul
 /clock                       rosgraph_msgs/Clock          lockstep: simulated time
 =========================== ============================ ======================================
 
+The car (``ewb-vehicle``, ``ewb-abs``; the corners' topics above as the corner plants serve them):
+
+=========================== ============================ ======================================
+topic                        type                         fields (SI units)
+=========================== ============================ ======================================
+/vehicle/odometry            nav_msgs/Odometry            pose.position.x distance travelled m,
+                                                          twist.linear.x speed m/s (ground truth)
+/vehicle/acceleration        geometry_msgs/AccelStamped   accel.linear.x m/s^2 (ground truth)
+/vehicle/wheel_speed         sensor_msgs/JointState       velocity: the wheel-speed sensors'
+                                                          readings rad/s (the ABS's input)
+/vehicle/wheel_state         sensor_msgs/JointState       position angle rad, velocity rad/s,
+                                                          effort brake torque N m (ground truth)
+/vehicle/abs_reference       geometry_msgs/Vector3Stamped x speed estimate m/s, y deceleration
+                                                          estimate m/s^2, z pedal demand N
+vehicle/tyre (per corner)    geometry_msgs/Vector3Stamped x slip, y tyre force N, z normal
+                                                          load N (ground truth)
+vehicle/abs (per corner)     geometry_msgs/Vector3Stamped x slip estimate, y the ABS phase code
+=========================== ============================ ======================================
+
 The stamp of a plant sample is the time of that sample; a command or estimate carries the stamp
 of the encoder sample it answers, so a bag pairs them exactly. ``header.frame_id`` of the
 encoder, command and demand carries the fully qualified name of the node that wrote the sample
@@ -58,7 +77,8 @@ from typing import Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import AccelStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -70,7 +90,9 @@ from ewb_msgs_py.names import (ENCODER, CLAMP_FORCE, PAD_MU, PLANT_MOTOR, SUPPLY
                                EWB_TOPICS, CORNER_TOPICS, PLANT_TOPICS, MOTOR_JOINT, PAD_FRAME,
                                CORNERS, MODES, Mode, START_SERVICE, CLEAR_FAILSAFE_SERVICE,
                                topic_in, corner_of_topic, relative_topic, DECLINE_FLAG,
-                               is_decline)
+                               is_decline, ODOMETRY, ACCELERATION, WHEEL_SPEED, WHEEL_STATE,
+                               ABS_REFERENCE, TYRE, ABS_STATE, VEHICLE_TOPICS,
+                               VEHICLE_CORNER_TOPICS, WHEEL_JOINTS, GRAPH_TOPICS)
 
 __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 'MOTOR_VOLTAGE',
     'CLAMP_FORCE_DEMAND', 'PAD_MU_ESTIMATE', 'CLAMP_FORCE_ESTIMATE', 'CORNER_CLOCK',
@@ -78,10 +100,14 @@ __all__ = ['ENCODER', 'CLAMP_FORCE', 'PAD_MU', 'PLANT_MOTOR', 'SUPPLY_VOLTAGE', 
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
     'topic_in', 'corner_of_topic', 'relative_topic', 'CONTROL_QOS', 'LATCHED_QOS',
     'DEEP_DEMAND_QOS', 'demand_qos', 'REALTIME_CONTROL_QOS', 'control_qos',
-    'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_RELIABLE_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns', 'ns_to_stamp',
+    'DIAGNOSTICS_QOS', 'CLOCK_QOS', 'CLOCK_RELIABLE_QOS', 'CLOCK_PUBLISH_QOS', 'stamp_to_ns',
+    'ns_to_stamp',
     'stamp_to_s', 'encoder_msg', 'scalar_msg', 'wrench_msg', 'all_finite', 'DiagnosticArray',
     'JointState', 'Vector3Stamped', 'WrenchStamped', 'Clock', 'message_class',
-    'message_class_of_type', 'qos_for', 'qos_for_writer', 'DECLINE_FLAG', 'is_decline']
+    'message_class_of_type', 'qos_for', 'qos_for_writer', 'DECLINE_FLAG', 'is_decline',
+    'ODOMETRY', 'ACCELERATION', 'WHEEL_SPEED', 'WHEEL_STATE', 'ABS_REFERENCE', 'TYRE',
+    'ABS_STATE', 'VEHICLE_TOPICS', 'VEHICLE_CORNER_TOPICS', 'WHEEL_JOINTS', 'GRAPH_TOPICS',
+    'Odometry', 'AccelStamped']
 
 #: The control loop: every sample matters (lockstep depends on it, bags must be complete), so
 #: reliable and 5 s deep at 1 kHz: a reliable keep-last writer overwrites what a stalled reader

@@ -13,6 +13,8 @@ __all__ = [
     'DIAGNOSTICS', 'CLOCK', 'EWB_TOPICS', 'CORNER_TOPICS', 'PLANT_TOPICS', 'MOTOR_JOINT',
     'PAD_FRAME', 'CORNERS', 'MODES', 'Mode', 'START_SERVICE', 'CLEAR_FAILSAFE_SERVICE',
     'topic_in', 'corner_of_topic', 'relative_topic', 'DECLINE_FLAG', 'is_decline',
+    'ODOMETRY', 'ACCELERATION', 'WHEEL_SPEED', 'WHEEL_STATE', 'ABS_REFERENCE', 'TYRE',
+    'ABS_STATE', 'VEHICLE_TOPICS', 'VEHICLE_CORNER_TOPICS', 'WHEEL_JOINTS', 'GRAPH_TOPICS',
 ]
 
 #: ``vector.y`` of a *decline* on ``ewb/motor_voltage``: the controller answers an encoder sample
@@ -62,15 +64,54 @@ CORNER_TOPICS: dict[str, str] = {
 }
 #: The plant's outputs every period (the supply topic only with a supply model).
 PLANT_TOPICS = (ENCODER, CLAMP_FORCE, PAD_MU, PLANT_MOTOR)
+#: The car's topics (``ewb-vehicle`` and ``ewb-abs``), graph-wide: the vehicle's ground truth
+#: (odometry: pose.position.x the distance travelled m, twist.linear.x the speed m/s;
+#: acceleration: accel.linear.x m/s^2), the wheel-speed sensors' readings (velocity rad/s, per
+#: WHEEL_JOINTS: what the ABS reads) and the wheels' true state (position angle rad, velocity
+#: rad/s, effort the brake torque N m held over the period that starts at the stamp), and the
+#: ABS's reference (x vehicle speed m/s, y deceleration m/s^2, both estimated from the wheel
+#: speeds; z the pedal's front clamp-force demand N).
+ODOMETRY = '/vehicle/odometry'
+ACCELERATION = '/vehicle/acceleration'
+WHEEL_SPEED = '/vehicle/wheel_speed'
+WHEEL_STATE = '/vehicle/wheel_state'
+ABS_REFERENCE = '/vehicle/abs_reference'
+#: Per corner (relative, in the corner's namespace): the tyre's ground truth (x slip, y
+#: longitudinal force N, braking positive, z normal load N) and the ABS's view of the wheel
+#: (x estimated slip, y phase code: ewb_vehicle.run.PHASES).
+TYRE = 'vehicle/tyre'
+ABS_STATE = 'vehicle/abs'
+WHEEL_JOINTS = ('wheel_fl', 'wheel_fr', 'wheel_rl', 'wheel_rr')
+VEHICLE_TOPICS: dict[str, str] = {
+    ODOMETRY: 'nav_msgs/msg/Odometry',
+    ACCELERATION: 'geometry_msgs/msg/AccelStamped',
+    WHEEL_SPEED: 'sensor_msgs/msg/JointState',
+    WHEEL_STATE: 'sensor_msgs/msg/JointState',
+    ABS_REFERENCE: 'geometry_msgs/msg/Vector3Stamped',
+}
+VEHICLE_CORNER_TOPICS: dict[str, str] = {
+    TYRE: 'geometry_msgs/msg/Vector3Stamped',
+    ABS_STATE: 'geometry_msgs/msg/Vector3Stamped',
+}
+#: Topics that are the graph's, not a corner's (absolute names).
+GRAPH_TOPICS = (DIAGNOSTICS, CLOCK, *VEHICLE_TOPICS)
 #: Every EWB topic of one corner plus the graph-wide ones.
 EWB_TOPICS: dict[str, str] = {
     **CORNER_TOPICS,
+    **VEHICLE_CORNER_TOPICS,
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     CLOCK: 'rosgraph_msgs/msg/Clock',
+    **VEHICLE_TOPICS,
 }
 
 MOTOR_JOINT = 'ewb_motor'
 PAD_FRAME = 'ewb_pad'
+
+
+def _corner_part(topic: str) -> int:
+    """Where the relative part of a corner topic begins (-1: nowhere)."""
+    i = topic.find('ewb/')
+    return i if i >= 0 else topic.find('vehicle/')
 
 
 def relative_topic(topic: str) -> str:
@@ -78,21 +119,21 @@ def relative_topic(topic: str) -> str:
 
     Graph-wide topics are returned as they are; anything else raises ``KeyError``.
     """
-    if topic in (DIAGNOSTICS, CLOCK):
+    if topic in GRAPH_TOPICS:
         return topic
-    i = topic.find('ewb/')
+    i = _corner_part(topic)
     rel = topic[i:] if i >= 0 else topic
-    if rel not in CORNER_TOPICS and rel != CORNER_CLOCK:
+    if rel not in CORNER_TOPICS and rel not in VEHICLE_CORNER_TOPICS and rel != CORNER_CLOCK:
         raise KeyError(topic)
     return rel
 
 
-
 def corner_of_topic(topic: str) -> str:
     """The namespace part of a corner topic without slashes: ``/fl/ewb/encoder`` -> ``fl``."""
-    i = topic.find('ewb/')
+    if topic in GRAPH_TOPICS:
+        return ''
+    i = _corner_part(topic)
     return topic[:i].strip('/') if i > 0 else ''
-
 
 
 def topic_in(namespace: str, topic: str) -> str:
