@@ -26,7 +26,7 @@ PHYSICS = ('ewb_plant.params', 'ewb_plant.model', 'ewb_plant.discretize', 'ewb_p
            'ewb_plant.friction', 'ewb_plant.time_table', 'ewb_plant.driver',
            'ewb_plant.actuator', 'ewb_vehicle.params', 'ewb_vehicle.tyre', 'ewb_vehicle.road',
            'ewb_vehicle.vehicle', 'ewb_vehicle.corners', 'ewb_vehicle.run',
-           'ewb_vehicle.metrics', 'ewb_vehicle.spec')
+           'ewb_vehicle.metrics')
 LAWS = ('ewb_controller.base', 'ewb_controller.asmc', 'ewb_controller.estimator',
         'ewb_controller.reference', 'ewb_controller.full_smc', 'ewb_controller.pi_baseline',
         'ewb_controller.factory', 'ewb_controller.demand_profiles', 'ewb_controller.inputs',
@@ -36,7 +36,8 @@ LAWS = ('ewb_controller.base', 'ewb_controller.asmc', 'ewb_controller.estimator'
 CORES = ('ewb_plant.core', 'ewb_plant.config', 'ewb_plant.validation', 'ewb_controller.core',
          'ewb_controller.config', 'ewb_controller.player', 'ewb_runtime.faults',
          'ewb_runtime.timebase', 'ewb_runtime.status', 'ewb_runtime.guards',
-         'ewb_runtime.config', 'ewb_runtime.roundtrips', 'ewb_sim.corner', 'ewb_sim.faultfig')
+         'ewb_runtime.config', 'ewb_runtime.roundtrips', 'ewb_sim.corner', 'ewb_sim.faultfig',
+         'ewb_vehicle.supervised', 'ewb_vehicle.spec')
 
 
 def _modules() -> dict[str, Path]:

@@ -1,8 +1,9 @@
 """``ewb-sim vehicle``: one straight-line stop of the car with four EWB corners (no ROS).
 
 Writes ``metrics.json`` (the figures of ``ewb_vehicle.metrics`` and the spec), ``trace.csv``
-(one row per control period, SI column names) and ``plot.png``. A bad option is one line on
-stderr naming it, exit code 2, and nothing is written.
+(one row per control period, SI column names), ``plot.png`` and, with ``--fault``,
+``faults.json`` (:func:`vehicle_fault_figures`). A bad option is one line on stderr naming it,
+exit code 2, and nothing is written.
 """
 
 from __future__ import annotations
@@ -12,15 +13,17 @@ import csv
 import json
 import math
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ewb_sim.spec import SpecError, out_dir_ok
 
-__all__ = ['add_vehicle_parser', 'main_vehicle', 'spec_from_vehicle_args', 'trace_columns']
+__all__ = ['add_vehicle_parser', 'add_vehicle_arguments', 'EPILOG', 'main_vehicle',
+           'spec_from_vehicle_args', 'trace_columns', 'write_vehicle_outputs',
+           'vehicle_fault_figures', 'plot_vehicle']
 
-_EPILOG = """metrics.json (SI units; distances and times from the pedal's application):
+EPILOG = """metrics.json (SI units; distances and times from the pedal's application):
   stopping_distance_m, stopping_time_s, ideal_distance_m (every tyre at its peak),
   distance_to_ideal, mu_peak, mean_deceleration_m_s2, mfdd_m_s2 (UN R13), mfdd_to_peak,
   adhesion_utilisation (z_AL / k_M), longest_lock_s (wheel not turning while v > 1 m/s),
@@ -30,65 +33,23 @@ docs/vehicle.md defines each.
 """
 
 
-def _per_corner(option: str, text: str, default: Sequence[float]) -> tuple[float, ...]:
-    """``0.35`` (every corner) or ``fl=0.36,rr=0.33`` (the others keep their default)."""
-    from ewb_vehicle.params import CORNERS
-    values = list(default)
-    items = [('', text)] if '=' not in text else [
-        (c.strip(), v) for c, _, v in (item.partition('=') for item in text.split(','))]
-    for corner, value in items:
-        if corner and corner not in CORNERS:
-            raise SpecError(f'{option}={text!r}: corner {corner!r} is not one of '
-                            f'{", ".join(CORNERS)}')
-        try:
-            number = float(value)
-        except ValueError:
-            raise SpecError(f'{option}={text!r}: expected a number or fl=X,fr=X,rl=X,rr=X') \
-                from None
-        if not corner:
-            return (number,) * 4
-        values[CORNERS.index(corner)] = number
-    return tuple(values)
-
-
-def _number(option: str, value: Any, whole: bool = False) -> Any:
-    """An option's number (argparse leaves them text, so that a bad one is refused in the
-    same single line as every other bad option)."""
-    if value is None or isinstance(value, (int, float)):
-        return value
-    try:
-        number = float(value)
-        if whole and number != int(number):
-            raise ValueError
-    except ValueError:
-        kind = 'a whole number' if whole else 'a number'
-        raise SpecError(f'{option}={value!r}: expected {kind}') from None
-    return int(number) if whole else number
-
-
-def _surface_change(text: str) -> tuple[float, str, str | None]:
-    """``[left:|right:]X_M:SURFACE``."""
-    parts = text.split(':')
-    side = parts.pop(0) if len(parts) == 3 else None
-    if len(parts) != 2:
-        raise SpecError(f'--surface-change={text!r}: expected [left:|right:]X_M:SURFACE')
-    try:
-        x = float(parts[0])
-    except ValueError:
-        raise SpecError(f'--surface-change={text!r}: X_M={parts[0]!r} is not a number') \
-            from None
-    return x, parts[1], side
-
-
 def add_vehicle_parser(sub: Any) -> None:
+    p = sub.add_parser('vehicle', help='one straight-line stop of the car with four corners; '
+                       'writes metrics.json, trace.csv, plot.png', epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_vehicle_arguments(p)
+    p.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    p.add_argument('--no-plot', action='store_true', help='skip plot.png')
+
+
+def add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a stop (``ewb-sim vehicle``'s and ``ewb-bringup --vehicle``'s; read by
+    :func:`ewb_vehicle.spec.spec_from_options`)."""
     from ewb_vehicle.abs import ABS_MODES
     from ewb_vehicle.spec import (ACTUATORS, CORNER_CONTROLLERS, DEFAULT_PAD_MU,
                                   DEFAULT_SCREW_EFFICIENCY, VehicleSpec)
     from ewb_vehicle.tyre import SURFACES, TYRE_MODELS
     d = VehicleSpec.__dataclass_fields__
-    p = sub.add_parser('vehicle', help='one straight-line stop of the car with four corners; '
-                       'writes metrics.json, trace.csv, plot.png', epilog=_EPILOG,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--surface', default=d['surface'].default, metavar='SURFACE',
                    help=f'road surface under every wheel: {", ".join(SURFACES)} [%(default)s]')
     p.add_argument('--surface-left', default=None, metavar='SURFACE',
@@ -154,32 +115,20 @@ def add_vehicle_parser(sub: Any) -> None:
     p.add_argument('--max-time', default=None, metavar='S',
                    help='give up after this long [twice the locked stop on the slipperiest '
                    'surface + 2 s]')
-    p.add_argument('--out', required=True, metavar='DIR', help='output directory')
-    p.add_argument('--no-plot', action='store_true', help='skip plot.png')
+    p.add_argument('--fault', action='append', default=None, metavar='SPEC',
+                   help='a corner fault, [CORNER/]KIND[:ARG...]@T[+D] (no corner: every '
+                   'corner): kill:controller, stop:controller (+D), lie:controller:V, '
+                   'nan-encoder, loss:encoder|command:P%%, bad-stamp:encoder:S, drop:command; '
+                   'repeatable, with the semantics of a lockstep ROS run; writes faults.json')
+    p.add_argument('--fault-seed', default=d['fault_seed'].default, metavar='N',
+                   help="seed of the schedule's random losses [%(default)s]")
 
 
 def spec_from_vehicle_args(args: argparse.Namespace) -> Any:
     """The validated :class:`ewb_vehicle.spec.VehicleSpec` of the options."""
-    from ewb_vehicle.spec import VehicleSpec, VehicleSpecError
-    d = VehicleSpec()
-    pad_mu = d.pad_mu if args.mu is None else _per_corner('--mu', args.mu, d.pad_mu)
-    eta = d.screw_efficiency if args.eta is None else \
-        _per_corner('--eta', args.eta, d.screw_efficiency)
-    changes = tuple(_surface_change(t) for t in args.surface_change or ())
+    from ewb_vehicle.spec import VehicleSpecError, spec_from_options
     try:
-        return VehicleSpec(
-            surface=args.surface, surface_left=args.surface_left,
-            surface_right=args.surface_right, surface_changes=changes,
-            speed_kmh=_number('--speed-kmh', args.speed_kmh), abs=args.abs, pedal=args.pedal,
-            tyre=args.tyre, speed_term_s_m=_number('--speed-term', args.speed_term),
-            actuator=args.actuator,
-            controller=args.controller, reference=args.reference,
-            sliding_law=args.sliding_law, pad_mu=pad_mu, screw_efficiency=eta,  # type: ignore
-            aero_drag=args.aero, rolling_resistance=args.rolling,
-            distribution=args.distribution,
-            sensor_teeth=_number('--sensor-teeth', args.sensor_teeth, whole=True),
-            vehicle_params=args.vehicle_params, ewb_params=args.params,
-            rate_hz=_number('--rate', args.rate), max_time_s=_number('--max-time', args.max_time))
+        return spec_from_options(vars(args))
     except VehicleSpecError as exc:
         raise SpecError(str(exc)) from None
 
@@ -198,7 +147,7 @@ def trace_columns(trace: Any) -> tuple[list[str], list[np.ndarray]]:
                         ('demand_N', 'demand_{}_N'), ('clamp_force_N', 'clamp_force_{}_N'),
                         ('brake_torque_Nm', 'brake_torque_{}_N_m'),
                         ('tyre_force_N', 'tyre_force_{}_N'),
-                        ('normal_load_N', 'normal_load_{}_N')):
+                        ('normal_load_N', 'normal_load_{}_N'), ('voltage_V', 'voltage_{}_V')):
         data = getattr(trace, field)
         for i, c in enumerate(CORNERS):
             names.append(name.format(c))
@@ -218,7 +167,7 @@ def _write_trace(path: Path, trace: Any) -> None:
             w.writerow([v if isinstance(v, str) else repr(float(v)) for v in row])
 
 
-def _plot(trace: Any, path: Path, title: str) -> None:
+def plot_vehicle(trace: Any, path: Path, title: str) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -263,21 +212,34 @@ def _json_ready(value: Any) -> Any:
     return value
 
 
-def main_vehicle(args: argparse.Namespace, prog: str) -> int:
-    try:
-        out = out_dir_ok(args.out)
-        spec = spec_from_vehicle_args(args)
-    except SpecError as exc:
-        exc.exit(prog)          # exit code 2, before anything is written
+def vehicle_fault_figures(spec: Any, trace: Any, onsets: dict[str, float],
+                          counts: dict[str, dict[str, int]], killed: list[str]) -> dict[str, Any]:
+    """faults.json of a vehicle run, alike offline and from a ROS run's statuses: the schedule,
+    each corner node's first ERROR (``fl/plant:command``: when the driver released), how long
+    after the first fault, the counters of the nodes that lived to the end, the largest clamp
+    force per corner, and the stop."""
+    from ewb_sim.faultfig import fault_figures
     from ewb_vehicle.metrics import stop_metrics
-    from ewb_vehicle.spec import run_vehicle
-    trace = run_vehicle(spec)
+    from ewb_vehicle.params import CORNERS
+    figures = fault_figures(list(spec.faults), spec.fault_seed, {}, onsets, counts, killed)
+    figures['max_clamp_force_N'] = {c: float(np.max(trace.clamp_force_N[:, i]))
+                                    for i, c in enumerate(CORNERS)}
+    m = stop_metrics(trace)
+    figures['stop'] = {k: m[k] for k in ('stopping_distance_m', 'stopping_time_s', 'stopped')
+                       if k in m}
+    return figures
+
+
+def write_vehicle_outputs(out: Path, spec: Any, trace: Any, plot: bool,
+                          prog: str = 'ewb-sim vehicle') -> dict[str, Any]:
+    """metrics.json, trace.csv, the summary lines and plot.png of one stop; its metrics."""
+    from ewb_vehicle.metrics import stop_metrics
     metrics = {**stop_metrics(trace), 'spec': spec.as_dict()}
     out.mkdir(parents=True, exist_ok=True)
     (out / 'metrics.json').write_text(json.dumps(_json_ready(metrics), indent=2) + '\n')
     _write_trace(out / 'trace.csv', trace)
     road = spec.road().describe()
-    print(f'ewb-sim vehicle: {road}, {spec.speed_kmh:g} km/h, abs={spec.abs}, '
+    print(f'{prog}: {road}, {spec.speed_kmh:g} km/h, abs={spec.abs}, '
           f'actuator={spec.actuator}' + (f' ({spec.controller})' if spec.actuator == 'ewb'
                                          else ''))
     for key in ('stopping_distance_m', 'ideal_distance_m', 'distance_to_ideal', 'mfdd_m_s2',
@@ -286,7 +248,31 @@ def main_vehicle(args: argparse.Namespace, prog: str) -> int:
         print(f'  {key:<22} {value:.6g}' if isinstance(value, float) else
               f'  {key:<22} {value}')
     print(f'metrics: {out / "metrics.json"}')
-    if not args.no_plot:
-        _plot(trace, out / 'plot.png', f'{road}, abs={spec.abs}, {spec.actuator}')
+    if plot:
+        plot_vehicle(trace, out / 'plot.png', f'{road}, abs={spec.abs}, {spec.actuator}')
         print(f'plot: {out / "plot.png"}')
+    return metrics
+
+
+def main_vehicle(args: argparse.Namespace, prog: str) -> int:
+    try:
+        out = out_dir_ok(args.out)
+        spec = spec_from_vehicle_args(args)
+    except SpecError as exc:
+        exc.exit(prog)          # exit code 2, before anything is written
+    from ewb_vehicle.params import CORNERS
+    from ewb_vehicle.spec import vehicle_run
+    trace, corners = vehicle_run(spec)
+    write_vehicle_outputs(out, spec, trace, not args.no_plot)
+    if spec.faults:
+        onsets = {f'{c}/{k}': v for c, corner in zip(CORNERS, corners)
+                  for k, v in corner.onsets().items()}     # type: ignore[attr-defined]
+        killed = [f'{c}/controller' for c, corner in zip(CORNERS, corners)
+                  if corner.killed]                        # type: ignore[attr-defined]
+        counts = {f'{c}/{role}': v for c, corner in zip(CORNERS, corners)
+                  for role, v in corner.counts().items()}  # type: ignore[attr-defined]
+        from ewb_sim.faultfig import write_fault_figures
+        write_fault_figures(out / 'faults.json',
+                            vehicle_fault_figures(spec, trace, onsets, counts, killed))
+        print(f'faults: {out / "faults.json"}')
     return 0

@@ -5,6 +5,9 @@ driver's supervision and one of the suite's laws, stepped exactly as the offline
 them: the encoder sample at t_k goes to the law with the demand, the law's voltage through the
 driver, and the driver's voltage over [t_k, t_k + period) into the plant.
 :class:`IdealCorner` is the ideal actuator: its clamp force is the demand, one period later.
+The vehicle's EWB corner of ``ewb-sim vehicle`` is the supervised one the ROS nodes run
+(:class:`ewb_vehicle.supervised.SupervisedCorner`, plant and controller cores in lockstep);
+:class:`EwbCorner` stays as the bare reference it reproduces bit for bit without faults.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ __all__ = ['Corner', 'EwbCorner', 'IdealCorner', 'CornerLaw', 'ABS_SMC']
 class Corner(Protocol):
     clamp_force_N: float      # ground truth at the current time t_k
     brake_force_N: float      # mu_p * F_N at t_k
+    voltage_V: float          # the motor's voltage over the last step (NaN: no motor)
 
     def step(self, t_s: float, demand_N: float) -> None:
         """One control period: the controller answers the encoder sample at t_k = t_s with
@@ -102,7 +106,7 @@ class EwbCorner:
         self.driver = MotorDriver(params, driver)
         self.law = self.law_config.make(params, self.period_s)
         self._needs_force = NEEDS_CLAMP_FORCE in self.law.needs
-        self.last_voltage_V = 0.0
+        self.voltage_V = math.nan
         self._sample()
 
     def _sample(self) -> None:
@@ -120,7 +124,7 @@ class EwbCorner:
         self.driver.command(out.voltage_V, t_s)
         applied = self.driver.step(t_s, theta, omega)
         plant.step(applied.voltage_V, self.period_s)
-        self.last_voltage_V = applied.voltage_V
+        self.voltage_V = applied.voltage_V
         self._sample()
 
 
@@ -131,6 +135,7 @@ class IdealCorner:
         self.pad_mu = float(pad_mu)
         self.clamp_force_N = 0.0
         self.brake_force_N = 0.0
+        self.voltage_V = math.nan
 
     def step(self, t_s: float, demand_N: float) -> None:
         self.clamp_force_N = float(demand_N)
