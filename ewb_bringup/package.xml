@@ -11,6 +11,7 @@
   <exec_depend>ewb_runtime</exec_depend>
   <exec_depend>ewb_plant</exec_depend>
   <exec_depend>ewb_controller</exec_depend>
+  <exec_depend>ewb_vehicle</exec_depend>
   <exec_depend>ewb_sim</exec_depend>
   <exec_depend>ewb_recorder</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -19,6 +19,14 @@ setup(
     maintainer='EWB corner module team',
     maintainer_email='ewb-corner-module@example.com',
     description=('Vehicle around four EWB corners: chassis, wheels, tyres, wheel-speed '
-                 'sensors, brake distribution and ABS, straight-line stop metrics'),
+                 'sensors, brake distribution and ABS, straight-line stop metrics; the vehicle '
+                 'node (the car and its four corner plants) and the ABS node'),
     license='Apache-2.0',
+    # Each twice: `ewb-X` for a venv's bin/, `X` for `ros2 run ewb_vehicle X`.
+    entry_points={'console_scripts': [
+        'ewb-vehicle = ewb_vehicle.entry:vehicle',
+        'vehicle = ewb_vehicle.entry:vehicle',
+        'ewb-abs = ewb_vehicle.entry:abs_law',
+        'abs = ewb_vehicle.entry:abs_law',
+    ]},
 )

@@ -21,6 +21,7 @@ pytestmark = pytest.mark.timeout(300)
 
 REPO = Path(__file__).resolve().parents[1]
 EXECUTABLES = {'ewb_plant': ('plant', 'ewb-plant'),
+               'ewb_vehicle': ('vehicle', 'abs', 'ewb-vehicle', 'ewb-abs'),
                'ewb_bringup': ('bringup', 'clock', 'ewb-bringup', 'ewb-clock'),
                'ewb_sim': ('sim', 'ewb-sim'),
                'ewb_controller': ('controller', 'demand', 'ewb-controller',

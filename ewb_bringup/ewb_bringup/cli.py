@@ -35,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
         'the default); a plain value applies to every corner.')
     from ewb_runtime.signals import version_of
     parser.add_argument('--version', action='version', version=version_of('ewb_bringup'))
+    parser.add_argument('--vehicle', action='store_true',
+                        help="the car instead: vehicle node, ABS node and four controllers, "
+                        "with ewb-sim vehicle's options (ewb-bringup --vehicle --help)")
     add_run_arguments(parser, per_corner=True)
     parser.add_argument('--corners', default='', metavar='LIST',
                         help='corner namespaces, e.g. fl,fr,rl,rr (default: one corner, no '
@@ -69,6 +72,10 @@ def _say(msg: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    given = list(sys.argv[1:] if argv is None else argv)
+    if '--vehicle' in given:
+        from ewb_bringup.vehicle import main_vehicle
+        return main_vehicle([a for a in given if a != '--vehicle'])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -145,7 +145,8 @@ class NodeProcesses:
 
 
 #: The node executables ewb-bringup starts (``ros2 run`` names).
-NODE_EXECUTABLES = ('plant', 'controller', 'demand', 'recorder', 'clock', 'live')
+NODE_EXECUTABLES = ('plant', 'controller', 'demand', 'recorder', 'clock', 'live', 'vehicle',
+                    'abs')
 
 
 def node_children(pid: int) -> dict[str, int]:
