@@ -37,7 +37,7 @@ CORES = ('ewb_plant.core', 'ewb_plant.config', 'ewb_plant.validation', 'ewb_cont
          'ewb_controller.config', 'ewb_controller.player', 'ewb_runtime.faults',
          'ewb_runtime.timebase', 'ewb_runtime.status', 'ewb_runtime.guards',
          'ewb_runtime.config', 'ewb_runtime.roundtrips', 'ewb_sim.corner', 'ewb_sim.faultfig',
-         'ewb_vehicle.supervised', 'ewb_vehicle.spec')
+         'ewb_vehicle.supervised', 'ewb_vehicle.spec', 'ewb_vehicle.config')
 
 
 def _modules() -> dict[str, Path]:
@@ -157,7 +157,8 @@ def test_the_nodes_know_no_mode_and_stay_small():
     at most 150 lines."""
     modes = {'lockstep', 'realtime'}
     for module in ('ewb_plant.plant_node', 'ewb_controller.controller_node',
-                   'ewb_controller.demand_node'):
+                   'ewb_controller.demand_node', 'ewb_vehicle.vehicle_node',
+                   'ewb_vehicle.abs_node'):
         tree = ast.parse(MODULES[module].read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.Compare):
@@ -167,7 +168,8 @@ def test_the_nodes_know_no_mode_and_stay_small():
             if isinstance(node, (ast.Name, ast.Attribute)):
                 name = node.id if isinstance(node, ast.Name) else node.attr
                 assert name not in ('lockstep', 'realtime'), (module, node.lineno)
-            if isinstance(node, ast.ClassDef) and node.name.endswith('Node'):
+            if isinstance(node, ast.ClassDef) and (node.name.endswith('Node') or any(
+                    ast.unparse(b) == 'Node' for b in node.bases)):
                 length = node.end_lineno - node.lineno + 1
                 assert length <= 150, (module, node.name, length)
 

@@ -467,8 +467,7 @@ def _write_outputs(spec: Any, mode: str, bag: Path, out: Path, finals: dict[str,
     values = vehicle.values if vehicle is not None else recorded.get(VEHICLE, {})
     timing: dict[str, Any] = {'periods': len(trace)}
     for key in ('late', 'steps', 'own_stalls'):
-        if key in values:
-            timing[key] = int(float(values[key]))
+        timing[key] = int(float(values.get(key, 0)))    # a counter is there once it counts
     wall = float(values.get('run_wall_s', 'nan'))
     timing['run_wall_s'] = wall
     sim = (len(trace) - 1) * spec.period_s

@@ -161,6 +161,10 @@ def simulate_stop(vehicle: Vehicle, corners: Sequence[Corner], law: AbsLaw,
                      *f.normal_load_N, *nan4])
         phases.append(tuple(PHASE_CODE[ph] for ph in out.phase))
         if vehicle.stopped or k >= steps:
+            for corner, d in zip(corners, demand):
+                finish = getattr(corner, 'finish', None)
+                if finish is not None:
+                    finish(t, d)       # a supervised corner answers what it published
             break
         for corner, d in zip(corners, demand):
             corner.step(t, d)

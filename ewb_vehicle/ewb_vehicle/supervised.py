@@ -188,9 +188,9 @@ class SupervisedCorner:
         return answers
 
     # -- one period -----------------------------------------------------------------------------
-    def step(self, t_s: float, demand_N: float) -> None:
-        """The period at t_k = ``t_s``: the law's demand for t_k, the controller's answers to
-        the samples of t_k, the plant's step to t_k+1 and its samples there."""
+    def _answer(self, demand_N: float) -> None:
+        """The law's demand for the current period and the samples published for it reach the
+        controller; its answers reach the plant."""
         plant = self.plant
         t_ns = plant.t_ns
         out: PlantOutputs = self.outputs
@@ -207,9 +207,19 @@ class SupervisedCorner:
             plant.on_command(a.stamp_ns, self.controller_name, self._seq['command'],
                              0.0 if a.voltage_V is None else a.voltage_V, a.voltage_V is None,
                              now)
-        sample = plant.step(now)
+
+    def step(self, t_s: float, demand_N: float) -> None:
+        """The period at t_k = ``t_s``: the law's demand for t_k, the controller's answers to
+        the samples of t_k, the plant's step to t_k+1 and its samples there."""
+        self._answer(demand_N)
+        sample = self.plant.step(self.plant.t_s)
         self.voltage_V = sample.voltage_applied_V
         self._publish()
+
+    def finish(self, t_s: float, demand_N: float) -> None:
+        """The run's last period (the car at rest): its samples were published, so they are
+        answered as a lockstep run answers them; the plant steps no more."""
+        self._answer(demand_N)
 
     # -- what the run leaves ----------------------------------------------------------------------
     def onsets(self) -> dict[str, float]:
