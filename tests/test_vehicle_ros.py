@@ -96,7 +96,7 @@ def dry_stop(ros, tmp_path_factory):
     watcher = threading.Thread(target=_graph_watch, args=(stop, seen), daemon=True)
     watcher.start()
     try:
-        r = _bringup(out / 'ros', DRY, out / 'bag')
+        r = _bringup(out / 'ros', [*DRY, '--record-all'], out / 'bag')
     finally:
         stop.set()
         watcher.join(5)

@@ -60,6 +60,10 @@ def build_vehicle_parser() -> argparse.ArgumentParser:
                         help='write into an existing --out that is not empty')
     parser.add_argument('--record', default=None, metavar='DIR',
                         help='keep the recording as this bag directory (must not exist)')
+    parser.add_argument('--record-all', action='store_true',
+                        help="record every corner's topics too (encoders, commands, "
+                        "estimates): the outputs need only the car's, the clamp forces, the "
+                        'motor reports and the demands, and each reader costs its writer')
     parser.add_argument('--timeout', type=float, default=600.0, metavar='S',
                         help='give up (exit 1) after this much wall time [%(default)s]')
     parser.add_argument('--live', nargs='?', const=8765, default=None, type=int,
@@ -188,15 +192,21 @@ class VehicleFaults:
         return [f'{c}/controller' for c in sorted(self.dead)]
 
 
-def recorded_topics() -> str:
-    """Every corner's topics and the car's (the recorder's and the live view's ``topics``)."""
-    return ','.join([*ifc.CORNER_TOPICS, *ifc.VEHICLE_CORNER_TOPICS, *ifc.VEHICLE_TOPICS,
-                     ifc.DIAGNOSTICS, ifc.CLOCK])
+def recorded_topics(every: bool = False) -> str:
+    """The recorder's ``topics``: what the outputs are computed from (the trace's topics), or
+    (``every``) every corner's topic and the car's. Each further reader costs its writer as
+    much as the reader (shared memory: a copy and a wake-up per sample), so the run records
+    only what it uses unless asked: the encoders, commands and estimates are another 20
+    samples per period."""
+    from ewb_sim.vehicle_trace import TRACE_TOPICS
+    topics = [*ifc.CORNER_TOPICS, *ifc.VEHICLE_CORNER_TOPICS, *ifc.VEHICLE_TOPICS] if every \
+        else list(TRACE_TOPICS)
+    return ','.join([*topics, ifc.DIAGNOSTICS, ifc.CLOCK])
 
 
 def vehicle_commands(spec: Any, mode: str, bag: Path, faults: VehicleFaults,
-                     live_port: int | None = None,
-                     cpu_latency_us: int | None = None) -> dict[str, list[str]]:
+                     live_port: int | None = None, cpu_latency_us: int | None = None,
+                     record_all: bool = False) -> dict[str, list[str]]:
     """Every node's command line."""
     from ewb_bringup.faults import node_faults
     from ewb_bringup.processes import find_executable
@@ -226,32 +236,33 @@ def vehicle_commands(spec: Any, mode: str, bag: Path, faults: VehicleFaults,
                           'mode': mode, 'rate_hz': float(spec.rate_hz), 'demand_source': ABS,
                           **({'params_file': spec.ewb_params} if spec.ewb_params else {}),
                           **({'faults': own} if own else {})})]
-    topics = recorded_topics()
     if live_port is not None:
         live: dict[str, Any] = {'port': int(live_port), 'corners': ','.join(CORNERS),
-                                'mode': mode, 'topics': topics}
+                                'mode': mode, 'topics': recorded_topics(every=True)}
         if rt:
             live['realtime_priority'] = REALTIME_PRIORITY - 20
         out['live'] = [str(find_executable('ewb_recorder', 'live')), *ros, *_param_args(live)]
-    rec: dict[str, Any] = {'output': str(bag), 'corners': ','.join(CORNERS), 'topics': topics}
+    rec: dict[str, Any] = {'output': str(bag), 'corners': ','.join(CORNERS),
+                           'topics': recorded_topics(record_all)}
     if rt:
         rec['realtime_priority'] = REALTIME_PRIORITY - 10
     out['recorder'] = [str(find_executable('ewb_recorder', 'recorder')), *ros, *_param_args(rec)]
     return out
 
 
-def _needs() -> list[tuple[str, str, set[str]]]:
+def _needs(record_all: bool) -> list[tuple[str, str, set[str]]]:
     """Who must read and write what before the vehicle starts: (topic, 'sub'/'pub', nodes)."""
-    rec = '/ewb_recorder'
-    needs = [(ifc.WHEEL_SPEED, 'sub', {ABS, rec}), (ifc.ODOMETRY, 'sub', {rec})]
+    rec = {'/ewb_recorder'}
+    every = rec if record_all else set()
+    needs = [(ifc.WHEEL_SPEED, 'sub', {ABS, *rec}), (ifc.ODOMETRY, 'sub', rec)]
     for c in CORNERS:
         t = lambda name, c=c: ifc.topic_in(c, name)  # noqa: E731
         ctrl = t('ewb_controller')
-        needs += [(t(ifc.ENCODER), 'sub', {ctrl, rec}), (t(ifc.MOTOR_VOLTAGE), 'sub',
-                                                          {VEHICLE, rec}),
+        needs += [(t(ifc.ENCODER), 'sub', {ctrl, *every}),
+                  (t(ifc.MOTOR_VOLTAGE), 'sub', {VEHICLE, *every}),
                   (t(ifc.MOTOR_VOLTAGE), 'pub', {ctrl}), (t(ifc.CLAMP_FORCE_DEMAND), 'pub', {ABS}),
-                  (t(ifc.CLAMP_FORCE_DEMAND), 'sub', {ctrl, rec}),
-                  (t(ifc.CLAMP_FORCE), 'sub', {rec}), (t(ifc.TYRE), 'sub', {rec})]
+                  (t(ifc.CLAMP_FORCE_DEMAND), 'sub', {ctrl, *rec}),
+                  (t(ifc.CLAMP_FORCE), 'sub', rec), (t(ifc.TYRE), 'sub', rec)]
     return needs
 
 
@@ -277,7 +288,8 @@ def _unmatched(watch: Any, nodes: list[str]) -> list[str]:
     return missing
 
 
-def _wait_connected(watch: Any, procs: Any, deadline: float, check: Callable[[], None]) -> None:
+def _wait_connected(watch: Any, procs: Any, deadline: float, check: Callable[[], None],
+                    record_all: bool = False) -> None:
     from ewb_bringup.run import _check_dead, _Failure
     nodes = [VEHICLE, ABS, '/ewb_recorder', *(ifc.topic_in(c, n) for c in CORNERS
                                               for n in ('ewb_plant', 'ewb_controller'))]
@@ -285,7 +297,7 @@ def _wait_connected(watch: Any, procs: Any, deadline: float, check: Callable[[],
         check()
         _check_dead(procs, 'before the run')
         missing = []
-        for topic, kind, who in _needs():
+        for topic, kind, who in _needs(record_all):
             have = watch.subscriber_nodes(topic) if kind == 'sub' else \
                 watch.publisher_nodes(topic)
             if not who <= have:
@@ -324,14 +336,14 @@ def main_vehicle(argv: Sequence[str]) -> int:
     try:
         return run_vehicle(spec, args.mode, out, args.timeout,
                            Path(args.record) if args.record else None, progress, args.live,
-                           not args.no_plot)
+                           not args.no_plot, args.record_all)
     finally:
         progress.close()
 
 
 def run_vehicle(spec: Any, mode: str, out: Path, timeout_s: float, record: Path | None,
                 progress: Callable[[dict[str, Any]], None], live_port: int | None = None,
-                plot: bool = True) -> int:
+                plot: bool = True, record_all: bool = False) -> int:
     """Run the stop ``spec`` through the nodes; outputs into ``out``. Returns the exit code: 0,
     1 on any failure, 130 when interrupted (the nodes stopped, the outputs of what was
     recorded)."""
@@ -358,10 +370,11 @@ def run_vehicle(spec: Any, mode: str, out: Path, timeout_s: float, record: Path 
     try:
         watch = GraphWatch()
         faults = VehicleFaults(parse_faults(list(spec.faults)), mode, procs, watch)
-        for name, argv in vehicle_commands(spec, mode, bag, faults, live_port).items():
+        for name, argv in vehicle_commands(spec, mode, bag, faults, live_port,
+                                           record_all=record_all).items():
             procs.start(name, argv)
         deadline = time.monotonic() + timeout_s
-        _wait_connected(watch, procs, deadline, signals.check)
+        _wait_connected(watch, procs, deadline, signals.check, record_all)
         signals.check()
         watch.trigger(VEHICLE, 'start')
         t_run = time.monotonic()
