@@ -5,7 +5,7 @@ simulator integrates (the full model of eq 12-13, zero-order hold at the control
 any law's figures can be put next to them:
 
 * :func:`settling_bound` - the least settling time, as the project measures it (the last
-  sample outside +-2 % of the demand, DESIGN.md section 4), of any input sequence with
+  sample outside +-2 % of the demand, docs/design.md section 4), of any input sequence with
   ``|u| <= U_max`` from rest, with the same overshoot limit the laws are held to. For a fixed
   number of steps N the sampled clamp force is linear in the inputs, so "settled from sample N
   on and at rest after ``hold_periods`` more" is a linear feasibility problem; the least
@@ -35,12 +35,13 @@ from ewb_plant.discretize import zoh_discretize
 from ewb_plant.model import full_model
 from ewb_plant.params import EWBParams
 from ewb_sim.metrics import SETTLING_BAND
+from ewb_sim.runner import CONTROL_RATE_HZ
 
 __all__ = ['SettlingBound', 'settling_bound', 'max_force_after', 'sine_tracking_limit',
            'hold_voltage', 'bound_for_spec', 'add_bound_parser', 'main_bound', 'MAX_OVERSHOOT',
            'HOLD_PERIODS']
 
-#: Overshoot the laws are held to (issue 12): the bound obeys it too.
+#: Overshoot the laws are held to: the bound obeys it too.
 MAX_OVERSHOOT = 0.01
 #: Periods after settling at whose end the plant must be at rest on the demand.
 HOLD_PERIODS = 30
@@ -111,7 +112,7 @@ def _supply(params: EWBParams, supply_V: float | None) -> float:
 
 
 def settling_bound(params: EWBParams, pad_mu: float, demand_N: float, *,
-                   screw_efficiency: float | None = None, rate_hz: float = 1000.0,
+                   screw_efficiency: float | None = None, rate_hz: float = CONTROL_RATE_HZ,
                    supply_V: float | None = None, band: float = SETTLING_BAND,
                    max_overshoot: float = MAX_OVERSHOOT,
                    hold_periods: int = HOLD_PERIODS) -> SettlingBound:
@@ -168,7 +169,7 @@ def settling_bound(params: EWBParams, pad_mu: float, demand_N: float, *,
 
 
 def max_force_after(params: EWBParams, pad_mu: float, steps: int, *,
-                    screw_efficiency: float | None = None, rate_hz: float = 1000.0,
+                    screw_efficiency: float | None = None, rate_hz: float = CONTROL_RATE_HZ,
                     supply_V: float | None = None) -> tuple[float, np.ndarray]:
     """The largest sampled clamp force at sample ``steps`` from rest under ``|u| <= U_max``,
     and the inputs that reach it (bang-bang: a linear objective on a box)."""

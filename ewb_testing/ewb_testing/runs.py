@@ -65,6 +65,14 @@ class Run:
         """``faults.json``: the fault figures (largest clamp force, ERROR onsets, counters)."""
         return dict(json.loads((self.out / 'faults.json').read_text()))
 
+    def given_up_waits(self) -> list[str]:
+        """The nodes' log lines where a lockstep wait ran out of patience and went on without
+        what it awaited: the one path of a lockstep run that depends on the wall clock, so a
+        run that took it proves nothing about determinism (empty for a sound run)."""
+        return [line.strip() for log in sorted(self.out.glob('*.log'))
+                for line in log.read_text(errors='replace').splitlines()
+                if 'going on without it' in line]
+
     def onset(self, key: str) -> float | None:
         """When ``role:condition`` (e.g. ``plant:command``) first reached ERROR, s."""
         return self.figures['onsets_s'].get(key)
@@ -77,22 +85,25 @@ def _run(command: list[str], out: Path, env: dict[str, str] | None, timeout: flo
 
 
 def bringup(out: Path, *args: str, domain: int | None = None, timeout: float = 300.0,
-            env: dict[str, str] | None = None) -> Run:
+            env: dict[str, str] | None = None, plot: bool = False) -> Run:
     """``ewb-bringup ARGS --out OUT`` (lockstep unless ARGS say ``--mode realtime``), on DDS
-    domain ``domain`` (default: the environment's), discovery on this host only."""
+    domain ``domain`` (default: the environment's), discovery on this host only; ``plot``:
+    also its plot.png."""
     e = dict(os.environ if env is None else env)
     if domain is not None:
         e['ROS_DOMAIN_ID'] = str(domain)
     e.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     command = [str(BIN / 'ewb-bringup'), *args, '--out', str(out), '--overwrite',
-               '--timeout', str(max(30.0, timeout - 10.0))]
+               '--timeout', str(max(30.0, timeout - 10.0)), *([] if plot else ['--no-plot'])]
     return _run(command, out, e, timeout)
 
 
-def offline(out: Path, *args: str, timeout: float = 120.0) -> Run:
-    """``ewb-sim run ARGS --out OUT --no-plot``."""
+def offline(out: Path, *args: str, timeout: float = 120.0,
+            env: dict[str, str] | None = None) -> Run:
+    """``ewb-sim run ARGS --out OUT --no-plot`` (``env``: its environment, e.g. a PYTHONPATH
+    that finds a plug-in law)."""
     return _run([str(BIN / 'ewb-sim'), 'run', *args, '--out', str(out), '--no-plot',
-                 '--overwrite'], out, None, timeout)
+                 '--overwrite'], out, env, timeout)
 
 
 def _relative_error(a: np.ndarray, b: np.ndarray) -> float:
