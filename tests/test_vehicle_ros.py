@@ -17,6 +17,7 @@ import pytest
 
 from ewb_msgs_py import interface as ifc
 from ewb_plant.driver import DriverConfig
+from ewb_testing import Run
 from ros_support import BIN, ros_processes_of_this_session
 
 pytestmark = pytest.mark.timeout(300)
@@ -33,10 +34,16 @@ COMPARED = ('vehicle_speed_m_s', 'travel_m', *(f'{q}_{c}_{u}' for c in CORNERS f
     ('demand', 'N'), ('voltage', 'V'))))
 
 
-def _bringup(out: Path, options: list[str], record: Path | None = None):
-    return subprocess.run([str(BIN / 'ewb-bringup'), '--vehicle', *options, '--out', str(out),
-                           *(['--record', str(record)] if record else [])],
-                          capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL)
+def _bringup(out: Path, options: list[str], record: Path | None = None) -> Run:
+    """A lockstep ``ewb-bringup --vehicle`` run that succeeded and whose every wait had what it
+    awaited (a wait that gave up is the wall clock's path: the run would prove nothing)."""
+    command = [str(BIN / 'ewb-bringup'), '--vehicle', *options, '--out', str(out),
+               *(['--record', str(record)] if record else [])]
+    r = subprocess.run(command, capture_output=True, text=True, timeout=240,
+                       stdin=subprocess.DEVNULL)
+    run = Run(out, r.returncode, r.stdout, r.stderr, command).check()
+    assert run.given_up_waits() == []
+    return run
 
 
 def _offline(out: Path, options: list[str]) -> None:
@@ -96,11 +103,10 @@ def dry_stop(ros, tmp_path_factory):
     watcher = threading.Thread(target=_graph_watch, args=(stop, seen), daemon=True)
     watcher.start()
     try:
-        r = _bringup(out / 'ros', [*DRY, '--record-all'], out / 'bag')
+        _bringup(out / 'ros', [*DRY, '--record-all'], out / 'bag')
     finally:
         stop.set()
         watcher.join(5)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     _offline(out / 'sim', DRY)
     return out, seen
 
@@ -150,8 +156,7 @@ def test_each_corner_is_served_as_its_plant_node_serves_it(dry_stop):
 
 
 def test_split_mu_with_slip_control_equals_the_offline_run(ros, tmp_path):
-    r = _bringup(tmp_path / 'ros', SPLIT)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    _bringup(tmp_path / 'ros', SPLIT)
     _offline(tmp_path / 'sim', SPLIT)
     assert _assert_equal_runs(tmp_path / 'ros', tmp_path / 'sim') == 601
     assert ros_processes_of_this_session() == []
@@ -161,8 +166,7 @@ def test_a_controller_killed_mid_stop(ros, tmp_path):
     """fl's controller SIGKILLed at 0.5 s simulated (the vehicle held there): fl's driver
     releases at the last command + its timeout + a period, the other three keep braking, the
     car stops; the run equals ewb-sim vehicle --fault exactly, figures and all."""
-    r = _bringup(tmp_path / 'ros', [*DRY, *FAULT])
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    _bringup(tmp_path / 'ros', [*DRY, *FAULT])
     _offline(tmp_path / 'sim', [*DRY, *FAULT])
     _assert_equal_runs(tmp_path / 'ros', tmp_path / 'sim')
     figures = json.loads((tmp_path / 'ros' / 'faults.json').read_text())

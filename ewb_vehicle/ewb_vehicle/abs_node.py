@@ -53,6 +53,8 @@ class WheelSample:
     stamp_ns: int
     wheel_speed_rad_s: tuple[float, float, float, float]
     end_of_run: bool = False
+    #: A refused reading never reaches the inbox, so every sample in it marks time.
+    timed: bool = True
 
 
 class AbsNode(Node):
