@@ -203,3 +203,56 @@ def test_bad_options_are_one_line_exit_2_and_nothing_started(tmp_path, args, mes
     assert len(lines) == 1 and lines[0].startswith('ewb-bringup --vehicle: error: ') and \
         message in lines[0], lines
     assert not out.exists()
+
+
+def _leaf_type(cls, path: str) -> str:
+    """The type name of the field at Foxglove message path ``path`` (``a.b[2].c``) of ``cls``;
+    AssertionError if a part is not a field, or indexes what is not a sequence."""
+    kind = ''
+    for part in path.split('.'):
+        name, _, index = part.partition('[')
+        assert cls is not None, f'{path}: {name} of a {kind}'
+        types = cls.get_fields_and_field_types()
+        assert name in types, f'{path}: no field {name} in {cls.__name__}'
+        kind = types[name]
+        if index:
+            assert kind.startswith('sequence<') and index[:-1].isdigit(), path
+            kind = kind[len('sequence<'):-1]
+        pkg, slash, typ = kind.partition('/')
+        cls = ifc.message_class_of_type(f'{pkg}/msg/{typ}') if slash else None
+    return kind
+
+
+def test_the_foxglove_layout_plots_what_a_vehicle_run_serves():
+    """docs/foxglove_vehicle.json: every panel placed once, every series a number of a topic
+    the live view serves in a vehicle run (``ewb-bringup --vehicle --live``), each wheel's
+    series the joint of its corner."""
+    from ewb_bringup.vehicle import recorded_topics
+    from ewb_recorder.recorder_node import recorded_topics as resolved
+    layout = json.loads((Path(__file__).parents[1] / 'docs' / 'foxglove_vehicle.json')
+                        .read_text())
+    served = set(resolved(','.join(CORNERS), recorded_topics(every=True)))
+
+    def placed(node):
+        return [node] if isinstance(node, str) else [*placed(node['first']),
+                                                     *placed(node['second'])]
+    panels = placed(layout['layout'])
+    assert sorted(panels) == sorted(layout['configById'])
+    series = 0
+    for panel, cfg in layout['configById'].items():
+        if panel.startswith('DiagnosticSummary!'):
+            assert cfg['topicToRender'] == ifc.DIAGNOSTICS
+            continue
+        assert panel.startswith('Plot!') and cfg['paths'], panel
+        for p in cfg['paths']:
+            topic, _, field = p['value'].partition('.')
+            assert topic in served, topic
+            cls = ifc.message_class_of_type(ifc.EWB_TOPICS[ifc.relative_topic(topic)])
+            assert _leaf_type(cls, field) == 'double', p['value']
+            assert p['timestampMethod'] == 'headerStamp'      # simulated time in lockstep
+            if topic in (ifc.WHEEL_SPEED, ifc.WHEEL_STATE):
+                assert ifc.WHEEL_JOINTS[int(field.split('[')[1][:-1])] == f'wheel_{p["label"]}'
+            elif topic.count('/') > 2 and not topic.startswith('/vehicle/'):
+                assert p['label'].split()[0] == ifc.corner_of_topic(topic), p
+            series += 1
+    assert series == 2 + 4 + 8 + 4 + 4 + 2 + 4        # the panels in their order
