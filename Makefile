@@ -57,6 +57,7 @@ bench: setup faults
 	$(PY) bench/bench_sim.py
 	$(PY) bench/bench_batch.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_ros.py
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_vehicle.py --repeat 3
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) bench/bench_recorder.py
 
 # The fault campaign on the wall clock: each fault repeated, distributions beside the host's

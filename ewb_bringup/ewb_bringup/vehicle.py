@@ -24,6 +24,7 @@ waiting for that corner's commands, and is resumed (:class:`VehicleFaults`).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import shutil
@@ -112,12 +113,12 @@ class VehicleFaults:
             for corner in [f.corner] if f.corner else CORNERS:
                 if f.kind == 'kill':
                     self.actions.append(_Action(f.start_ns, 'vehicle',
-                                                lambda c=corner: self._kill(c), str(f)))
+                                                functools.partial(self._kill, corner), str(f)))
                 elif f.end_ns is not None:
                     self.actions.append(_Action(f.start_ns, 'vehicle',
-                                                lambda c=corner: self._stop(c), str(f)))
+                                                functools.partial(self._stop, corner), str(f)))
                     self.actions.append(_Action(f.end_ns, 'vehicle',
-                                                lambda c=corner: self._cont(c), str(f)))
+                                                functools.partial(self._cont, corner), str(f)))
         self.actions.sort(key=lambda a: a.at_ns)
         self._done: set[int] = set()
         self._held_seen: set[int] = set()
