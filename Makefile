@@ -50,8 +50,12 @@ lint: setup
 		ewb_sim/ewb_sim ewb_recorder/ewb_recorder ewb_plant/ewb_plant ewb_controller/ewb_controller \
 		ewb_vehicle/ewb_vehicle
 
+# Two pytest workers, one per core: the lockstep and offline tests' verdicts do not depend on
+# the load, and each worker has a DDS domain of its own. TEST_WORKERS=0 runs in one process.
+TEST_WORKERS ?= 2
+
 test: setup lint
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal
 
 bench: setup faults
 	$(PY) bench/bench_sim.py

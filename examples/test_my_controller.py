@@ -36,6 +36,7 @@ def test_my_law_through_the_nodes_is_its_offline_run(ewb_run, ewb_offline):
     args = (*LAW, '--force', '20000', '--mu', '0.35', '--duration', '0.3')
     ros = ewb_run(*args, env=ENV).check()
     off = ewb_offline(*args, env=ENV).check()
+    assert not ros.given_up_waits()       # no lockstep wait went on without its input
     assert_same_run(ros, off)
     m = ros.metrics
     assert m['settling_time_s'] is not None and m['settling_time_s'] <= 0.1
@@ -49,6 +50,7 @@ def test_my_law_killed_mid_hold_is_contained(ewb_run, ewb_offline):
     args = (*LAW, '--force', '20000', '--duration', '0.6', '--fault', 'kill:controller@0.2')
     ros = ewb_run(*args, env=ENV).check()
     off = ewb_offline(*args, env=ENV).check()
+    assert not ros.given_up_waits()
     assert_same_run(ros, off)
     f = ros.figures
     assert f['onsets_s'] == off.figures['onsets_s']
