@@ -33,7 +33,7 @@ from typing import Any, Iterable
 from ewb_controller.base import Controller
 from ewb_controller.core import Answer, ControllerCore, EncoderIn
 from ewb_controller.inputs import DemandPolicy
-from ewb_msgs_py.names import MOTOR_JOINT, topic_in
+from ewb_msgs_py.names import MOTOR_JOINT, PAD_FRAME, topic_in
 from ewb_plant.core import PlantCore, PlantOutputs
 from ewb_plant.driver import DriverConfig
 from ewb_plant.friction import ConstantMu
@@ -172,7 +172,7 @@ class SupervisedCorner:
             if m[0] == 'demand':
                 ctrl.on_demand(m[1], ABS_NAME, m[2], m[3])
             elif m[0] == 'force':
-                ctrl.on_force(m[1], self.plant_name, m[2])
+                ctrl.on_force(m[1], PAD_FRAME, m[2])     # as the plant tags it
             else:
                 e = m[1]
                 item = ctrl.on_encoder(e.stamp_ns, self.plant_name, m[2], (MOTOR_JOINT,),
