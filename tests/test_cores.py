@@ -278,7 +278,8 @@ def test_the_clock_follower_stays_ahead_skips_a_jump_and_plays_on_after_a_jump_b
 # -- the fault grammar ------------------------------------------------------------------------
 @pytest.mark.parametrize('spec', [
     'kill:controller@0.1', 'stop:controller@0.1+0.2', 'rogue-voltage:-12@0.5+0.3',
-    'rogue-demand:5000:spoof@0.5+0.1', 'lie:controller:+12@0.2', 'drop:demand@0.3+0.5',
+    'rogue-demand:5000:spoof@0.5+0.1', 'rogue-encoder:0@0.5+0.1', 'rogue-encoder:7.5:spoof@0.5',
+    'lie:controller:+12@0.2', 'drop:demand@0.3+0.5',
     'loss:demand:30%@0.3', 'nan-encoder@0.3+0.1', 'stale-stamp:encoder@0.3',
     'bad-demand:nan@0.3+0.1', 'bad-stamp:encoder:0@0.3', 'clock-jump:+3600@0.4',
     'fl/kill:controller@0.1'])

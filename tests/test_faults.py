@@ -83,6 +83,12 @@ CASES = {
     'a second demand player under the same name': Case(
         f'rogue-demand:5000:spoof@{T}+0.2', {'controller:foreign_demand': T},
         {'controller.foreign_demand': 200}, harmless=True),
+    'a second encoder writer (it says the wedge is released)': Case(
+        f'rogue-encoder:0@{T}+0.2', {'controller:foreign_encoder': T},
+        {'controller.foreign_encoder': 200}, harmless=True),
+    "a second encoder writer under the plant's name": Case(
+        f'rogue-encoder:0:spoof@{T}+0.2', {'controller:foreign_encoder': T},
+        {'controller.foreign_encoder': 200}, harmless=True),
     'the controller lies +12 V on time': Case(f'lie:controller:12@{T}', {},
                                               {'controller.lied': 501}),
     'NaN encoder': Case(f'nan-encoder@{T}+{D}', {

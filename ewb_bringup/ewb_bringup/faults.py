@@ -26,8 +26,8 @@ fault                                held, and what happens there
 ``drop``/``stale-stamp`` of a link   the plant at T and T+D: the controller stops and starts
                                      waiting for that input (the encoder: its time follows
                                      ``/clock`` meanwhile)
-``rogue-voltage``, ``rogue-demand``  the plant at T: the window's samples are sent at once,
-                                     the run goes on once the target reported them
+``rogue-voltage``, ``rogue-demand``, the plant at T: the window's samples are sent at once,
+``rogue-encoder``                    the run goes on once the target reported them
 ``stop:plant``                       nothing: simulated time does not pass while the plant
                                      is stopped, so no node can tell
 =================================== ======================================================
@@ -43,7 +43,7 @@ import time
 from typing import Any, Callable
 
 from ewb_msgs_py import cdr, interface as ifc
-from ewb_runtime.faults import Fault, format_faults, for_corner
+from ewb_runtime.faults import FOREIGN_KINDS, Fault, format_faults, for_corner
 from ewb_runtime.pacer import ALL
 
 __all__ = ['FaultDriver', 'node_faults', 'lockstep_holds']
@@ -166,7 +166,7 @@ class FaultDriver:
                 if end is not None:
                     out.append(_Action(end, 'plant',
                                        lambda link=link: self._await(link, True), str(f)))
-            elif f.kind in ('rogue-voltage', 'rogue-demand'):
+            elif f.kind in FOREIGN_KINDS:
                 out.append(_Action(f.start_ns, 'plant', lambda f=f: self._rogue(f), str(f)))
         return sorted(out, key=lambda a: a.at_ns)
 
@@ -182,6 +182,8 @@ class FaultDriver:
                 self._publisher(ifc.MOTOR_VOLTAGE, ifc.Vector3Stamped)
             elif f.kind == 'rogue-demand':
                 self._publisher(ifc.CLAMP_FORCE_DEMAND, ifc.WrenchStamped)
+            elif f.kind == 'rogue-encoder':
+                self._publisher(ifc.ENCODER, ifc.JointState)
             elif f.kind == 'kill' and f.target == 'plant':
                 self._publisher(ifc.CLOCK, ifc.Clock)
 
@@ -266,6 +268,12 @@ class FaultDriver:
             for stamp in range(f.start_ns, end, self.period_ns):
                 pub.publish(write(stamp, f.value))
             target, key = 'plant', 'foreign'
+        elif f.kind == 'rogue-encoder':
+            name = self.fqn['plant'] if f.spoof else _node(self.corner, 'ewb_rogue')
+            pub, encoder = self._publisher(ifc.ENCODER, ifc.JointState), cdr.EncoderWriter(name)
+            for stamp in range(f.start_ns, end, self.period_ns):
+                pub.publish(encoder(stamp, f.value, 0.0))
+            target, key = 'controller', 'foreign_encoder'
         else:
             name = self.fqn['demand'] if f.spoof else _node(self.corner, 'ewb_rogue')
             pub, wrench = self._publisher(ifc.CLAMP_FORCE_DEMAND, ifc.WrenchStamped), \

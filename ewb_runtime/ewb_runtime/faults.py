@@ -15,6 +15,9 @@ kind                         acts in      what happens
                                           own name, or the controller's with ``spoof``)
 ``rogue-demand:F[:spoof]``   launcher     a second writer on the demand, F newtons at every
                                           control period of the window
+``rogue-encoder:A[:spoof]``  launcher     a second writer on ``ewb/encoder``: motor angle A rad,
+                                          rate 0, at every control period of the window (under
+                                          its own name, or the plant's with ``spoof``)
 ``lie:controller:V``         controller   the bound controller answers on time with V volts
 ``drop:LINK``                sender       LINK (encoder, demand) carries nothing in the window;
                              receiver     ``drop:command``: the plant ignores the commands
@@ -54,7 +57,7 @@ NODES = ('controller', 'plant', 'demand')
 #: Links a link fault can hit.
 LINKS = ('encoder', 'demand', 'command')
 PROCESS_KINDS = ('kill', 'stop')
-FOREIGN_KINDS = ('rogue-voltage', 'rogue-demand')
+FOREIGN_KINDS = ('rogue-voltage', 'rogue-demand', 'rogue-encoder')
 KINDS = (*PROCESS_KINDS, *FOREIGN_KINDS, 'lie', 'drop', 'loss', 'nan-encoder', 'stale-stamp',
          'bad-demand', 'bad-stamp', 'clock-jump')
 _WHEN = re.compile(r'^(?P<t>[^+]+)(?:\+(?P<d>.+))?$')
@@ -150,7 +153,7 @@ def _parse_one(spec: str) -> Fault:
     elif kind in FOREIGN_KINDS:
         if len(args) not in (1, 2) or (len(args) == 2 and args[1] != 'spoof'):
             raise FaultError(f'fault {spec!r}: write {kind}:VALUE[:spoof]@T+D')
-        target = 'command' if kind == 'rogue-voltage' else 'demand'
+        target = {'rogue-voltage': 'command', 'rogue-demand': 'demand'}.get(kind, 'encoder')
         value, spoof = _number(args[0], 'value', spec), len(args) == 2
         if not math.isfinite(value):
             raise FaultError(f'fault {spec!r}: a foreign writer sends finite values')
@@ -225,6 +228,7 @@ def format_faults(faults: Iterable[Fault]) -> str:
             continue
         args = {'kill': [f.target], 'stop': [f.target], 'lie': ['controller', repr(f.value)],
                 'rogue-voltage': [repr(f.value)], 'rogue-demand': [repr(f.value)],
+                'rogue-encoder': [repr(f.value)],
                 'drop': [f.target], 'stale-stamp': [f.target],
                 'loss': [f.target, f'{100.0 * f.value!r}%'], 'nan-encoder': [],
                 'bad-demand': [repr(f.value)], 'bad-stamp': [f.target, repr(f.value)],

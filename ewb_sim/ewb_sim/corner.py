@@ -13,8 +13,9 @@ semantics the launcher gives it:
 * ``stop:NODE@T+D``: what reached the node during the stop is processed when it resumes, in
   order (a resumed controller answers its backlog, which the plant takes as late; a stopped
   plant is invisible - simulated time does not pass while it is stopped);
-* a foreign writer (``rogue-voltage``, ``rogue-demand``) sends its whole window when the run
-  reaches T, under its own name or the bound writer's (``spoof``): every sample is refused.
+* a foreign writer (``rogue-voltage``, ``rogue-demand``, ``rogue-encoder``) sends its whole
+  window when the run reaches T, under its own name or the bound writer's (``spoof``): every
+  sample is refused.
 
 The result is the trace the ROS run's bag gives (:class:`ewb_sim.trace.TraceAssembler`'s rows),
 both cores' reports with their simulated times, and their counters.
@@ -32,11 +33,11 @@ from ewb_controller.base import Controller
 from ewb_controller.core import Answer, ControllerCore
 from ewb_controller.inputs import DemandPolicy
 from ewb_controller.player import DemandPlayer
-from ewb_plant.core import PlantCore
+from ewb_plant.core import EncoderOut, PlantCore
 from ewb_plant.driver import DriverConfig
 from ewb_plant.friction import FrictionProfile
 from ewb_plant.params import EWBParams
-from ewb_runtime.faults import Fault, clock_driven_windows, in_windows
+from ewb_runtime.faults import FOREIGN_KINDS, Fault, clock_driven_windows, in_windows
 from ewb_runtime.status import EventLog
 from ewb_runtime.timebase import ClockFollower, SimTime
 from ewb_sim.metrics import Trace
@@ -165,7 +166,7 @@ class CornerLoop:
         self._late_clocks: list[int] = []
         self._ticked_ns = -self.period_ns
         self._seq = {'encoder': 0, 'command': 0, 'demand': 0}
-        self._rogue_seq = {'command': 0, 'demand': 0}
+        self._rogue_seq = {'command': 0, 'demand': 0, 'encoder': 0}
         self._rogues_sent: set[int] = set()
         self.demand_published: list[tuple[int, float]] = []
         self._clock_driven = clock_driven_windows(self.faults)
@@ -243,8 +244,9 @@ class CornerLoop:
                 self.controller.on_supply(m[1], self.names[0], m[2])
             else:
                 e = m[1]
+                name = m[3] if len(m) > 3 else self.names[0]
                 item = self.controller.on_encoder(
-                    e.stamp_ns, self.names[0], m[2], ('ewb_motor',), (e.motor_angle_rad,),
+                    e.stamp_ns, name, m[2], ('ewb_motor',), (e.motor_angle_rad,),
                     (e.motor_rate_rad_s,))
                 if item is not None:
                     items.append(item)
@@ -266,23 +268,24 @@ class CornerLoop:
     def _rogues(self, t_ns: int) -> None:
         """A foreign writer sends its whole window once the run reaches its start."""
         for i, f in enumerate(self.faults):
-            if f.kind not in ('rogue-voltage', 'rogue-demand') or i in self._rogues_sent \
-                    or t_ns < f.start_ns:
+            if f.kind not in FOREIGN_KINDS or i in self._rogues_sent or t_ns < f.start_ns:
                 continue
             self._rogues_sent.add(i)
             end = f.end_ns if f.end_ns is not None else f.start_ns + self.period_ns
             link = f.target
-            name = (self.names[1] if link == 'command' else self.names[2]) if f.spoof \
-                else ROGUE_NAME
+            bound = {'command': self.names[1], 'demand': self.names[2], 'encoder': self.names[0]}
+            name = bound[link] if f.spoof else ROGUE_NAME
             for stamp in range(f.start_ns, end, self.period_ns):
                 self._rogue_seq[link] += 1
+                seq = self._rogue_seq[link]
                 if link == 'command':
-                    self.plant.on_command(stamp, name, self._rogue_seq[link], f.value, False,
-                                          self.plant.t_s)
+                    self.plant.on_command(stamp, name, seq, f.value, False, self.plant.t_s)
+                elif link == 'demand':
+                    self._to_controller(t_ns, ('demand', stamp, seq, f.value, name))
                 else:
-                    self._to_controller(t_ns, ('demand', stamp, self._rogue_seq[link],
-                                               f.value, name))
-            if link == 'demand':
+                    self._to_controller(t_ns, ('encoder', EncoderOut(stamp, f.value, 0.0), seq,
+                                               name))
+            if link != 'command':
                 self._run_controller(t_ns - self.period_ns)
 
     # -- the run --------------------------------------------------------------------------------

@@ -119,6 +119,7 @@ class SpoolSink:
 class _Corner:
     def __init__(self, sink: MemorySink | SpoolSink) -> None:
         self.encoder: dict[int, tuple[float, float]] = {}
+        self.encoder_source: str | None = None      #: the first writer: the plant
         self.force: dict[int, float] = {}
         self.mu: dict[int, float] = {}
         self.motor: dict[int, tuple[float, float, float]] = {}
@@ -179,9 +180,13 @@ class TraceAssembler:
         if c is None:
             c = self.corners[name] = _Corner(self._sink(name))
         if rel == ENCODER:
-            t, _, names, pos, vel = cdr.decode_encoder(data)
-            if pos and vel:
-                c.encoder.setdefault(t, (pos[0], vel[0]))   # not the end marker, nor a repeat
+            t, source, names, pos, vel = cdr.decode_encoder(data)
+            if c.encoder_source is None:
+                c.encoder_source = source
+            # The plant's samples: not the end marker, nor a repeat, nor a second writer's
+            # (one under the plant's own name cannot be told apart in a bag: its angle shows).
+            if pos and vel and source == c.encoder_source:
+                c.encoder.setdefault(t, (pos[0], vel[0]))
         elif rel == CLAMP_FORCE:
             t, _, fz, _ = cdr.decode_wrench(data)
             if t in c.force:
