@@ -24,6 +24,7 @@ any law's figures can be put next to them:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -37,8 +38,8 @@ from ewb_plant.params import EWBParams
 from ewb_sim.metrics import SETTLING_BAND
 
 __all__ = ['SettlingBound', 'settling_bound', 'max_force_after', 'sine_tracking_limit',
-           'hold_voltage', 'bound_for_spec', 'add_bound_parser', 'main_bound', 'MAX_OVERSHOOT',
-           'HOLD_PERIODS']
+           'hold_voltage', 'bound_for_spec', 'law_against_bound', 'add_bound_parser', 'main_bound',
+           'MAX_OVERSHOOT', 'HOLD_PERIODS']
 
 #: Overshoot the laws are held to (issue 12): the bound obeys it too.
 MAX_OVERSHOOT = 0.01
@@ -231,11 +232,31 @@ def bound_for_spec(spec: Any) -> float | None:
     force = parse_demand_profile(spec.demand_profile)(0.0)
     if not force > 0.0:
         return None
+    return _bound_s(spec.plant_params(), pad_mu, force, spec.eta, spec.rate_hz)
+
+
+@functools.lru_cache(maxsize=256)
+def _bound_s(params: EWBParams, pad_mu: float, force_N: float, screw_efficiency: float,
+             rate_hz: float) -> float | None:
+    """The bound of one step, kept: a law scored against it runs the same steps again."""
     try:
-        return settling_bound(spec.plant_params(), pad_mu, force,
-                              screw_efficiency=spec.eta, rate_hz=spec.rate_hz).settling_time_s
+        return settling_bound(params, pad_mu, force_N, screw_efficiency=screw_efficiency,
+                              rate_hz=rate_hz).settling_time_s
     except ValueError:
         return None
+
+
+def law_against_bound(base: Any, pad_mu: float, force_N: float) -> tuple[Any, Any, dict[str, Any]]:
+    """A step of ``force_N`` from rest at mu_p ``pad_mu`` with the law of ``base`` (a RunSpec:
+    law, plant, run length): ``(spec, trace, metrics)``, the metrics with the step's bound
+    (``settling_bound_s``, ``settling_to_bound``)."""
+    from ewb_sim.metrics import compute_metrics
+    from ewb_sim.spec import validate
+    from ewb_sim.trace import run_keeping_estimates
+    spec = validate(dataclasses.replace(base, force_N=float(force_N), demand=None,
+                                        mu_profile=repr(float(pad_mu))))
+    trace = run_keeping_estimates(spec)
+    return spec, trace, compute_metrics(trace, bound_for_spec(spec))
 
 
 def _floats(option: str, text: str, lo: float, hi: float) -> list[float]:
@@ -271,6 +292,16 @@ def add_bound_parser(sub: Any) -> None:
     p.add_argument('--sine', default=None, metavar='MEAN,AMP',
                    help='also the highest frequency at which MEAN + AMP sin(w t) N can be '
                    'tracked within the supply')
+    p.add_argument('--controller', default=None, metavar='LAW',
+                   help='also run each step with this law (a built-in name, a plug-in '
+                   'package.module:Class or an entry point) and put its settling next to the '
+                   'bound')
+    p.add_argument('--reference', choices=('step', 'modified'), default='step',
+                   help="with --controller: the built-in SMC's reference shaping [%(default)s]")
+    p.add_argument('--sliding-law', default='paper', metavar='LAW',
+                   help="with --controller: the built-in SMC's sliding law [%(default)s]")
+    p.add_argument('--duration', type=float, default=0.5, metavar='S',
+                   help='with --controller: simulated time of each step [%(default)s]')
     p.add_argument('--json', action='store_true', help='print the figures as JSON')
 
 
@@ -306,6 +337,7 @@ def main_bound(args: Any) -> int:
             full_model(params, mu, eta)
         except ValueError as exc:
             raise ValueError(f'--mu={mu!r}: {exc}') from None
+    base = _law_base(args, eta) if args.controller is not None else None
     rows: list[dict[str, Any]] = []
     for mu in mus:
         for force in forces:
@@ -317,6 +349,11 @@ def main_bound(args: Any) -> int:
             except ValueError as exc:
                 rows.append({'pad_mu': mu, 'demand_N': force, 'settling_bound_s': None,
                              'reason': str(exc)})
+            if base is not None:
+                _, _, m = law_against_bound(base, mu, force)
+                rows[-1].update(law_settling_time_s=m['settling_time_s'],
+                                law_to_bound=m['settling_to_bound'],
+                                law_overshoot_pct=m['overshoot_pct'])
     sines: list[dict[str, Any]] = []
     if sine is not None:
         for mu in mus:
@@ -326,8 +363,8 @@ def main_bound(args: Any) -> int:
     if args.json:
         print(json.dumps({'supply_V': params.supply_voltage_max_V, 'screw_efficiency': eta,
                           'rate_hz': args.rate, 'band': SETTLING_BAND,
-                          'max_overshoot': MAX_OVERSHOOT, 'steps': rows, 'sines': sines},
-                         indent=2))
+                          'max_overshoot': MAX_OVERSHOOT, 'controller': args.controller,
+                          'steps': rows, 'sines': sines}, indent=2))
         return 0
     print(f'time-optimal settling from rest (|u| <= {params.supply_voltage_max_V:g} V, '
           f'eta_p {eta:g}, {args.rate:g} Hz, +-{100 * SETTLING_BAND:g} % band, overshoot <= '
@@ -335,8 +372,33 @@ def main_bound(args: Any) -> int:
     for r in rows:
         value = (f'{1000 * r["settling_bound_s"]:.0f} ms  (hold {r["hold_voltage_V"]:+.2f} V)'
                  if r['settling_bound_s'] is not None else r['reason'])
+        if args.controller is not None:
+            value += f'   {args.controller}: {_law_text(r)}'
         print(f'  mu_p {r["pad_mu"]:<5g} {r["demand_N"]:>8g} N   {value}')
     for r in sines:
         print(f'supply-limited sine tracking, mu_p {r["pad_mu"]:g}: {r["mean_N"]:g} +- '
               f'{r["amplitude_N"]:g} N up to {r["tracking_limit_hz"]:.2f} Hz')
     return 0
+
+
+def _law_base(args: Any, eta: float) -> Any:
+    """The RunSpec a law's steps start from; ValueError naming a bad law option."""
+    from ewb_sim.spec import RunSpec, SpecError, validate
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ValueError(f'--duration={args.duration!r}: must be a finite number > 0')
+    try:
+        return validate(RunSpec(controller=args.controller, reference=args.reference,
+                                sliding_law=args.sliding_law, eta=eta, rate_hz=args.rate,
+                                params_path=args.params, supply_limit_V=args.supply_limit,
+                                duration_s=args.duration))
+    except SpecError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def _law_text(row: dict[str, Any]) -> str:
+    settled = row['law_settling_time_s']
+    if settled is None:
+        return f'not settled (overshoot {row["law_overshoot_pct"]:.2f} %)'
+    ratio = row['law_to_bound']
+    return (f'{1000 * settled:.0f} ms' + (f' = {ratio:.2f}x' if ratio is not None else '')
+            + f', overshoot {row["law_overshoot_pct"]:.2f} %')

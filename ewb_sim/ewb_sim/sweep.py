@@ -62,7 +62,7 @@ from ewb_sim.metrics import METRIC_KEYS
 from ewb_sim.spec import RunSpec, SpecError, validate
 
 __all__ = ['SweepSpec', 'load_sweep_spec', 'parse_sweep_spec', 'run_sweep', 'RUN_OPTIONS',
-           'scenario_spec', 'rerun_command', 'run_chunk']
+           'scenario_spec', 'rerun_command', 'command_for_spec', 'run_chunk']
 
 #: Run options a sweep may set or vary, and the RunSpec field each sets.
 RUN_OPTIONS = {
@@ -413,7 +413,11 @@ def run_chunk(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def rerun_command(values: dict[str, Any], out: str) -> str:
     """The ``ewb-sim run`` command that re-runs one scenario exactly."""
-    run = scenario_spec(values)
+    return command_for_spec(scenario_spec(values), out)
+
+
+def command_for_spec(run: RunSpec, out: str) -> str:
+    """The ``ewb-sim run`` command of a scenario, its fault schedule included."""
     d = RunSpec()
     args = ['ewb-sim', 'run', '--controller', run.controller, '--reference', run.reference,
             '--estimator', run.estimator]
@@ -438,6 +442,10 @@ def rerun_command(values: dict[str, Any], out: str) -> str:
     for key, v in run.param_overrides:
         text = json.dumps(v) if isinstance(v, (bool, list, tuple)) else repr(v)
         args += ['--set', f'{key}={text}']
+    for fault in run.faults:
+        args += ['--fault', fault]
+    if run.fault_seed != d.fault_seed:
+        args += ['--fault-seed', str(run.fault_seed)]
     return shlex.join([*args, '--out', out])
 
 
@@ -525,8 +533,9 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Callable[[
 
 def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
               workers: int | None = None, progress: Progress | None = None,
-              say: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run (or resume) a sweep into ``out``; return the summary (also ``summary.json``)."""
+              say: Callable[[str], None] = print, maps: bool = True) -> dict[str, Any]:
+    """Run (or resume) a sweep into ``out``; return the summary (also ``summary.json``).
+    ``maps``: also draw the robustness maps (``map_*.png``)."""
     from distributed import as_completed
     out.mkdir(parents=True, exist_ok=True)
     root = out / 'chunks' / spec.digest()
@@ -582,7 +591,7 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
     summary['workers_used'] = sorted(used)
     (out / 'summary.json').write_text(json.dumps(summary, indent=2, default=_json_default)
                                       + '\n')
-    summary['maps'] = write_maps(table, spec, out)
+    summary['maps'] = write_maps(table, spec, out) if maps else []
     summary['influence'] = axis_influence(table, spec)
     (out / 'summary.json').write_text(json.dumps(summary, indent=2, default=_json_default)
                                       + '\n')
