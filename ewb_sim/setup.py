@@ -5,7 +5,7 @@ package_name = 'ewb_sim'
 setup(
     name=package_name,
     version='0.2.0',
-    packages=[package_name],
+    packages=[package_name, f'{package_name}.check'],
     package_data={package_name: ['py.typed']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -24,5 +24,7 @@ setup(
     entry_points={'console_scripts': [
         'ewb-sim = ewb_sim.cli:main',
         'sim = ewb_sim.cli:main',
+        'ewb-check = ewb_sim.check.cli:main',
+        'check = ewb_sim.check.cli:main',
     ]},
 )

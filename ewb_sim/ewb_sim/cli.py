@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--version', action='version', version=version_of('ewb_sim'))
     sub = parser.add_subparsers(dest='command', required=True,
-                                metavar='{run,reproduce,bound,bode,sweep,vehicle}')
+                                metavar='{run,reproduce,bound,bode,sweep,vehicle,check}')
     run = sub.add_parser('run', help='simulate one scenario; writes metrics.json, trace.csv, '
                          'plot.png', epilog=_METRICS_HELP,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -96,6 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
             'and those left from before are named on stderr')
     from ewb_sim.vehicle_cli import add_vehicle_parser
     add_vehicle_parser(sub)
+    from ewb_sim.check.cli import add_check_arguments
+    add_check_arguments(sub.add_parser(
+        'check', help="score a law against the paper's scenarios, the 12 V bound, an ABS "
+        'pattern, a robustness sweep and controller-side faults (as ewb-check)'))
     return parser
 
 
@@ -127,7 +131,11 @@ def _name_replaced(prog: str, out: Path, before: dict[str, tuple[int, int, int]]
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    if args.command == 'check':
+        from ewb_sim.check.cli import run_check
+        return run_check(args, f'{parser.prog} check', argv[1:])
     if args.command == 'vehicle':
         from ewb_sim.vehicle_cli import main_vehicle
         return main_vehicle(args, parser.prog)
