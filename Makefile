@@ -12,7 +12,7 @@ PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_vehicle ewb_sim ewb
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
 	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
 
-.PHONY: setup demo test lint bench faults longrun reproduce bags clean campaign
+.PHONY: setup demo test lint bench faults longrun reproduce bags clean campaign check-law
 
 setup: $(STAMP)
 
@@ -74,6 +74,14 @@ campaign: setup
 	$(VENV)/bin/ewb-sim sweep --spec ewb_sim/ewb_sim/specs/campaign.yaml --out out/campaign
 	$(VENV)/bin/ewb-sim sweep --spec ewb_sim/ewb_sim/specs/campaign_calibrated.yaml \
 		--out out/campaign_calibrated
+
+# The whole conformance battery of one law (any --controller value: LAW=pkg.mod:Class, an
+# entry point, external:/NODE for a node you started): out/check/LAW/report.md. make test runs
+# the battery's quick subset (tests/test_check.py, tests/test_check_external.py).
+LAW ?= asmc
+check-law: setup
+	$(VENV)/bin/ewb-check --controller $(LAW) --out out/check/$(subst /,_,$(subst :,_,$(LAW))) \
+		--overwrite
 
 reproduce: setup
 	$(VENV)/bin/ewb-sim reproduce --out out/reproduce --overwrite

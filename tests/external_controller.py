@@ -12,6 +12,11 @@ language with a ROS 2 client works the same). The contract it relies on:
   ``header.stamp`` the stamp of the encoder sample it answers, ``header.frame_id`` this node's
   fully qualified name. One answer per sample.
 * QoS: reliable and transient-local, 5000 deep, on all three.
+* A node that serves run after run (``ewb-check --controller external``) begins afresh at the
+  end-of-run marker: it forgets the run's demands and samples (the next run's stamps start at
+  0 again), drops the demands the player sent ahead of the end (stamped after the marker,
+  arriving after it), and starts a new voltage writer, whose transient-local history would
+  otherwise answer the next run's samples with this run's voltages.
 * In lockstep the plant waits for the answer to each sample before it steps, and the demand
   player publishes ahead of the plant on the control-rate grid: a sample is answered with the
   newest demand stamped at or before it, once a demand stamped at or after it has arrived
@@ -67,19 +72,30 @@ class ExternalController(Node):
         self.demands: list[tuple[int, float]] = []      # (stamp ns, N), in stamp order
         self.pending: list[JointState] = []
         self.answered = 0
+        self.ended_ns: int | None = None                # the last run's end, until the next
         self.pub = self.create_publisher(Vector3Stamped, 'ewb/motor_voltage', QOS)
         self.create_subscription(JointState, 'ewb/encoder', self.on_encoder, QOS)
         self.create_subscription(WrenchStamped, 'ewb/clamp_force_demand', self.on_demand, QOS)
 
     def on_demand(self, msg: WrenchStamped) -> None:
         entry = (stamp_ns(msg.header.stamp), msg.wrench.force.z)
+        if self.ended_ns is not None:
+            if entry[0] > self.ended_ns:
+                return                                   # the ended run's lookahead
+            self.ended_ns = None
         i = bisect.bisect_left(self.demands, entry)
         if i == len(self.demands) or self.demands[i][0] != entry[0]:
             self.demands.insert(i, entry)
         self.answer_ready()
 
     def on_encoder(self, msg: JointState) -> None:
-        if msg.position and msg.velocity:
+        if not msg.position:                             # the end of the run
+            self.ended_ns = stamp_ns(msg.header.stamp)
+            self.demands.clear()
+            self.pending.clear()
+            self.destroy_publisher(self.pub)
+            self.pub = self.create_publisher(Vector3Stamped, 'ewb/motor_voltage', QOS)
+        elif msg.velocity:
             self.pending.append(msg)
             self.answer_ready()
 

@@ -215,6 +215,8 @@ def test_the_report_says_what_failed_and_draws_the_worst_run(tmp_path):
     (['--controller', 'asmc', '--scenarios', '0'], '--scenarios=0'),
     (['--controller', 'asmc', '--workers', '-1'], '--workers=-1'),
     (['--controller', 'asmc', '--sliding-law', 'fast'], "--sliding-law='fast'"),
+    (['--controller', 'asmc', '--groups', 'paper,nope'], "--groups='paper,nope'"),
+    (['--controller', 'external:9bad'], "--controller='external:9bad'"),
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(args, named, tmp_path, capsys):
     from ewb_sim.check.cli import main

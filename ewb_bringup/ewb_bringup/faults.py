@@ -233,6 +233,8 @@ class FaultDriver:
     def _set_awaits(self, node: str, awaits: str) -> None:
         if node in self.dead or node in self.frozen or self.mode != 'lockstep':
             return
+        if self._name(node) not in self.procs.procs:
+            return        # an external controller: what it waits for is its own affair
         self.watch.set_parameters(self.fqn[node], {'lockstep_awaits': awaits})
 
     def _await(self, link: str, on: bool) -> None:

@@ -26,7 +26,7 @@ from ewb_sim.spec import RunSpec
 __all__ = ['Context', 'Run', 'run_battery', 'simulate', 'reference_figures', 'keep_reference',
            'PAPER_MU',
            'SEVERE_N', 'MAX_FORCE_N', 'BOUND_LIMITS', 'SWEEP_SCENARIOS', 'QUICK_SCENARIOS',
-           'sweep_doc']
+           'sweep_doc', 'GROUPS']
 
 #: The paper's severe braking (section 6) at its three pad frictions; mu_c = 0.35.
 SEVERE_N = 30000.0
@@ -99,6 +99,10 @@ class Context:
     sweep: Callable[[dict[str, Any], Path], list[dict[str, Any]]] | None = None
     say: Callable[[str], None] = lambda msg: None
     runs: dict[str, Run] = dataclasses.field(default_factory=dict)
+    #: The groups to score (:data:`GROUPS`), in any order; the report keeps the battery's.
+    groups: tuple[str, ...] = ()
+    #: What was not scored, in words (one line each: the report says it).
+    skipped: list[str] = dataclasses.field(default_factory=list)
 
     def rerun_dir(self, key: str) -> str:
         return str(Path(self.out) / 'rerun' / key)
@@ -339,33 +343,47 @@ def sweep_group(ctx: Context) -> list[Criterion]:
 
 
 # -- the whole battery --------------------------------------------------------------------------
+#: The groups of the battery, in the report's order: ``--groups`` names them.
+GROUPS = {'paper': 'paper scenarios', 'bound': '12 V bound',
+          'tracking': 'ABS pattern and frequency response', 'sweep': 'robustness sweep',
+          'faults': 'controller-side faults'}
+
+
 def run_battery(ctx: Context) -> list[Criterion]:
-    """Every group, in the report's order."""
+    """Every group asked for (all of them by default), in the report's order."""
     from ewb_sim.check.faults import fault_group
+    functions = {'paper': paper_group, 'bound': bound_group, 'tracking': tracking_group,
+                 'sweep': sweep_group, 'faults': fault_group}
     criteria = []
-    for label, group in (('paper scenarios', paper_group), ('12 V bound', bound_group),
-                         ('ABS pattern and frequency response', tracking_group),
-                         ('robustness sweep', sweep_group), ('controller-side faults',
-                                                             fault_group)):
-        if group is sweep_group and ctx.law.external:
+    for name, label in GROUPS.items():
+        if ctx.groups and name not in ctx.groups:
+            continue
+        if name == 'sweep' and ctx.law.external:
+            ctx.skipped.append('robustness sweep (sweep.*): skipped, it runs offline and an '
+                               'external controller only runs through ewb-bringup')
+            ctx.say(ctx.skipped[-1])
             continue
         ctx.say(label)
-        criteria += group(ctx)
+        criteria += functions[name](ctx)
     return criteria
 
 
-#: The reference figures of each sweep size this process has scored, by criterion name.
-_REFERENCE: dict[int, dict[str, float | None]] = {}
+#: The reference figures of each sweep size and groups this process has scored, by name.
+_REFERENCE: dict[tuple[int, tuple[str, ...]], dict[str, float | None]] = {}
 
 
-def reference_figures(scenarios: int) -> dict[str, float | None]:
+def reference_figures(scenarios: int, groups: tuple[str, ...] = ()
+                      ) -> dict[str, float | None]:
     """The suite's asmc on the same battery (the sweep batched in this process), by name;
     kept for the process (a test scores several laws)."""
-    if scenarios not in _REFERENCE:
-        keep_reference(scenarios, run_battery(Context(REFERENCE_LAW, '.', scenarios)))
-    return _REFERENCE[scenarios]
+    key = (scenarios, tuple(sorted(groups)))
+    if key not in _REFERENCE:
+        ctx = Context(REFERENCE_LAW, '.', scenarios, groups=groups)
+        keep_reference(scenarios, run_battery(ctx), groups)
+    return _REFERENCE[key]
 
 
-def keep_reference(scenarios: int, criteria: list[Criterion]) -> None:
+def keep_reference(scenarios: int, criteria: list[Criterion],
+                   groups: tuple[str, ...] = ()) -> None:
     """The reference law's own check: its figures are the reference column from now on."""
-    _REFERENCE[scenarios] = {c.name: c.figure for c in criteria}
+    _REFERENCE[(scenarios, tuple(sorted(groups)))] = {c.name: c.figure for c in criteria}

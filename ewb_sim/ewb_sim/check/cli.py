@@ -50,6 +50,9 @@ def add_check_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--sliding-law', default='paper', metavar='LAW',
                         help="the built-in SMC's sliding law: paper or time-optimal "
                         '[%(default)s]')
+    parser.add_argument('--groups', default='', metavar='LIST',
+                        help='score only these groups of the battery, comma-separated: '
+                        'paper, bound, tracking, sweep, faults [all]')
     parser.add_argument('--no-plots', action='store_true',
                         help='skip the PNGs (the report names no figure)')
 
@@ -63,9 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _validated(args: argparse.Namespace) -> tuple[Any, Path, int]:
-    """(law, output directory, sweep scenarios); SpecError naming the first bad option."""
-    from ewb_sim.check.battery import QUICK_SCENARIOS, SWEEP_SCENARIOS
+def _validated(args: argparse.Namespace) -> tuple[Any, Path, int, tuple[str, ...]]:
+    """(law, output directory, sweep scenarios, groups); SpecError naming the first bad
+    option."""
+    from ewb_sim.check.battery import GROUPS, QUICK_SCENARIOS, SWEEP_SCENARIOS
     from ewb_sim.check.law import Law
     law = Law(args.controller, args.reference, args.sliding_law)
     law.check()
@@ -82,7 +86,12 @@ def _validated(args: argparse.Namespace) -> tuple[Any, Path, int]:
                         'process)')
     if args.workers is not None and args.scheduler:
         raise SpecError(f'--workers={args.workers!r}: a --scheduler brings its own workers')
-    return law, out_dir_ok(args.out, overwrite=args.overwrite), scenarios
+    groups = tuple(g.strip() for g in args.groups.split(',') if g.strip())
+    unknown = [g for g in groups if g not in GROUPS]
+    if unknown or (args.groups.strip() and not groups):
+        raise SpecError(f'--groups={args.groups!r}: expected a comma-separated list of '
+                        f'{", ".join(GROUPS)}')
+    return law, out_dir_ok(args.out, overwrite=args.overwrite), scenarios, groups
 
 
 def _dask_sweep(args: argparse.Namespace) -> Any:
@@ -116,10 +125,11 @@ def _dask_sweep(args: argparse.Namespace) -> Any:
 def run_check(args: argparse.Namespace, prog: str, argv: Sequence[str]) -> int:
     """Validate, score, report; the exit code."""
     try:
-        law, out, scenarios = _validated(args)
+        law, out, scenarios, groups = _validated(args)
     except SpecError as exc:
         exc.exit(prog)
     from ewb_sim.check.battery import Context, keep_reference, reference_figures, run_battery
+    from ewb_sim.check.external import ExternalRunError
     from ewb_sim.check.law import REFERENCE_LAW
     from ewb_sim.check.report import summary_lines, write_report
 
@@ -129,13 +139,18 @@ def run_check(args: argparse.Namespace, prog: str, argv: Sequence[str]) -> int:
     reference = None
     if law != REFERENCE_LAW:
         say("the suite's asmc on the same battery (the reference column)")
-        reference = reference_figures(scenarios)
+        reference = reference_figures(scenarios, groups)
     out.mkdir(parents=True, exist_ok=True)
-    ctx = Context(law, args.out, scenarios, reference, _dask_sweep(args), say)
-    criteria = run_battery(ctx)
+    ctx = Context(law, args.out, scenarios, reference, _dask_sweep(args), say, groups=groups)
+    try:
+        criteria = run_battery(ctx)
+    except ExternalRunError as exc:
+        print(f'{prog}: the external controller could not be scored: {exc}', file=sys.stderr)
+        return 1
     if law == REFERENCE_LAW:
-        keep_reference(scenarios, criteria)
+        keep_reference(scenarios, criteria, groups)
     meta = {'command': shlex.join([prog, *argv]), 'quick': bool(args.quick),
+            'groups': list(groups) or 'all', 'skipped': list(ctx.skipped),
             'scenarios': scenarios, 'reference_law': REFERENCE_LAW.label + ' (step reference, '
             'paper sliding law)', 'wall_s': time.monotonic() - t0}
     write_report(ctx, criteria, out, meta, plots=not args.no_plots, say=say, started=t0)
@@ -143,6 +158,8 @@ def run_check(args: argparse.Namespace, prog: str, argv: Sequence[str]) -> int:
     print(f'{prog}: {lines[0]} ({meta["wall_s"]:.0f} s)')
     for line in lines[1:]:
         print(line)
+    for line in ctx.skipped:
+        print(f'not scored: {line}')
     print(f'report: {out / "report.md"}, {out / "report.html"}, {out / "report.json"}')
     return 0 if all(c.passed for c in criteria) else 1
 

@@ -158,6 +158,11 @@ def fault_group(ctx: Context) -> list[Criterion]:
     peaks: list[tuple[float, str, str]] = []
     nans: list[tuple[int, str, str]] = []
     for case in FAULT_CASES:
+        if ctx.law.external and any(f.startswith('stop:controller') for f in case.faults):
+            ctx.skipped.append(f'faults.{case.key}.*: skipped, ewb-bringup cannot stop a '
+                               'controller it did not start')
+            ctx.say(ctx.skipped[-1])
+            continue
         spec, run = _run_case(ctx, case)
         trace = run.trace
         key = ctx.keep(f'faults_{case.key}', spec, trace, f'fault: {case.what}')

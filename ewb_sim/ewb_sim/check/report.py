@@ -60,14 +60,22 @@ def _plots(ctx: Context, criteria: Sequence[Criterion], out: Path,
             c.plot = f'{c.plot}.png'
 
 
+def _sweep_text(criteria: Sequence[Criterion], meta: dict[str, Any]) -> str:
+    if not any(c.group == 'sweep' for c in criteria):
+        return 'Sweep: not scored'
+    return f'Sweep: {meta["scenarios"]} scenarios' + (' (--quick)' if meta['quick'] else '')
+
+
 def _markdown(ctx: Context, criteria: Sequence[Criterion], meta: dict[str, Any]) -> str:
     failed = [c for c in criteria if not c.passed]
     L = [f'# ewb-check: {ctx.law.label}', '',
          f'**{summary_lines(criteria)[0]}.**', '',
-         f'Command: `{meta["command"]}`  ', f'Sweep: {meta["scenarios"]} scenarios'
-         + (' (--quick)' if meta['quick'] else '') + f'; wall time {meta["wall_s"]:.0f} s.  ',
+         f'Command: `{meta["command"]}`  ', f'{_sweep_text(criteria, meta)}; wall time '
+         f'{meta["wall_s"]:.0f} s.  ',
          f'Reference column: the suite\'s `{meta["reference_law"]}` on the same case. Every '
          f'criterion, its limit and why: {DOC}.', '']
+    if meta.get('skipped'):
+        L += ['Not scored:', ''] + [f'* {line}' for line in meta['skipped']] + ['']
     if failed:
         L += ['## What failed', '']
         for c in failed:
@@ -120,11 +128,14 @@ def _html(ctx: Context, criteria: Sequence[Criterion], meta: dict[str, Any], out
          f'<title>ewb-check: {e(ctx.law.label)}</title><style>{_CSS}</style></head><body>',
          f'<h1>ewb-check: {e(ctx.law.label)}</h1>',
          f'<p class="verdict {"fail" if failed else "pass"}">{e(head)}</p>',
-         f'<p>Command: <code>{e(meta["command"])}</code><br>Sweep: {meta["scenarios"]} '
-         f'scenarios{" (--quick)" if meta["quick"] else ""}; wall time '
+         f'<p>Command: <code>{e(meta["command"])}</code><br>'
+         f'{e(_sweep_text(criteria, meta))}; wall time '
          f'{meta["wall_s"]:.0f} s.<br>Reference column: the suite\'s '
          f'<code>{e(meta["reference_law"])}</code> on the same case. Every criterion, its '
          f'limit and why: {DOC}.</p>']
+    if meta.get('skipped'):
+        H.append('<p>Not scored:</p><ul>' + ''.join(f'<li>{e(line)}</li>'
+                                                    for line in meta['skipped']) + '</ul>')
     if failed:
         H.append('<h2>What failed</h2>')
         for c in failed:
