@@ -141,6 +141,8 @@ def run_check(args: argparse.Namespace, prog: str, argv: Sequence[str]) -> int:
         say("the suite's asmc on the same battery (the reference column)")
         reference = reference_figures(scenarios, groups)
     out.mkdir(parents=True, exist_ok=True)
+    # The runs of a check before this one (--overwrite) are not this check's.
+    shutil.rmtree(out / 'external', ignore_errors=True)
     ctx = Context(law, args.out, scenarios, reference, _dask_sweep(args), say, groups=groups)
     try:
         criteria = run_battery(ctx)

@@ -27,8 +27,9 @@ from ewb_sim.spec import SpecError
 __all__ = ['check_external', 'run_external', 'bringup_command', 'ExternalRun',
            'ExternalRunError', 'RUN_TIMEOUT_S']
 
-#: Wall time one lockstep run may take, the wait for the node included, s.
-RUN_TIMEOUT_S = 120.0
+#: Wall time one lockstep run may take, the wait for the node included, s (the longest case,
+#: 2.8 s simulated, takes about 10 s on two busy cores).
+RUN_TIMEOUT_S = 60.0
 
 
 class ExternalRunError(RuntimeError):

@@ -35,6 +35,7 @@ from ewb_controller.inputs import DemandPolicy, DemandWatch
 from ewb_runtime.faults import parse_faults
 from ewb_sim.check.battery import MAX_FORCE_N, NOMINAL_MU, SEVERE_N, Context
 from ewb_sim.check.criteria import Criterion, Limit
+from ewb_sim.check.external import ExternalRunError
 from ewb_sim.metrics import SETTLING_BAND, Trace
 
 __all__ = ['FaultCase', 'FAULT_CASES', 'fault_group', 'FaultRun', 'RECOVERY_S',
@@ -153,17 +154,55 @@ def policy_demand(t_s: np.ndarray, last_valid_s: float, value_N: float,
                      for t in t_s])
 
 
+def _not_external(case: FaultCase) -> str:
+    """Why ``case`` cannot be run against an external controller ('' if it can)."""
+    if any(f.startswith('stop:controller') for f in case.faults):
+        return 'ewb-bringup cannot stop a controller it did not start'
+    if any(f.startswith(('rogue-encoder', 'rogue-demand')) for f in case.faults):
+        # In lockstep the launcher holds the plant until the controller has reported the
+        # foreign writer; a node of the user's reports nothing, so the run would hang.
+        return ('in lockstep a second writer needs the controller to report it, which an '
+                'external node does not')
+    return ''
+
+
+#: The criteria a fault case of each kind is judged by.
+KIND_CRITERIA = {'recovery': ('recovery_time_s', 'overshoot_pct'),
+                 'holds': ('max_deviation_N',), 'policy': ('policy_deviation_N',)}
+
+
+def _not_completed(ctx: Context, case: FaultCase, exc: Exception) -> list[Criterion]:
+    """An external node's run of ``case`` that could not complete (e.g. the node stopped
+    answering at the fault): the case's criteria fail, saying so, with the command."""
+    from ewb_sim.check.external import bringup_command
+    spec = ctx.law.spec(force_N=SEVERE_N, mu_profile=repr(NOMINAL_MU),
+                        duration_s=case.duration_s, faults=case.faults)
+    where = f'{case.what} ({"; ".join(case.faults)})'
+    rerun = bringup_command(ctx.law, spec, ctx.rerun_dir(f'faults_{case.key}'))
+    ctx.say(f'faults.{case.key}: the run did not complete: {exc}')
+    return [Criterion(f'faults.{case.key}.{metric}', 'faults', 'the run', where, None,
+                      Limit('==', 0.0), '', rerun, 'a fault must not stop the loop: the run '
+                      'has to reach its end for the case to be judged', '.0f',
+                      f'the run did not complete: {str(exc).partition("; its outputs")[0]}',
+                      None, None)
+            for metric in KIND_CRITERIA[case.kind]]
+
+
 def fault_group(ctx: Context) -> list[Criterion]:
     out: list[Criterion] = []
     peaks: list[tuple[float, str, str]] = []
     nans: list[tuple[int, str, str]] = []
     for case in FAULT_CASES:
-        if ctx.law.external and any(f.startswith('stop:controller') for f in case.faults):
-            ctx.skipped.append(f'faults.{case.key}.*: skipped, ewb-bringup cannot stop a '
-                               'controller it did not start')
+        why = _not_external(case) if ctx.law.external else ''
+        if why:
+            ctx.skipped.append(f'faults.{case.key}.*: skipped, {why}')
             ctx.say(ctx.skipped[-1])
             continue
-        spec, run = _run_case(ctx, case)
+        try:
+            spec, run = _run_case(ctx, case)
+        except ExternalRunError as exc:
+            out += _not_completed(ctx, case, exc)
+            continue
         trace = run.trace
         key = ctx.keep(f'faults_{case.key}', spec, trace, f'fault: {case.what}')
         rerun = ctx.command(spec, key)
@@ -210,6 +249,8 @@ def fault_group(ctx: Context) -> list[Criterion]:
                 f'at {trace.t[k]:.3f} s: {trace.clamp_force_N[k]:.0f} N against '
                 f'{expected[k]:.0f} N', ctx.reference_of(f'{base}.policy_deviation_N', dev),
                 key))
+    if not peaks:
+        return out
     peak, key, where = max(peaks)
     name = 'faults.peak_clamp_force_N'
     out.append(Criterion(
