@@ -115,6 +115,35 @@ def test_the_controller_answers_declines_or_ignores_an_encoder_sample(case, kw, 
         assert math.isfinite(a.voltage_V) and a.output is not None
 
 
+def test_a_law_without_estimates_still_commands_and_publishes_none():
+    """A law whose estimates are NaN (it has none) is obeyed as offline; only the estimates
+    stay off the wire. A NaN command is what the holding voltage replaces."""
+    import dataclasses as dc
+    core, tb, log = controller()
+    law = core.law
+
+    class NoEstimates:
+        def __getattr__(self, name):
+            return getattr(law, name)
+
+        def update(self, t_s, meas, demand_N):
+            return dc.replace(law.update(t_s, meas, demand_N), pad_mu_hat=math.nan,
+                              clamp_force_hat_N=math.nan, brake_force_hat_N=math.nan)
+    core.law = NoEstimates()
+    twin, twin_tb, _ = controller()
+    for c in (core, twin):
+        c.on_demand(0, DEMAND, 1, 20000.0)
+    answers = [feed(core, tb, k) for k in range(4)]
+    # The very commands of the same law with its estimates.
+    assert [a.voltage_V for a in answers] == [feed(twin, twin_tb, k).voltage_V
+                                              for k in range(4)]
+    assert all(a.output is None and math.isfinite(a.voltage_V) for a in answers)
+    assert core.counts['answered'] == 4 and core.counts['without_estimates'] == 4
+    assert [r.message for r in log.reports if r.key == 'law'] == [
+        'control law gave no finite estimates: its commands go out, no pad_mu or clamp-force '
+        'estimate']
+
+
 @pytest.mark.parametrize('timeout_s', [0.01, 0.05, 0.2])
 def test_encoder_silence_is_an_error_one_period_past_the_timeout_and_holds_everything(
         timeout_s):

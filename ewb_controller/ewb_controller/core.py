@@ -48,7 +48,7 @@ __all__ = ['ControllerCore', 'Answer', 'EncoderIn', 'CONTROLLER_COUNTERS']
 CONTROLLER_COUNTERS = ('answered', 'declined', 'published_voltage', 'refused_encoder',
                        'foreign_encoder', 'refused_demand', 'foreign_demand', 'encoder_timeouts',
                        'demand_timeouts', 'skipped_stale', 'saturated_periods', 'refused_force',
-                       'refused_supply', 'lied')
+                       'refused_supply', 'lied', 'without_estimates')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -293,18 +293,26 @@ class ControllerCore:
         self.last_theta = sample.motor_angle_rad
         out = None if self.needs_force and not math.isfinite(force) else \
             self.law.update(t_s, meas, demand)
-        if out is None or not all(math.isfinite(v) for v in (
-                out.voltage_V, out.pad_mu_hat, out.clamp_force_hat_N, out.brake_force_hat_N)):
-            # Never a non-finite number: the law's holding voltage, without estimates.
+        if out is None or not math.isfinite(out.voltage_V):
+            # Never a non-finite command: the law's holding voltage, without estimates.
             self.sink.event('law', Level.WARN, 'control law produced no finite output: '
                             'answered with its holding voltage', at_s=now)
             hold = getattr(self.law, 'hold_voltage', None)
             volts = float(hold(meas)) if hold is not None else 0.0
             return self._command(Answer(sample.stamp_ns, volts, None, demand))
-        self.last_out = out
         self.counts['answered'] += 1
         if out.saturated:
             self.counts['saturated_periods'] += 1
+        if not all(math.isfinite(v) for v in (out.pad_mu_hat, out.clamp_force_hat_N,
+                                              out.brake_force_hat_N)):
+            # A law with no estimate (NaN) still commands, as it does offline; what goes on
+            # the wire is never a non-finite number, so its estimates are not published.
+            if not self.counts['without_estimates']:
+                self.sink.event('law', Level.WARN, 'control law gave no finite estimates: its '
+                                'commands go out, no pad_mu or clamp-force estimate', at_s=now)
+            self.counts['without_estimates'] += 1
+            return self._command(Answer(sample.stamp_ns, out.voltage_V, None, demand))
+        self.last_out = out
         return self._command(Answer(sample.stamp_ns, out.voltage_V, out, demand))
 
     def _command(self, answer: Answer) -> Answer:
