@@ -131,6 +131,8 @@ def test_bringup_refuses_bad_options_before_starting_anything(tmp_path):
     assert r.returncode == 2 and 'full-smc' in r.stderr
     r = bringup(tmp_path / 'x', '--mode', 'realtime', '--cpu-latency-us', '-2')
     assert r.returncode == 2 and '--cpu-latency-us=-2' in r.stderr
+    r = bringup(tmp_path / 'x', '--lockstep-patience', '0')
+    assert r.returncode == 2 and '--lockstep-patience=0: 0.001 to 3600 s' in r.stderr
     assert not (tmp_path / 'x').exists()
     assert ros_processes_of_this_session() == []
 

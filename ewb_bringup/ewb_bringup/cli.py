@@ -18,7 +18,8 @@ from ewb_runtime.entry import single_threaded_blas
 single_threaded_blas()
 
 from ewb_bringup.progress import Progress  # noqa: E402
-from ewb_bringup.run import Scenario, run_scenario  # noqa: E402
+from ewb_bringup.run import LOCKSTEP_PATIENCE_S, Scenario, run_scenario  # noqa: E402
+from ewb_runtime.config import PacerConfig  # noqa: E402
 from ewb_bringup.scenario import corner_list, corner_specs  # noqa: E402
 from ewb_sim.spec import RunSpec, SpecError, add_run_arguments, out_dir_ok  # noqa: E402,E501
 
@@ -71,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='keep the recording of every topic as this bag directory '
                         '(rosbag2 layout, MCAP; must not exist)')
     parser.add_argument('--no-plot', action='store_true', help='skip plot.png')
+    parser.add_argument('--lockstep-patience', type=float, default=LOCKSTEP_PATIENCE_S,
+                        metavar='S', help='lockstep: wall time a node waits for an input or '
+                        'an answer before it goes on without it and says so (a stuck peer, '
+                        'e.g. your own controller) [%(default)s]')
     parser.add_argument('--timeout', type=float, default=600.0, metavar='S',
                         help='give up (exit 1) after this much wall time [%(default)s]')
     parser.add_argument('--live', nargs='?', const=LIVE_PORT, default=None, type=int,
@@ -143,6 +148,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         exc.exit(parser.prog)
     if args.cpu_latency_us is not None and not -1 <= args.cpu_latency_us <= 1_000_000:
         parser.error(f'--cpu-latency-us={args.cpu_latency_us}: -1 (none) or 0..1000000 us')
+    low, high = PacerConfig.__dataclass_fields__['lockstep_timeout_s'].metadata['range']
+    if not low <= args.lockstep_patience <= high:
+        parser.error(f'--lockstep-patience={args.lockstep_patience:g}: {low:g} to {high:g} s')
     if args.live is not None and not 0 <= args.live <= 65535:
         parser.error(f'--live={args.live}: a TCP port is 0..65535')
     if args.record is not None and Path(args.record).exists():
@@ -150,6 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     demand = {ns: spec.demand_profile for ns, spec in specs.items()}
     sc = Scenario(specs, args.mode, demand, args.cpu_latency_us, external)
     sc.plot = not args.no_plot
+    sc.lockstep_patience_s = args.lockstep_patience
     record = Path(args.record) if args.record is not None else None
 
     # On a terminal: one line of simulated time, real-time factor, late periods; else quiet.

@@ -62,6 +62,10 @@ class Scenario:
         self.external = external
         #: Also plot each corner's run (plot.png), as ewb-sim run does.
         self.plot = True
+        #: Lockstep: wall time a node waits for what a period awaits before it goes on
+        #: without it (and says so), s. Long by default: a loaded host must never be the
+        #: reason; short where a stuck peer is what is being looked for.
+        self.lockstep_patience_s = LOCKSTEP_PATIENCE_S
         self.mode = mode
         self.demand = demand          #: per corner: the demand player's profile spec
         self.corners = list(specs)
@@ -127,7 +131,7 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
         # The loops: SCHED_FIFO in realtime, and idle CPUs kept polling while they run where
         # asked (a halted vCPU here wakes late: see Scenario.cpu_latency_us).
         prio: dict[str, Any] = {'realtime_priority': REALTIME_PRIORITY} if rt else \
-            {'lockstep_timeout_s': LOCKSTEP_PATIENCE_S}
+            {'lockstep_timeout_s': sc.lockstep_patience_s}
         if sc.cpu_latency_us >= 0:
             prio['cpu_latency_us'] = sc.cpu_latency_us
         own = node_faults(sc.faults, ns)
@@ -171,7 +175,7 @@ def node_commands(sc: Scenario, record_dir: Path, live_port: int | None = None,
                                    **({'lookahead_s': CORNERS_LOOKAHEAD_S}
                                       if several and not rt else {}),
                                    **({} if rt else {'lockstep_timeout_s':
-                                                     LOCKSTEP_PATIENCE_S,
+                                                     sc.lockstep_patience_s,
                                                      'clock_reliable': True}),
                                    **faults('demand')})]
     if several and not rt:

@@ -30,6 +30,11 @@ __all__ = ['check_external', 'run_external', 'bringup_command', 'ExternalRun',
 #: Wall time one lockstep run may take, the wait for the node included, s (the longest case,
 #: 2.8 s simulated, takes about 10 s on two busy cores).
 RUN_TIMEOUT_S = 60.0
+#: How long a node of the run waits for the external node's answer (or anything else a period
+#: awaits) before it goes on without it, s. The suite's own runs wait 120 s, so that a loaded
+#: host is never the reason; here a node that never answers a case (a sample it holds back for
+#: good) is what is being looked for, and a healthy one answers within milliseconds.
+PATIENCE_S = 10.0
 
 
 class ExternalRunError(RuntimeError):
@@ -63,7 +68,7 @@ def _arguments(law: Any, spec: Any, out: str) -> list[str]:
     from ewb_sim.sweep import command_for_spec
     args = shlex.split(command_for_spec(spec, out))[2:]
     args[args.index('--controller') + 1] = law.controller
-    return ['--mode', 'lockstep', *args]
+    return ['--mode', 'lockstep', '--lockstep-patience', repr(PATIENCE_S), *args]
 
 
 def bringup_command(law: Any, spec: Any, out: str) -> str:
