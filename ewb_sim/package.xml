@@ -16,6 +16,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
   <!-- ewb-sim sweep also needs dask, distributed and pyarrow: there is no rosdep key for
        them, so none is declared here; requirements.txt installs them (pinned) into the venv. -->
   <test_depend>python3-pytest</test_depend>

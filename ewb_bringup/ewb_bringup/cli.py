@@ -21,7 +21,8 @@ from ewb_bringup.progress import Progress  # noqa: E402
 from ewb_bringup.run import LOCKSTEP_PATIENCE_S, Scenario, run_scenario  # noqa: E402
 from ewb_runtime.config import PacerConfig  # noqa: E402
 from ewb_bringup.scenario import corner_list, corner_specs  # noqa: E402
-from ewb_sim.spec import RunSpec, SpecError, add_run_arguments, out_dir_ok  # noqa: E402,E501
+from ewb_sim.spec import (EXTERNAL, RunSpec, SpecError, add_run_arguments,  # noqa: E402
+                          external_controller, out_dir_ok)
 
 __all__ = ['main', 'build_parser', 'LIVE_PORT']
 
@@ -83,22 +84,6 @@ def build_parser() -> argparse.ArgumentParser:
                         f'(ewb-live, a WebSocket server on PORT, default {LIVE_PORT}; '
                         'connect with "Foxglove WebSocket" to ws://127.0.0.1:PORT)')
     return parser
-
-
-#: ``--controller external[:NODE]``: a controller node the user runs, not the suite.
-EXTERNAL = 'external'
-
-
-def external_controller(value: str) -> str | None:
-    """The external controller a ``--controller`` value names: None (not external), ''
-    (the first writer on ewb/motor_voltage) or its node name."""
-    if value != EXTERNAL and not value.startswith(EXTERNAL + ':'):
-        return None
-    name = value[len(EXTERNAL) + 1:]
-    if name and not all(part and (part[0].isalpha() or part[0] == '_') and
-                        part.replace('_', 'a').isalnum() for part in name.lstrip('/').split('/')):
-        raise SpecError(f'--controller={value!r}: {name!r} is not a node name')
-    return name
 
 
 def _check_external(specs: dict[str, RunSpec], external: str) -> None:

@@ -29,7 +29,8 @@ from ewb_plant.simulator import EWBSimulator
 from ewb_plant.time_table import read_time_table
 
 __all__ = ['RunSpec', 'SpecError', 'add_run_arguments', 'spec_from_args', 'run_spec',
-           'load_voltage_profile', 'spec_to_json', 'spec_from_json', 'SCENARIO_FILE']
+           'load_voltage_profile', 'spec_to_json', 'spec_from_json', 'SCENARIO_FILE',
+           'EXTERNAL', 'external_controller']
 
 #: A run's scenario beside its outputs (and in the bag ewb-bringup records): its RunSpec per
 #: corner, as JSON (:func:`spec_to_json`).
@@ -416,3 +417,19 @@ def out_dir_ok(path: str, overwrite: bool = True, resume_marker: str | None = No
     if not os.access(parent, os.W_OK):
         raise SpecError(f'--out={path!r}: {parent} is not writable')
     return p
+
+
+#: ``--controller external[:NODE]``: a controller node the user runs, not the suite.
+EXTERNAL = 'external'
+
+
+def external_controller(value: str) -> str | None:
+    """The external controller a ``--controller`` value names: None (not external), ''
+    (the first writer on ewb/motor_voltage) or its node name."""
+    if value != EXTERNAL and not value.startswith(EXTERNAL + ':'):
+        return None
+    name = value[len(EXTERNAL) + 1:]
+    if name and not all(part and (part[0].isalpha() or part[0] == '_') and
+                        part.replace('_', 'a').isalnum() for part in name.lstrip('/').split('/')):
+        raise SpecError(f'--controller={value!r}: {name!r} is not a node name')
+    return name

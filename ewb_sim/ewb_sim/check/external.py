@@ -19,7 +19,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from ewb_sim.metrics import Trace
 from ewb_sim.spec import SpecError
@@ -58,7 +58,7 @@ def check_external(law: Any) -> None:
     if not _bringup():
         raise SpecError(f'--controller={law.controller!r}: an external controller runs '
                         'through ewb-bringup, which is not installed')
-    from ewb_bringup.cli import external_controller
+    from ewb_sim.spec import external_controller
     external_controller(law.controller)          # a node name that is none: SpecError
 
 
@@ -81,6 +81,19 @@ def _next_dir(root: Path) -> Path:
     return root / f'run{sum(1 for _ in root.iterdir()):03d}'
 
 
+def _bag_messages(bag: Path) -> Iterator[tuple[str, bytes]]:
+    """(topic, CDR bytes) of every message of a rosbag2 MCAP directory, file by file in
+    write order. Read with the MCAP library itself: the recorder's package (ewb-bag's
+    reader) depends on this one."""
+    from mcap.reader import make_reader
+    files = sorted(bag.glob('*.mcap'), key=lambda f: int(f.stem.rsplit('_', 1)[-1])
+                   if f.stem.rsplit('_', 1)[-1].isdigit() else -1)
+    for path in files:
+        with open(path, 'rb') as fh:
+            for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+                yield channel.topic, bytes(message.data)
+
+
 def run_external(law: Any, spec: Any, out: Path) -> ExternalRun:
     """One lockstep run of ``spec`` against the node; its outputs in ``out/external/runNNN``.
 
@@ -92,7 +105,6 @@ def run_external(law: Any, spec: Any, out: Path) -> ExternalRun:
     """
     from ewb_msgs_py import cdr
     from ewb_msgs_py import interface as ifc
-    from ewb_recorder.bag import read_raw
     from ewb_sim.trace import traces_from_messages
     directory = _next_dir(out / 'external')
     bag = directory / 'bag'
@@ -114,7 +126,7 @@ def run_external(law: Any, spec: Any, out: Path) -> ExternalRun:
     voltage_topic = ifc.topic_in('', ifc.MOTOR_VOLTAGE)
     non_finite = 0
     messages = []
-    for topic, _, data in read_raw(bag, log_time_order=False):
+    for topic, data in _bag_messages(bag):
         messages.append((topic, data))
         if topic == voltage_topic and not math.isfinite(cdr.decode_vector3(data)[2]):
             non_finite += 1
