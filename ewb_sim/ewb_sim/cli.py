@@ -81,13 +81,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_bode_parser(sub)
     swp = sub.add_parser('sweep', help='robustness campaign: many scenarios batched on Dask; '
                          'writes results.parquet, summary.json, map_*.png (resumes)')
-    swp.add_argument('--spec', required=True, metavar='SPEC.yaml',
-                     help='sweep spec: scenarios, seed, base, vary, criteria (README)')
+    swp.add_argument('--spec', default=None, metavar='SPEC.yaml',
+                     help='sweep spec of a corner: scenarios, seed, base, vary, criteria '
+                     '(docs/campaigns.md); or --vehicle')
     swp.add_argument('--out', required=True, metavar='DIR', help='output directory')
     swp.add_argument('--scheduler', default=None, metavar='tcp://HOST:8786',
                      help='a running Dask scheduler [an embedded LocalCluster]')
     swp.add_argument('--workers', type=int, default=None, metavar='N',
                      help='workers of the embedded LocalCluster [one per core]')
+    from ewb_sim.vehicle_sweep import add_vehicle_sweep_arguments
+    add_vehicle_sweep_arguments(swp)
     for name in ('run', 'reproduce', 'bode', 'sweep'):
         resume = ' (a sweep directory is resumed without it)' if name == 'sweep' else ''
         sub.choices[name].add_argument(
@@ -97,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
     from ewb_sim.vehicle_cli import add_vehicle_parser
     add_vehicle_parser(sub)
     return parser
+
+
+def sub_parser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    """The parser of the sub-command ``name``."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    found: argparse.ArgumentParser = sub.choices[name]
+    return found
 
 
 def _entries(out: Path) -> dict[str, tuple[int, int, int]]:
@@ -148,7 +158,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return code
         if args.command == 'sweep':
             from ewb_sim.sweep import main_sweep
-            code = main_sweep(args)
+            from ewb_sim.vehicle_sweep import check_sweep_mode, main_vehicle_sweep
+            check_sweep_mode(args, sub_parser(parser, 'sweep'))
+            code = main_vehicle_sweep(args) if args.vehicle else main_sweep(args)
             _name_replaced(f'{parser.prog} sweep', out, before)
             return code
         if args.command == 'reproduce':

@@ -523,17 +523,43 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Callable[[
     return client, close
 
 
-def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
-              workers: int | None = None, progress: Progress | None = None,
-              say: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run (or resume) a sweep into ``out``; return the summary (also ``summary.json``)."""
+@dataclasses.dataclass(frozen=True)
+class ChunkedRun:
+    """What :func:`run_chunks` did: where the chunks are and how much it computed."""
+
+    root: Path
+    chunks: int
+    fresh: int
+    resumed: int
+    wall_s: float
+    compute_s: float
+    workers_used: tuple[str, ...]
+
+    def timing(self) -> dict[str, Any]:
+        """summary.json's figures of the run (scenarios computed and resumed, seconds)."""
+        return {'computed_scenarios': self.fresh, 'resumed_scenarios': self.resumed,
+                'wall_s': self.wall_s,
+                'scenarios_per_s': self.fresh / self.wall_s if self.wall_s > 0 and self.fresh
+                else None,
+                'worker_compute_s': self.compute_s}
+
+
+def run_chunks(out: Path, digest: str, total: int, chunk: int,
+               rows: Callable[[int, int], list[Any]], task: Callable[[list[Any]], dict[str, Any]],
+               write: Callable[[Path, int, dict[str, Any]], None], scheduler: str | None,
+               workers: int | None, progress: Progress | None,
+               say: Callable[[str], None]) -> ChunkedRun:
+    """Run the chunks of a campaign that are not yet in ``out/chunks/<digest>/`` on Dask.
+
+    ``rows(start, end)`` gives a chunk's inputs, ``task`` (run on a worker) its result, and
+    ``write(path, start, result)`` stores it as it arrives: a chunk on disk is never computed
+    again, so a campaign interrupted anywhere resumes.
+    """
     from distributed import as_completed
     out.mkdir(parents=True, exist_ok=True)
-    root = out / 'chunks' / spec.digest()
+    root = out / 'chunks' / digest
     root.mkdir(parents=True, exist_ok=True)
-    values = spec.values()
-    total = spec.total
-    bounds = [(s, min(s + spec.chunk, total)) for s in range(0, total, spec.chunk)]
+    bounds = [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
     done = [i for i in range(len(bounds)) if _chunk_path(root, i).exists()]
     todo = [i for i in range(len(bounds)) if i not in set(done)]
     resumed = sum(bounds[i][1] - bounds[i][0] for i in done)
@@ -553,16 +579,13 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
             futures = {}
             for i in todo:
                 s, e = bounds[i]
-                rows = [{**spec.base, **{a.key: values[a.key][j] for a in spec.axes}}
-                        for j in range(s, e)]
-                fut = client.submit(run_chunk, rows, pure=False,
-                                    key=f'ewb-chunk-{spec.digest()}-{i}')
+                fut = client.submit(task, rows(s, e), pure=False, key=f'ewb-chunk-{digest}-{i}')
                 futures[fut] = i
             for fut in as_completed(futures):
                 i = futures[fut]
                 result = fut.result()
                 s, e = bounds[i]
-                _write_chunk(_chunk_path(root, i), spec, s, values, result)
+                write(_chunk_path(root, i), s, result)
                 fresh += e - s
                 compute_s += result['wall_s']
                 if result.get('worker'):
@@ -573,13 +596,30 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
             close()
     else:
         progress.close()
-    wall = time.monotonic() - t0
-    table = _collect(root, len(bounds))
+    return ChunkedRun(root, len(bounds), fresh, resumed, time.monotonic() - t0, compute_s,
+                      tuple(sorted(used)))
+
+
+def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
+              workers: int | None = None, progress: Progress | None = None,
+              say: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run (or resume) a sweep into ``out``; return the summary (also ``summary.json``)."""
+    values = spec.values()
+
+    def rows(s: int, e: int) -> list[dict[str, Any]]:
+        return [{**spec.base, **{a.key: values[a.key][j] for a in spec.axes}}
+                for j in range(s, e)]
+
+    def write(path: Path, start: int, result: dict[str, Any]) -> None:
+        _write_chunk(path, spec, start, values, result)
+    run = run_chunks(out, spec.digest(), spec.total, spec.chunk, rows, run_chunk, write,
+                     scheduler, workers, progress, say)
+    table = _collect(run.root, run.chunks)
     table = _with_criteria(table, spec)
     import pyarrow.parquet as pq
     pq.write_table(table, out / 'results.parquet')
-    summary = _summary(table, spec, out, wall, fresh, resumed, compute_s)
-    summary['workers_used'] = sorted(used)
+    summary = _summary(table, spec, out, run)
+    summary['workers_used'] = list(run.workers_used)
     (out / 'summary.json').write_text(json.dumps(summary, indent=2, default=_json_default)
                                       + '\n')
     summary['maps'] = write_maps(table, spec, out)
@@ -619,8 +659,7 @@ def _floats(table: Any, name: str) -> np.ndarray:
                      for v in table.column(name).to_pylist()])
 
 
-def _summary(table: Any, spec: SweepSpec, out: Path, wall: float, fresh: int, resumed: int,
-             compute_s: float) -> dict[str, Any]:
+def _summary(table: Any, spec: SweepSpec, out: Path, run: ChunkedRun) -> dict[str, Any]:
     n = table.num_rows
     passed = np.array(table.column('pass').to_pylist(), dtype=bool)
     errors = [e for e in table.column('error').to_pylist() if e is not None]
@@ -655,9 +694,7 @@ def _summary(table: Any, spec: SweepSpec, out: Path, wall: float, fresh: int, re
             for c in spec.criteria},
         'invalid_scenarios': len(errors),
         'diverged': int(sum(1 for v in table.column('diverged').to_pylist() if v)),
-        'computed_scenarios': fresh, 'resumed_scenarios': resumed,
-        'wall_s': wall, 'scenarios_per_s': fresh / wall if wall > 0 and fresh else None,
-        'worker_compute_s': compute_s,
+        **run.timing(),
         'worst': worst,
     }
 

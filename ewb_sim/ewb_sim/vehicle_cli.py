@@ -42,86 +42,91 @@ def add_vehicle_parser(sub: Any) -> None:
     p.add_argument('--no-plot', action='store_true', help='skip plot.png')
 
 
-def add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
+def add_vehicle_arguments(p: Any, skip: tuple[str, ...] = ()) -> None:
     """The options of a stop (``ewb-sim vehicle``'s and ``ewb-bringup --vehicle``'s; read by
-    :func:`ewb_vehicle.spec.spec_from_options`)."""
+    :func:`ewb_vehicle.spec.spec_from_options`) on ``p`` (a parser or an argument group), but
+    for those named in ``skip`` (``'--surface'``, ...): a vehicle sweep draws them itself."""
+
+    def add(flag: str, **kwargs: Any) -> None:
+        if flag not in skip:
+            p.add_argument(flag, **kwargs)
     from ewb_vehicle.abs import ABS_MODES
     from ewb_vehicle.spec import (ACTUATORS, CORNER_CONTROLLERS, DEFAULT_PAD_MU,
                                   DEFAULT_SCREW_EFFICIENCY, VehicleSpec)
     from ewb_vehicle.tyre import SURFACES, TYRE_MODELS
     d = VehicleSpec.__dataclass_fields__
-    p.add_argument('--surface', default=d['surface'].default, metavar='SURFACE',
-                   help=f'road surface under every wheel: {", ".join(SURFACES)} [%(default)s]')
-    p.add_argument('--surface-left', default=None, metavar='SURFACE',
-                   help='split-mu: the surface under the left wheels [--surface]')
-    p.add_argument('--surface-right', default=None, metavar='SURFACE',
-                   help='split-mu: the surface under the right wheels [--surface]')
-    p.add_argument('--surface-change', action='append', default=None,
-                   metavar='[SIDE:]X_M:SURFACE',
-                   help='from X_M metres along the road (the front axle starts at 0) the '
-                   'surface is SURFACE, on one side or both; repeatable')
-    p.add_argument('--speed-kmh', default=d['speed_kmh'].default, metavar='KMH',
-                   help='initial speed [%(default)s]')
-    p.add_argument('--abs', metavar='{' + ','.join(ABS_MODES) + '}',
-                   default=d['abs'].default,
-                   help='anti-lock law: off (the distributed pedal), rule (phase-plane rules), '
-                   'slip (PD/PI on the estimated slip) [%(default)s]')
-    p.add_argument('--pedal', default=d['pedal'].default, metavar='SPEC',
-                   help='the pedal: the FRONT clamp-force demand in N as a demand profile '
-                   '(step:F[,T_S], modified:F[,RISE_S], ...; the rear gets its share) '
-                   '[%(default)s]')
-    p.add_argument('--distribution', metavar='{static,load}',
-                   default=d['distribution'].default,
-                   help='front/rear split: static (ideal at 0.8 g) or load (ideal at the '
-                   'estimated deceleration) [%(default)s]')
-    p.add_argument('--tyre', metavar='{' + ','.join(TYRE_MODELS) + '}',
-                   default=d['tyre'].default,
-                   help='tyre-road friction model [%(default)s]')
-    p.add_argument('--speed-term', default=d['speed_term_s_m'].default,
-                   metavar='C4', help="the tyre's speed term exp(-c4 v), s/m; 0 off "
-                   '(published 0.02-0.04) [%(default)s]')
-    p.add_argument('--actuator', metavar='{' + ','.join(ACTUATORS) + '}',
-                   default=d['actuator'].default,
-                   help='the corners: the EWB with its controller, or the ideal actuator '
-                   '(clamp force = demand) [%(default)s]')
-    p.add_argument('--controller', metavar='{' + ','.join(CORNER_CONTROLLERS) + '}',
-                   default=d['controller'].default,
-                   help="each EWB corner's law: adaptive SMC, fixed SMC, PI baseline "
-                   '[%(default)s]')
-    p.add_argument('--reference', metavar='{step,modified}', default=d['reference'].default,
-                   help='asmc/smc reference shaping (modified re-plans 0.2 s at every demand '
-                   'change: too slow for ABS) [%(default)s]')
-    p.add_argument('--sliding-law', metavar='{paper,time-optimal}',
-                   default=d['sliding_law'].default,
-                   help='asmc/smc sliding law [%(default)s]')
-    p.add_argument('--mu', default=None, metavar='X|fl=X,...',
-                   help='pad friction mu_p, every corner or per corner '
-                   f'[{",".join(map(str, DEFAULT_PAD_MU))}]')
-    p.add_argument('--eta', default=None, metavar='X|fl=X,...',
-                   help='screw efficiency eta_p, every corner or per corner '
-                   f'[{",".join(map(str, DEFAULT_SCREW_EFFICIENCY))}]')
-    p.add_argument('--aero', action=argparse.BooleanOptionalAction, default=None,
-                   help='aerodynamic drag [the vehicle parameter file: on]')
-    p.add_argument('--rolling', action=argparse.BooleanOptionalAction, default=None,
-                   help='rolling resistance [the vehicle parameter file: on]')
-    p.add_argument('--sensor-teeth', default=None, metavar='N',
-                   help='tone-wheel teeth of the wheel-speed sensors; 0 exact [file: 0]')
-    p.add_argument('--vehicle-params', default=None, metavar='FILE.yaml',
-                   help='vehicle parameter file [ewb_vehicle/config/midsize_car.yaml]')
-    p.add_argument('--params', default=None, metavar='FILE.yaml',
-                   help='EWB parameter file [the nominal set]')
-    p.add_argument('--rate', default=d['rate_hz'].default, metavar='HZ',
-                   help='control rate of the corners and the ABS [%(default)s]')
-    p.add_argument('--max-time', default=None, metavar='S',
-                   help='give up after this long [twice the locked stop on the slipperiest '
-                   'surface + 2 s]')
-    p.add_argument('--fault', action='append', default=None, metavar='SPEC',
-                   help='a corner fault, [CORNER/]KIND[:ARG...]@T[+D] (no corner: every '
-                   'corner): kill:controller, stop:controller (+D), lie:controller:V, '
-                   'nan-encoder, loss:encoder|command:P%%, bad-stamp:encoder:S, drop:command; '
-                   'repeatable, with the semantics of a lockstep ROS run; writes faults.json')
-    p.add_argument('--fault-seed', default=d['fault_seed'].default, metavar='N',
-                   help="seed of the schedule's random losses [%(default)s]")
+    add('--surface', default=d['surface'].default, metavar='SURFACE',
+        help=f'road surface under every wheel: {", ".join(SURFACES)} [%(default)s]')
+    add('--surface-left', default=None, metavar='SURFACE',
+        help='split-mu: the surface under the left wheels [--surface]')
+    add('--surface-right', default=None, metavar='SURFACE',
+        help='split-mu: the surface under the right wheels [--surface]')
+    add('--surface-change', action='append', default=None,
+        metavar='[SIDE:]X_M:SURFACE',
+        help='from X_M metres along the road (the front axle starts at 0) the '
+        'surface is SURFACE, on one side or both; repeatable')
+    add('--speed-kmh', default=d['speed_kmh'].default, metavar='KMH',
+        help='initial speed [%(default)s]')
+    add('--abs', metavar='{' + ','.join(ABS_MODES) + '}',
+        default=d['abs'].default,
+        help='anti-lock law: off (the distributed pedal), rule (phase-plane rules), '
+        'slip (PD/PI on the estimated slip) [%(default)s]')
+    add('--pedal', default=d['pedal'].default, metavar='SPEC',
+        help='the pedal: the FRONT clamp-force demand in N as a demand profile '
+        '(step:F[,T_S], modified:F[,RISE_S], ...; the rear gets its share) '
+        '[%(default)s]')
+    add('--distribution', metavar='{static,load}',
+        default=d['distribution'].default,
+        help='front/rear split: static (ideal at 0.8 g) or load (ideal at the '
+        'estimated deceleration) [%(default)s]')
+    add('--tyre', metavar='{' + ','.join(TYRE_MODELS) + '}',
+        default=d['tyre'].default,
+        help='tyre-road friction model [%(default)s]')
+    add('--speed-term', default=d['speed_term_s_m'].default,
+        metavar='C4', help="the tyre's speed term exp(-c4 v), s/m; 0 off "
+        '(published 0.02-0.04) [%(default)s]')
+    add('--actuator', metavar='{' + ','.join(ACTUATORS) + '}',
+        default=d['actuator'].default,
+        help='the corners: the EWB with its controller, or the ideal actuator '
+        '(clamp force = demand) [%(default)s]')
+    add('--controller', metavar='{' + ','.join(CORNER_CONTROLLERS) + '}',
+        default=d['controller'].default,
+        help="each EWB corner's law: adaptive SMC, fixed SMC, PI baseline "
+        '[%(default)s]')
+    add('--reference', metavar='{step,modified}', default=d['reference'].default,
+        help='asmc/smc reference shaping (modified re-plans 0.2 s at every demand '
+        'change: too slow for ABS) [%(default)s]')
+    add('--sliding-law', metavar='{paper,time-optimal}',
+        default=d['sliding_law'].default,
+        help='asmc/smc sliding law [%(default)s]')
+    add('--mu', default=None, metavar='X|fl=X,...',
+        help='pad friction mu_p, every corner or per corner '
+        f'[{",".join(map(str, DEFAULT_PAD_MU))}]')
+    add('--eta', default=None, metavar='X|fl=X,...',
+        help='screw efficiency eta_p, every corner or per corner '
+        f'[{",".join(map(str, DEFAULT_SCREW_EFFICIENCY))}]')
+    add('--aero', action=argparse.BooleanOptionalAction, default=None,
+        help='aerodynamic drag [the vehicle parameter file: on]')
+    add('--rolling', action=argparse.BooleanOptionalAction, default=None,
+        help='rolling resistance [the vehicle parameter file: on]')
+    add('--sensor-teeth', default=None, metavar='N',
+        help='tone-wheel teeth of the wheel-speed sensors; 0 exact [file: 0]')
+    add('--vehicle-params', default=None, metavar='FILE.yaml',
+        help='vehicle parameter file [ewb_vehicle/config/midsize_car.yaml]')
+    add('--params', default=None, metavar='FILE.yaml',
+        help='EWB parameter file [the nominal set]')
+    add('--rate', default=d['rate_hz'].default, metavar='HZ',
+        help='control rate of the corners and the ABS [%(default)s]')
+    add('--max-time', default=None, metavar='S',
+        help='give up after this long [twice the locked stop on the slipperiest '
+        'surface + 2 s]')
+    add('--fault', action='append', default=None, metavar='SPEC',
+        help='a corner fault, [CORNER/]KIND[:ARG...]@T[+D] (no corner: every '
+        'corner): kill:controller, stop:controller (+D), lie:controller:V, '
+        'nan-encoder, loss:encoder|command:P%%, bad-stamp:encoder:S, drop:command; '
+        'repeatable, with the semantics of a lockstep ROS run; writes faults.json')
+    add('--fault-seed', default=d['fault_seed'].default, metavar='N',
+        help="seed of the schedule's random losses [%(default)s]")
 
 
 def spec_from_vehicle_args(args: argparse.Namespace) -> Any:
