@@ -12,7 +12,8 @@ PKGS := ewb_msgs_py ewb_runtime ewb_plant ewb_controller ewb_vehicle ewb_sim ewb
 PKG_FILES := $(shell find $(PKGS) -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.cfg' \
 	-o -name 'package.xml' -o -path '*/resource/*' \) -not -path '*/build/*' 2>/dev/null)
 
-.PHONY: setup demo test lint bench faults longrun reproduce bags clean campaign
+.PHONY: setup demo test lint bench faults longrun reproduce bags clean campaign \
+	campaign-vehicle
 
 setup: $(STAMP)
 
@@ -79,6 +80,18 @@ campaign: setup
 	$(VENV)/bin/ewb-sim sweep --spec ewb_sim/ewb_sim/specs/campaign.yaml --out out/campaign
 	$(VENV)/bin/ewb-sim sweep --spec ewb_sim/ewb_sim/specs/campaign_calibrated.yaml \
 		--out out/campaign_calibrated
+
+# The vehicle campaigns of docs/campaigns.md: 75 draws of the four corners' pad friction and
+# screw efficiency, each stopped from 100 km/h on dry and on wet asphalt (150 stops, the
+# rule-based ABS), with a realistic spread and with the driver guard's whole range. Each resumes
+# where it stopped; out/campaign_vehicle*/summary.json hold the answer.
+VEHICLE_CAMPAIGN := --vehicle --surfaces dry_asphalt,wet_asphalt --speeds-kmh 100 --samples 75 \
+	--seed 1 --abs rule
+campaign-vehicle: setup
+	$(VENV)/bin/ewb-sim sweep $(VEHICLE_CAMPAIGN) --mu-spread 0.3:0.42 --eta-spread 0.6:0.7 \
+		--out out/campaign_vehicle
+	$(VENV)/bin/ewb-sim sweep $(VEHICLE_CAMPAIGN) --mu-spread 0.2:0.6 --eta-spread 0.585:0.715 \
+		--out out/campaign_vehicle_wide
 
 reproduce: setup
 	$(VENV)/bin/ewb-sim reproduce --out out/reproduce --overwrite
