@@ -153,16 +153,18 @@ def test_a_resumed_campaign_recomputes_nothing_already_done(campaign, bin_dir, t
 
 
 def test_off_asphalt_the_distance_and_mfdd_criteria_are_not_judged():
-    table = pa.table({'surface': ['snow', 'dry_asphalt', 'snow'],
-                      'mfdd_to_peak': [0.50, 0.95, 0.70],
-                      'distance_to_ideal': [1.60, 1.10, 1.30],
-                      'longest_lock_s': [0.02, 0.03, 0.15],
-                      'max_clamp_force_N': [30e3, 59e3, 30e3]})
+    table = pa.table({'surface': ['snow', 'dry_asphalt', 'snow', 'ice', 'wet_asphalt'],
+                      'stopped': [True, True, True, False, True],
+                      'mfdd_to_peak': [0.50, 0.95, 0.70, None, 0.91],
+                      'distance_to_ideal': [1.60, 1.10, 1.30, None, 1.10],
+                      'longest_lock_s': [0.02, 0.03, 0.15, 0.0, 0.0],
+                      'max_clamp_force_N': [30e3, 59e3, 30e3, 30e3, 61e3]})
     t = _with_acceptance(table).to_pydict()
-    assert t['pass_mfdd_to_peak'] == [None, True, None]
-    assert t['pass_distance_to_ideal'] == [None, True, None]
-    assert t['pass_longest_lock_s'] == [True, True, False]
-    assert t['pass'] == [True, True, False]
+    assert t['pass_mfdd_to_peak'] == [None, True, None, None, False]
+    assert t['pass_distance_to_ideal'] == [None, True, None, None, True]
+    assert t['pass_longest_lock_s'] == [True, True, False, True, True]
+    assert t['pass_max_clamp_force_N'] == [True, True, True, True, False]
+    assert t['pass'] == [True, True, False, False, False]      # a car that never stopped fails
 
 
 BAD = [
@@ -171,6 +173,7 @@ BAD = [
     (['--surfaces', 'dry_asphalt,,snow'], "--surfaces='dry_asphalt,,snow': expected a"),
     (['--speeds-kmh', '30,fast'], "--speeds-kmh='30,fast': 'fast' is not a number"),
     (['--speeds-kmh', '-5'], "--speeds-kmh='-5': must lie in (0, 300]"),
+    (['--speeds-kmh', '30,30.0'], "--speeds-kmh='30,30.0': a speed is given twice"),
     (['--mu-spread', '0.5:0.3'], "--mu-spread='0.5:0.3': empty range"),
     (['--mu-spread', '0.3'], "--mu-spread='0.3': expected LO:HI"),
     (['--mu-spread', '0.3:0.7'], "--mu-spread='0.3:0.7': must lie in (0, 0.6]"),

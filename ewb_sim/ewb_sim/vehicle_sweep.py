@@ -32,6 +32,7 @@ import numpy as np
 
 from ewb_sim.spec import SpecError
 from ewb_sim.sweep import WORST_ROWS, Criterion, Progress, run_chunks
+from ewb_vehicle.params import CORNERS
 
 __all__ = ['VehicleSweep', 'ACCEPTANCE', 'ASPHALT_ONLY', 'DISTRIBUTION_METRICS',
            'DRAWN_COLUMNS', 'VEHICLE_OPTIONS', 'SWEEP_SKIPS', 'vehicle_sweep_from_args',
@@ -63,14 +64,9 @@ VEHICLE_OPTIONS = ('abs', 'pedal', 'distribution', 'tyre', 'speed_term', 'actuat
 DEFAULT_CHUNK = 4
 
 
-def _corners() -> tuple[str, ...]:
-    from ewb_vehicle.params import CORNERS
-    return tuple(CORNERS)
-
-
 #: The drawn values' columns.
 DRAWN_COLUMNS = tuple(f'{name}_{c}' for name in ('pad_mu', 'screw_efficiency')
-                      for c in ('fl', 'fr', 'rl', 'rr'))
+                      for c in CORNERS)
 
 
 def _fail(option: str, value: Any, reason: str) -> SpecError:
@@ -117,19 +113,17 @@ class VehicleSweep:
     def options(self) -> list[dict[str, Any]]:
         """Every stop's options as ``ewb_vehicle.spec.spec_from_options`` reads them."""
         mu, eta = self.draws()
-        corners = _corners()
         rows = []
         for i in range(self.samples):
             for surface, speed in self.grid:
                 rows.append({**dict(self.base), 'surface': surface, 'speed_kmh': speed,
-                             'mu': _per_corner_text(corners, mu[i]),
-                             'eta': _per_corner_text(corners, eta[i])})
+                             'mu': _per_corner_text(mu[i]), 'eta': _per_corner_text(eta[i])})
         return rows
 
 
-def _per_corner_text(corners: Sequence[str], values: np.ndarray) -> str:
+def _per_corner_text(values: np.ndarray) -> str:
     # repr round-trips a float exactly: the rerun command brakes with the drawn values.
-    return ','.join(f'{c}={float(v)!r}' for c, v in zip(corners, values))
+    return ','.join(f'{c}={float(v)!r}' for c, v in zip(CORNERS, values))
 
 
 def _spread(option: str, text: Any) -> tuple[float, float]:
@@ -176,6 +170,8 @@ def vehicle_sweep_from_args(args: Any) -> VehicleSweep:
             speeds.append(float(text))
         except ValueError:
             raise _fail('--speeds-kmh', args.speeds_kmh, f'{text!r} is not a number') from None
+    if len(set(speeds)) != len(speeds):
+        raise _fail('--speeds-kmh', args.speeds_kmh, 'a speed is given twice')
     mu = _spread('--mu-spread', args.mu_spread)
     eta = _spread('--eta-spread', args.eta_spread)
     samples = _whole('--samples', args.samples, 1)
@@ -268,14 +264,13 @@ def _write_chunk(path: Path, start: int, options: list[dict[str, Any]], result: 
     import pyarrow as pa
     import pyarrow.parquet as pq
     rows = options[start:start + len(result['metrics'])]
-    corners = _corners()
     cols: dict[str, Any] = {
         'scenario': pa.array(range(start, start + len(rows)), pa.int64()),
         'surface': pa.array([r['surface'] for r in rows], pa.string()),
         'speed_kmh': pa.array([float(r['speed_kmh']) for r in rows], pa.float64())}
     for name, option in (('pad_mu', 'mu'), ('screw_efficiency', 'eta')):
         values = [dict(item.split('=') for item in r[option].split(',')) for r in rows]
-        for c in corners:
+        for c in CORNERS:
             cols[f'{name}_{c}'] = pa.array([float(v[c]) for v in values], pa.float64())
     for key in result['metrics'][0]:
         vals = [m.get(key) for m in result['metrics']]
@@ -290,10 +285,11 @@ def _write_chunk(path: Path, start: int, options: list[dict[str, Any]], result: 
 
 
 def _with_acceptance(table: Any) -> Any:
-    """``pass_<metric>`` per criterion (null where it is not judged) and ``pass``."""
+    """``pass_<metric>`` per criterion (null where it is not judged) and ``pass``: every
+    judged criterion met by a car that stopped."""
     import pyarrow as pa
     asphalt = np.array([s.endswith('asphalt') for s in table.column('surface').to_pylist()])
-    all_ok = np.ones(table.num_rows, dtype=bool)
+    all_ok = np.array(table.column('stopped').to_pylist(), dtype=bool)
     for c in ACCEPTANCE:
         ok = c.passes(_floats(table, c.metric))
         judged = asphalt if c.metric in ASPHALT_ONLY else np.ones_like(asphalt)
