@@ -104,7 +104,7 @@ def run_external(law: Any, spec: Any, out: Path) -> ExternalRun:
         its lockstep waits gave up (then its figures would hang on the wall clock).
     """
     from ewb_msgs_py import cdr
-    from ewb_msgs_py import interface as ifc
+    from ewb_msgs_py import names as ifc    # the names alone: no rclpy offline
     from ewb_sim.trace import traces_from_messages
     directory = _next_dir(out / 'external')
     bag = directory / 'bag'
