@@ -123,10 +123,7 @@ class ControllerNode(Node):
             core.watch.policy = self.params.config(DemandPolicy)
         if 'encoder_timeout_s' in changed:
             core.encoder_timeout_s = float(changed['encoder_timeout_s'])
-        if 'lockstep_awaits' in changed:
-            self.pacer.set_awaits(changed['lockstep_awaits'])
-        if 'lockstep_holds_s' in changed:
-            self.pacer.set_holds(changed['lockstep_holds_s'])
+        self.pacer.apply_parameters(changed)
 
     # -- diagnostics ----------------------------------------------------------------------------
     def _ok_message(self) -> str:

@@ -59,8 +59,7 @@ class DemandNode(Node):
     def _apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
         if 'profile' in changed:
             self.player.profile = parse_demand_profile(changed['profile'])
-        if 'lockstep_holds_s' in changed:
-            self.pacer.set_holds(changed['lockstep_holds_s'])
+        self.pacer.apply_parameters(changed)
 
     def _ok_message(self) -> str:
         return 'publishing'

@@ -185,10 +185,7 @@ class PlantNode(Node):
             self.core.sim.pad_mu_profile = parse_mu_profile(changed['pad_mu'])
         if 'screw_efficiency' in changed:
             self.core.sim.screw_efficiency = float(changed['screw_efficiency'])
-        if 'lockstep_awaits' in changed:
-            self.pacer.set_awaits(changed['lockstep_awaits'])
-        if 'lockstep_holds_s' in changed:
-            self.pacer.set_holds(changed['lockstep_holds_s'])
+        self.pacer.apply_parameters(changed)
 
     # -- diagnostics ----------------------------------------------------------------------------
     def _ok_message(self) -> str:

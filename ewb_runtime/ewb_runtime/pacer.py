@@ -135,6 +135,13 @@ class Pacer:
     def set_holds(self, text: str) -> None:
         """New hold points (the node's parameter changed)."""
 
+    def apply_parameters(self, changed: dict[str, Any]) -> None:
+        """The pacer's own parameters among a node's just-changed ones."""
+        if 'lockstep_awaits' in changed:
+            self.set_awaits(changed['lockstep_awaits'])
+        if 'lockstep_holds_s' in changed:
+            self.set_holds(changed['lockstep_holds_s'])
+
     def awaits(self, name: str) -> bool:
         return name in self._awaits
 

@@ -87,8 +87,7 @@ class AbsNode(Node):
         read_spec(values)
 
     def _apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
-        if 'lockstep_holds_s' in changed:
-            self.pacer.set_holds(changed['lockstep_holds_s'])
+        self.pacer.apply_parameters(changed)
 
     def _ok_message(self) -> str:
         return 'braking' if self.answered else 'waiting for the wheel speeds'

@@ -166,10 +166,7 @@ class VehicleNode(Node):
         config_from_values(DriverConfig, values)
 
     def _apply(self, values: dict[str, Any], changed: dict[str, Any]) -> None:
-        if 'lockstep_awaits' in changed:
-            self.pacer.set_awaits(changed['lockstep_awaits'])
-        if 'lockstep_holds_s' in changed:
-            self.pacer.set_holds(changed['lockstep_holds_s'])
+        self.pacer.apply_parameters(changed)
 
     # -- diagnostics ----------------------------------------------------------------------------
     def _ok_message(self) -> str:
