@@ -1,6 +1,6 @@
 """``ewb-check``: the suite's asmc passes every criterion of the battery; each deliberately flawed
 variant of it (examples/flawed_laws.py) fails exactly the criteria its flaw targets, each named
-in words with the command that reruns the case - and that command reproduces the figure; bad
+in words with the command that runs the case again - and that command reproduces the figure; bad
 input is one line and exit 2 with nothing written. Offline and deterministic (``--quick``: a
 sweep of 200 scenarios; the fault cases in the supervised corner loop, simulated time)."""
 
@@ -99,7 +99,7 @@ def test_a_flawed_law_fails_exactly_what_its_flaw_targets(checked, law):
     assert f'FAIL: {len(failed)} of 45 criteria failed' in md
     for name in failed:
         c = criteria[name]
-        # In words, with the command that reruns it (the plug-in found where it lies).
+        # In words, with the command that runs it again (the plug-in found where it lies).
         assert c['rerun'].startswith(f'PYTHONPATH={EXAMPLES} ewb-sim run --controller {law} ')
         assert f'**{name}**' in md and f'`{c["rerun"]}`' in md
         assert c['reference_figure'] is not None

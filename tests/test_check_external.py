@@ -88,7 +88,7 @@ def test_an_external_node_is_scored_like_its_offline_twin(tmp_path, ewb_domain):
         assert c['reference_figure'] == b[name]['reference_figure'], name
     failed = {n for n, c in a.items() if not c['pass']}
     assert 'paper.mu0.6.overshoot_pct' in failed and 'paper.mu0.35.overshoot_pct' not in failed
-    # Each failure's command reruns it against the node, through the launcher.
+    # Each failure's command runs it again against the node, through the launcher.
     rerun = a['paper.mu0.6.overshoot_pct']['rerun']
     assert rerun.startswith('ewb-bringup --mode lockstep --lockstep-patience 10.0 '
                             '--controller external:/my_controller ')
