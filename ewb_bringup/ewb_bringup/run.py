@@ -204,6 +204,20 @@ class _Interrupted(Exception):
     """SIGINT or SIGTERM to the launcher: stop the nodes, write what was recorded, exit 130."""
 
 
+#: What ends a run's loop early (the launcher's, one corner's or the vehicle's).
+RUN_ENDINGS = (_Failure, RuntimeError, FileNotFoundError, _Interrupted)
+
+
+def how_the_run_ended(exc: BaseException, say: Callable[[str], None]) -> tuple[int, bool]:
+    """Say why the run's loop ended early; its exit status, and whether a node may have died
+    (then the nodes' own exit codes are not reported again)."""
+    if isinstance(exc, _Interrupted):
+        say(f'interrupted by {exc}: stopping the nodes, writing what was recorded')
+        return 130, True
+    say(str(exc))
+    return 1, isinstance(exc, _Failure)
+
+
 class _Signals:
     """SIGINT/SIGTERM are noted, never acted on inside whatever line runs (a process being
     started, rclpy's own code): :meth:`check`, called where the launcher waits, raises
@@ -304,15 +318,8 @@ def run_scenario(sc: Scenario, out: Path, timeout_s: float, record: Path | None,
                 raise _Failure(f'timed out after {timeout_s:g} s')
             progress({'wall_s': time.monotonic() - t_run, 'plants': {
                 p: watch.latest[p].values for p in plants.values() if p in watch.latest}})
-    except _Failure as exc:
-        say(str(exc))
-        status, died = 1, True
-    except (RuntimeError, FileNotFoundError) as exc:
-        say(str(exc))
-        status = 1
-    except _Interrupted as exc:
-        say(f'interrupted by {exc}: stopping the nodes, writing what was recorded')
-        status, died = 130, True
+    except RUN_ENDINGS as exc:
+        status, died = how_the_run_ended(exc, say)
     finally:
         signals.armed = False
         mark('run_ended_s')

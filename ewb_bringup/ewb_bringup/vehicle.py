@@ -351,7 +351,8 @@ def run_vehicle(spec: Any, mode: str, out: Path, timeout_s: float, record: Path 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from ewb_bringup.processes import NodeProcesses, describe_exit
-    from ewb_bringup.run import NO_SAFETY_ROLE, _check_dead, _Failure, _Interrupted, _Signals
+    from ewb_bringup.run import (NO_SAFETY_ROLE, RUN_ENDINGS, _check_dead, _Failure, _Signals,
+                                 how_the_run_ended)
     from ewb_bringup.watch import GraphWatch
     from ewb_runtime.faults import parse_faults
     from ewb_runtime.middleware import choose_middleware
@@ -390,15 +391,8 @@ def run_vehicle(spec: Any, mode: str, out: Path, timeout_s: float, record: Path 
             if VEHICLE in watch.latest:
                 progress({'wall_s': time.monotonic() - t_run,
                           'plants': {VEHICLE: watch.latest[VEHICLE].values}})
-    except _Failure as exc:
-        _say(str(exc))
-        status, died = 1, True
-    except (RuntimeError, FileNotFoundError) as exc:
-        _say(str(exc))
-        status = 1
-    except _Interrupted as exc:
-        _say(f'interrupted by {exc}: stopping the nodes, writing what was recorded')
-        status, died = 130, True
+    except RUN_ENDINGS as exc:
+        status, died = how_the_run_ended(exc, _say)
     finally:
         signals.armed = False
         progress({'done': True})
