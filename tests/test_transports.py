@@ -359,3 +359,23 @@ def test_nothing_of_the_localhost_pair_leaves_the_host(clean_env):
         watch.join(5)
     assert talked['suite'].split()[1] == 'True', talked['suite']
     assert seen == []
+
+
+def test_private_domains_are_handed_out_in_turn_skipping_held_ones(tmp_path, monkeypatch):
+    # A test gets another id than the test before it in the same process: the ports a killed
+    # node leaves in a domain are not met by the next test's participants.
+    from ewb_testing import domains
+    monkeypatch.setattr(domains, '_DIR', tmp_path)
+    ids = range(201, 204)
+    got = []
+    for _ in range(4):
+        with domains.private_domain(ids) as d:
+            got.append(d)
+    assert got[1:] == [ids[(ids.index(got[0]) + k) % 3] for k in (1, 2, 3)]
+    with domains.private_domain(ids) as held:
+        with domains.private_domain(ids) as other:
+            assert other != held
+    with pytest.raises(RuntimeError, match='201-203 is in use'):
+        with domains.private_domain(ids), domains.private_domain(ids), \
+                domains.private_domain(ids), domains.private_domain(ids):
+            pass
