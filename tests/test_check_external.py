@@ -90,7 +90,7 @@ def test_an_external_node_is_scored_like_its_offline_twin(tmp_path, ewb_domain):
     assert 'paper.mu0.6.overshoot_pct' in failed and 'paper.mu0.35.overshoot_pct' not in failed
     # Each failure's command runs it again against the node, through the launcher.
     rerun = a['paper.mu0.6.overshoot_pct']['rerun']
-    assert rerun.startswith('ewb-bringup --mode lockstep --lockstep-patience 10.0 '
+    assert rerun.startswith('ewb-bringup --mode lockstep --lockstep-patience 3.0 '
                             '--controller external:/my_controller ')
     assert '--mu 0.6 ' in rerun and '--force 30000.0 ' in rerun
     # The offline part is not scored, and the report says so.

@@ -197,7 +197,9 @@ class LockstepPacer(Pacer):
         self.held_at_ns: int | None = None
         self._resumed = False
         node.create_service(Trigger, RESUME_SERVICE, self._on_resume)
-        self.clock_pub = (node.create_publisher(ifc.Clock, clock_topic, ifc.CLOCK_PUBLISH_QOS)
+        # Through the status: each reader match publishes it at once - a launcher waits for
+        # this writer to reach every reader, and the 1 s status timer alone cost a run ~0.9 s.
+        self.clock_pub = (status.publisher(ifc.Clock, clock_topic, ifc.CLOCK_PUBLISH_QOS)
                           if clock_topic else None)
         self._clock_ns = -1
         self._clock_new = False

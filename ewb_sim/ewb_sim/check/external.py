@@ -34,7 +34,7 @@ RUN_TIMEOUT_S = 60.0
 #: awaits) before it goes on without it, s. The suite's own runs wait 120 s, so that a loaded
 #: host is never the reason; here a node that never answers a case (a sample it holds back for
 #: good) is what is being looked for, and a healthy one answers within milliseconds.
-PATIENCE_S = 10.0
+PATIENCE_S = 3.0
 
 
 class ExternalRunError(RuntimeError):
