@@ -5,7 +5,9 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -175,3 +177,49 @@ def test_ewb_sim_bound_refuses_bad_options(bin_dir, args, named):
                        text=True, timeout=60)
     assert r.returncode == 2 and named in r.stderr, r.stderr
     assert 'Traceback' not in r.stderr
+
+
+BOUND_OF_A_RUN = '''
+import json, sys
+from ewb_sim.bound import bound_for_spec, settling_bound
+from ewb_sim.spec import RunSpec, validate
+spec = validate(RunSpec(force_N=float(sys.argv[1]), mu_profile='0.35'))
+got = bound_for_spec(spec)
+fresh = None
+if sys.argv[2] == 'compare':
+    fresh = settling_bound(spec.plant_params(), 0.35, float(sys.argv[1]), screw_efficiency=spec.eta,
+                           rate_hz=spec.rate_hz).settling_time_s
+print(json.dumps({'bound': got, 'fresh': fresh, 'lp': 'scipy.optimize' in sys.modules}))
+'''
+
+
+def _bound_of_a_run(cache, force_N, compare=False):
+    env = {**os.environ, 'EWB_CACHE_DIR': str(cache)}
+    out = subprocess.run([sys.executable, '-c', BOUND_OF_A_RUN, str(force_N),
+                          'compare' if compare else 'no'], capture_output=True, text=True,
+                         env=env, timeout=120, check=True).stdout
+    return json.loads(out)
+
+
+def test_a_runs_bound_is_kept_on_disk_and_read_back_without_the_solver(tmp_path):
+    first = _bound_of_a_run(tmp_path, 20000.0, compare=True)
+    assert first['lp'] and first['bound'] == first['fresh'] > 0.0
+    files = list((tmp_path / 'bounds').glob('*.json'))
+    assert len(files) == 1
+    again = _bound_of_a_run(tmp_path, 20000.0)
+    assert again == {'bound': first['bound'], 'fresh': None, 'lp': False}
+    # Another step is another file; a damaged file is computed again and rewritten.
+    other = _bound_of_a_run(tmp_path, 10000.0)
+    assert other['lp'] and other['bound'] < first['bound']
+    assert len(list((tmp_path / 'bounds').glob('*.json'))) == 2
+    files[0].write_text('{"settling')
+    assert _bound_of_a_run(tmp_path, 20000.0) == {'bound': first['bound'], 'fresh': None,
+                                                  'lp': True}
+    assert json.loads(files[0].read_text()) == {'settling_time_s': first['bound']}
+
+
+def test_a_cache_that_cannot_be_written_is_no_cache(tmp_path):
+    blocked = tmp_path / 'file'
+    blocked.write_text('not a directory')
+    first = _bound_of_a_run(blocked, 20000.0, compare=True)
+    assert first['lp'] and first['bound'] == first['fresh'] > 0.0

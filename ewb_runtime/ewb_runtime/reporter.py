@@ -109,7 +109,9 @@ class StatusReporter:
         self._final_sent = False
         self._writers_polled = 0.0
         self._writers_seen: dict[str, int] = {}
-        self.pub = node.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, ifc.DIAGNOSTICS_QOS)
+        # A reader of /diagnostics that matches (the launcher's) gets the status at once, not
+        # at the next tick: /diagnostics is volatile, and a launcher waits for every node's.
+        self.pub = self.publisher(DiagnosticArray, ifc.DIAGNOSTICS, ifc.DIAGNOSTICS_QOS)
         self._guard = node.create_guard_condition(self._flush)
         node.create_timer(STATUS_PERIOD_S, self.publish,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))

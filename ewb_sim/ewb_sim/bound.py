@@ -19,18 +19,25 @@ any law's figures can be put next to them:
   exists wherever jw is no pole), so the limit is where ``|u_mean| + AMP/|G(jw)|`` reaches
   U_max. At ±3 kN around 15 kN the back-EMF (the motor's speed limit: the slew) and the inertia
   take about equal shares of it.
+
+The bound of an ``ewb-sim run`` or ``ewb-bringup`` scenario (:func:`bound_for_spec`) is kept on
+disk (:func:`_bound_s`): every run's summary puts its settling next to the bound, and importing
+scipy.optimize alone costs a run ~0.45 s of its ~1 s of outputs (of 0.8 s with the solve).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import json
 import math
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.linalg import toeplitz
-from scipy.optimize import linprog
 
 from ewb_plant.discretize import zoh_discretize
 from ewb_plant.model import full_model
@@ -145,6 +152,7 @@ def settling_bound(params: EWBParams, pad_mu: float, demand_N: float, *,
                      np.full(n + 1 - steps, -(1.0 - band + EDGE))]
         a_eq = model.impulse(n)[::-1].T               # x_n = sum_j Ad^(n-1-j) Bd u_j
         scale = np.max(np.abs(a_eq), axis=1)          # states in m, rad, A: rows of one size
+        from scipy.optimize import linprog
         res = linprog(np.zeros(n), A_ub=a_ub, b_ub=b_ub, A_eq=a_eq / scale[:, None],
                       b_eq=x_eq / scale, bounds=[(-u_max, u_max)] * n, method='highs')
         return res.x if res.status == 0 else None
@@ -177,6 +185,7 @@ def max_force_after(params: EWBParams, pad_mu: float, steps: int, *,
     u_max = _supply(params, supply_V)
     model = _Model(params, pad_mu, screw_efficiency, 1.0 / rate_hz)
     row = model.force_matrix(steps)[steps]
+    from scipy.optimize import linprog
     res = linprog(-row, bounds=[(-u_max, u_max)] * steps, method='highs')
     return float(row @ res.x), res.x
 
@@ -236,15 +245,55 @@ def bound_for_spec(spec: Any) -> float | None:
     return _bound_s(spec.plant_params(), pad_mu, force, spec.eta, spec.rate_hz)
 
 
+def cache_dir() -> Path:
+    """Where bounds are kept: ``$EWB_CACHE_DIR``, else ``$XDG_CACHE_HOME/ewb`` (``~/.cache``)."""
+    if os.environ.get('EWB_CACHE_DIR'):
+        return Path(os.environ['EWB_CACHE_DIR'])
+    base = os.environ.get('XDG_CACHE_HOME') or str(Path.home() / '.cache')
+    return Path(base) / 'ewb'
+
+
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> str:
+    """The digest of the sources a bound depends on: a cached bound is one of this very code."""
+    import ewb_plant.discretize
+    import ewb_plant.model
+    import ewb_plant.params
+    h = hashlib.sha256()
+    for module in (__file__, ewb_plant.model.__file__, ewb_plant.discretize.__file__,
+                   ewb_plant.params.__file__):
+        h.update(Path(str(module)).read_bytes())
+    return h.hexdigest()
+
+
 @functools.lru_cache(maxsize=256)
 def _bound_s(params: EWBParams, pad_mu: float, force_N: float, screw_efficiency: float,
              rate_hz: float) -> float | None:
-    """The bound of one step, kept: a law scored against it runs the same steps again."""
+    """The bound of one step, kept in memory and on disk (a file per step, keyed by the inputs
+    and the code's digest, written whole or not at all): a law scored against it runs the
+    same steps again, and so does every run of a test suite. A cache that cannot be read or
+    written is no cache: the bound is computed."""
+    key = hashlib.sha256(repr((_code_digest(), params, pad_mu, force_N, screw_efficiency,
+                               rate_hz)).encode()).hexdigest()[:32]
+    path = cache_dir() / 'bounds' / f'{key}.json'
     try:
-        return settling_bound(params, pad_mu, force_N, screw_efficiency=screw_efficiency,
-                              rate_hz=rate_hz).settling_time_s
+        value = json.loads(path.read_text())['settling_time_s']
+        return None if value is None else float(value)
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    try:
+        value = settling_bound(params, pad_mu, force_N, screw_efficiency=screw_efficiency,
+                               rate_hz=rate_hz).settling_time_s
     except ValueError:
-        return None
+        value = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f'.{os.getpid()}.tmp')
+        tmp.write_text(json.dumps({'settling_time_s': value}))
+        tmp.replace(path)
+    except OSError:
+        pass
+    return value
 
 
 def law_against_bound(base: Any, pad_mu: float, force_N: float) -> tuple[Any, Any, dict[str, Any]]:
