@@ -179,7 +179,7 @@ def test_ewb_sim_bound_refuses_bad_options(bin_dir, args, named):
     assert 'Traceback' not in r.stderr
 
 
-BOUND_OF_A_RUN = '''
+BOUND_OF_A_RUN = """
 import json, sys
 from ewb_sim.bound import bound_for_spec, settling_bound
 from ewb_sim.spec import RunSpec, validate
@@ -187,10 +187,10 @@ spec = validate(RunSpec(force_N=float(sys.argv[1]), mu_profile='0.35'))
 got = bound_for_spec(spec)
 fresh = None
 if sys.argv[2] == 'compare':
-    fresh = settling_bound(spec.plant_params(), 0.35, float(sys.argv[1]), screw_efficiency=spec.eta,
-                           rate_hz=spec.rate_hz).settling_time_s
+    fresh = settling_bound(spec.plant_params(), 0.35, float(sys.argv[1]),
+                           screw_efficiency=spec.eta, rate_hz=spec.rate_hz).settling_time_s
 print(json.dumps({'bound': got, 'fresh': fresh, 'lp': 'scipy.optimize' in sys.modules}))
-'''
+"""
 
 
 def _bound_of_a_run(cache, force_N, compare=False):

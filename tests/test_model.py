@@ -118,7 +118,7 @@ def test_g_and_h_from_matrix_powers_equal_the_printed_eq15_eq21(params, mu):
 
 
 @pytest.mark.parametrize('mu', (0.2, 0.6))
-def test_exact_zoh_against_radau_on_a_random_voltage_sequence(params, mu):
+def test_exact_zoh_against_an_8th_order_runge_kutta_on_a_random_voltage_sequence(params, mu):
     rng = np.random.default_rng(7)
     dt = 1e-3
     volts = rng.uniform(-12, 12, size=150)
@@ -137,7 +137,9 @@ def test_exact_zoh_against_radau_on_a_random_voltage_sequence(params, mu):
             dz[:5] = model.A @ z[:5] + model.B[:, 0] * u
             dz[5] = u * z[4]
             return dz
-        sol = solve_ivp(f, (0, dt), x, method='Radau', rtol=1e-10,
+        # DOP853: an integrator of its own, and 14x cheaper here than Radau at the same
+        # tolerance (which agreed with the step to 7e-14, DOP853 to 7e-12).
+        sol = solve_ivp(f, (0, dt), x, method='DOP853', rtol=1e-10,
                         atol=[1e-15, 1e-12, 1e-10, 1e-8, 1e-9, 1e-10])
         x = sol.y[:, -1]
         forces_ref.append(model.C[0] @ x[:5])

@@ -256,7 +256,8 @@ def test_runner_passes_the_measured_supply_to_the_law(params):
 
 # -- integration of the nonlinear effects against solve_ivp ------------------------------------
 def _reference(p: EWBParams, mu: float, volts: np.ndarray, tau: float | None = None):
-    """Radau at rtol 1e-10 on the nonlinear ODE, the voltage held per period; with ``tau`` a
+    """An 8th-order Runge-Kutta (DOP853, rtol 1e-10) on the nonlinear ODE, the voltage held per
+    period (Radau at the same tolerance gave the same figures at 10-15x the CPU); with ``tau`` a
     continuous current loop of time constant tau keeps |i| <= the limit."""
     model = full_model(p, mu)
     fx = EffectArrays.from_params([p])
@@ -279,7 +280,7 @@ def _reference(p: EWBParams, mu: float, volts: np.ndarray, tau: float | None = N
     z = np.zeros(6)
     forces, currents = [], []
     for u in volts:
-        sol = solve_ivp(f, (0, DT), z, method='Radau', rtol=1e-10, args=(float(u),),
+        sol = solve_ivp(f, (0, DT), z, method='DOP853', rtol=1e-10, args=(float(u),),
                         atol=[1e-15, 1e-12, 1e-10, 1e-8, 1e-9, 1e-10])
         z = sol.y[:, -1]
         forces.append(caliper_force(np.array([z[0]]), fx)[0])
