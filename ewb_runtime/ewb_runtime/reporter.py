@@ -3,7 +3,8 @@
 One status per node, named by its fully qualified name, ``hardware_id`` its corner, the level
 and message from a :class:`~ewb_runtime.status.StatusBoard`, counters and values as key/values.
 It is published every second from a steady-clock timer (simulated time may stand still), at once
-when the level rises, and once more as the last word when the node stops.
+when the level rises or (in the first seconds) a new reader of it appears, and once more as the
+last word when the node stops.
 
 :class:`StatusReporter` is the node's :class:`~ewb_runtime.status.EventSink`: the supervision
 cores report through it with their own time (``at_s``: simulated time in lockstep). Every active
@@ -43,6 +44,9 @@ __all__ = ['StatusReporter', 'READERS_PREFIX', 'WRITERS_PREFIX', 'ONSET_PREFIX',
            'FLUSH_TIMEOUT_S']
 
 STATUS_PERIOD_S = 1.0
+#: How often, and for how long after the start, a new /diagnostics reader is looked for, s.
+EARLY_POLL_S = 0.05
+EARLY_POLL_FOR_S = 5.0
 #: How long a stopping node waits for its readers to acknowledge what it wrote, s. Readers of
 #: nodes that stop in order unregister at once and are not waited for; a reader whose process
 #: was killed is waited for the whole time - only after a fault.
@@ -109,12 +113,24 @@ class StatusReporter:
         self._final_sent = False
         self._writers_polled = 0.0
         self._writers_seen: dict[str, int] = {}
-        # A reader of /diagnostics that matches (the launcher's) gets the status at once, not
-        # at the next tick: /diagnostics is volatile, and a launcher waits for every node's.
-        self.pub = self.publisher(DiagnosticArray, ifc.DIAGNOSTICS, ifc.DIAGNOSTICS_QOS)
+        self.pub = node.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, ifc.DIAGNOSTICS_QOS)
         self._guard = node.create_guard_condition(self._flush)
-        node.create_timer(STATUS_PERIOD_S, self.publish,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        node.create_timer(STATUS_PERIOD_S, self.publish, clock=steady)
+        # /diagnostics is volatile: a status published before a reader matched never reaches
+        # it, and a launcher starts a run only once it has every node's. For the first
+        # seconds a new reader of it (polled) gets a status at once, not at the next tick.
+        self._diagnostics_readers = 0
+        self._started = time.monotonic()
+        self._early = node.create_timer(EARLY_POLL_S, self._early_poll, clock=steady)
+
+    def _early_poll(self) -> None:
+        readers = self.pub.get_subscription_count()
+        if readers > self._diagnostics_readers:
+            self.publish()
+        self._diagnostics_readers = readers
+        if time.monotonic() - self._started > EARLY_POLL_FOR_S:
+            self._early.cancel()
 
     # -- writers whose matches are reported -----------------------------------------------------
     def publisher(self, msg_type: Any, topic: str, qos: Any) -> Any:
